@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from geometry.kinematics import forward_kinematics, forward_kinematics_global
-from geometry.skeleton import N_BONES, N_RIG, rig_to_h36m
+from geometry.skeleton import N_BONES, N_RIG, RIG_INDEX, rig_to_h36m
 
 
 @dataclass
@@ -53,6 +53,14 @@ class MotionClip:
     def joints3d(self) -> np.ndarray:
         """(T, 17, 3) world positions of the H36M joints, metres."""
         return rig_to_h36m(self.joints_rig())
+
+    def foot_forward(self) -> np.ndarray:
+        """(T, 2, 3) unit horizontal forward direction of the [right, left] foot: the y
+        axis of each ankle's global frame (rest: feet point along the body's +Y)."""
+        g = self.global_rotations()[:, [RIG_INDEX["r_ankle"], RIG_INDEX["l_ankle"]]][..., :, 1].copy()
+        g[..., 2] = 0.0
+        n = np.linalg.norm(g, axis=-1, keepdims=True)
+        return np.where(n > 1e-6, g / np.maximum(n, 1e-9), np.array([0.0, 1.0, 0.0]))
 
     def global_rotations(self) -> np.ndarray:
         """(T, R, 3, 3) global rotation of every rig joint's frame."""

@@ -1,0 +1,430 @@
+"""Moving multi-camera rigs around a pair of subjects.
+
+A rig holds C cameras over T frames. Every camera follows one trajectory *kind*:
+
+* ``orbit``    -- circles the pair (azimuth advances 6-15 deg/s); radius and height drift
+                  slowly (sinusoids with 6-15 s periods).
+* ``dolly``    -- a straight track tangent to the circle around the pair: slides 0.25-0.5 m/s
+                  (at most 3 m over the shot, eased), plus a push in/out of 0.3-0.8 m.
+* ``handheld`` -- an operator at eye level following the pair with a lag; band-limited
+                  shake (three sinusoids per axis, log-spaced in 0.3-2 Hz, amplitude ~ f^-1.5):
+                  ~1-2.5 cm RMS position and ~0.4-0.8 deg RMS rotation per axis (incl. roll).
+* ``ptz``      -- fixed position; pan/tilt follow the pair with a slow reframing wobble;
+                  the focal length zooms out/in by 25-45 % relative to the fitted framing.
+* ``cable``    -- SkyCam-like: 4-6 m high, gliding along a smooth arc over the scene,
+                  looking down steeply (>= ~40 deg below horizontal) at the pair.
+
+All cameras aim (``look_at``, zero roll except handheld shake) at the *aim point*: the
+midpoint of the subjects' pelvises smoothed over ~0.25 s, at a fixed height of 1 m. The
+focal length is fitted per frame so that every joint of every subject (padded by 0.1 m
+for the body's volume) lies within ``fill`` (0.78-0.88) of the half-image around the
+principal point; the fit is smoothed with a running minimum followed by a Gaussian so it
+is smooth in time and never tighter than the per-frame fit. Focal lengths are clipped to
+[300, 3000] px scaled by width / 640.
+
+Conventions are those of ``geometry.camera`` (OpenCV: x right, y down, z forward,
+``X_cam = R @ X_world + t``; world metres, Z up, floor z = 0). Plain numpy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from geometry.camera import camera_centre, intrinsics, look_at, project_points
+
+TRAJECTORY_KINDS = ("orbit", "dolly", "handheld", "ptz", "cable")
+MAX_CAMS = 16
+N_JOINTS = 17
+PELVIS = 0
+AIM_HEIGHT_M = 1.0          # height of the aim point
+MIN_CENTRE_DIST_M = 2.6     # camera <-> pair centre (spec: > 2.5 m)
+MIN_JOINT_DIST_M = 1.0      # camera <-> any joint
+MIN_CAM_HEIGHT_M = 0.3
+BODY_PAD_M = 0.10           # angular padding of each joint for the body's volume
+FOCAL_RANGE_640 = (300.0, 3000.0)
+
+
+@dataclass
+class CameraRig:
+    """C moving cameras over T frames.
+
+    Attributes:
+        K: (C, T, 3, 3) intrinsics per frame, pixels (focal changes with zoom/framing).
+        R: (C, T, 3, 3) R_cam_world.
+        t: (C, T, 3) t_cam_world, metres.
+        dist: (C, 5) OpenCV distortion (k1, k2, p1, p2, k3), constant per camera.
+        image_size: (width, height) pixels.
+        kinds: trajectory kind of each camera (entries of ``TRAJECTORY_KINDS``).
+    """
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    dist: np.ndarray
+    image_size: tuple[int, int]
+    kinds: list[str]
+
+    def __post_init__(self):
+        self.K, self.R, self.t, self.dist = (np.asarray(a, dtype=float)
+                                             for a in (self.K, self.R, self.t, self.dist))
+        if self.R.ndim != 4 or self.R.shape[-2:] != (3, 3):
+            raise ValueError(f"CameraRig: R must be (C, T, 3, 3), got {self.R.shape}")
+        C, T = self.R.shape[:2]
+        expected = (("K", self.K, (C, T, 3, 3)), ("t", self.t, (C, T, 3)), ("dist", self.dist, (C, 5)))
+        for name, a, shp in expected:
+            if a.shape != shp:
+                raise ValueError(f"CameraRig: {name} must be {shp} (from R {self.R.shape}), got {a.shape}")
+        self.image_size = _check_image_size(self.image_size)
+        self.kinds = list(self.kinds)
+        if len(self.kinds) != C:
+            raise ValueError(f"CameraRig: {len(self.kinds)} kinds for {C} cameras")
+
+    @property
+    def n_cams(self) -> int:
+        return self.R.shape[0]
+
+    @property
+    def n_frames(self) -> int:
+        return self.R.shape[1]
+
+    def project(self, points_world):
+        """Project world points into every camera at every frame.
+
+        Args:
+            points_world: (..., T, N, 3) world metres; axis -3 is time and must be T (the
+                rig's frame count) or 1 (static points); any leading batch dims ``...``
+                (e.g. subjects S) are kept. ``(T, N, 3)`` and ``(S, T, N, 3)`` are typical.
+
+        Returns:
+            uv: (C, ..., T, N, 2) pixels (with the rig's distortion); NaN behind a camera.
+            depth: (C, ..., T, N) metres along each camera's optical axis (z_cam).
+        """
+        P = np.asarray(points_world, dtype=float)
+        C, T = self.n_cams, self.n_frames
+        if P.ndim < 3 or P.shape[-1] != 3 or P.shape[-3] not in (T, 1):
+            raise ValueError(f"CameraRig.project: points must be (..., T={T} or 1, N, 3), got {P.shape}")
+        nb = P.ndim - 3                                  # leading batch dims of the points
+        ex = (C,) + (1,) * nb + (T,)
+        K = self.K.reshape(ex + (3, 3))
+        R = self.R.reshape(ex + (3, 3))
+        t = self.t.reshape(ex + (3,))
+        d = self.dist.reshape((C,) + (1,) * (nb + 1) + (5,))
+        return project_points(P[None], K, R, t, d)
+
+    def centres(self) -> np.ndarray:
+        """(C, T, 3) camera centres in world metres."""
+        return camera_centre(self.R, self.t)
+
+
+# --------------------------------------------------------------------------------------
+# small time-series helpers (axis 0 is time)
+
+def _gaussian_smooth(x, sigma):
+    """Gaussian filter along axis 0 (sigma in frames), edge-replicating borders."""
+    x = np.asarray(x, dtype=float)
+    if sigma <= 0 or x.shape[0] < 2:
+        return x.copy()
+    r = int(np.ceil(3 * sigma))
+    w = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    w /= w.sum()
+    xp = np.concatenate([np.repeat(x[:1], r, 0), x, np.repeat(x[-1:], r, 0)], 0)
+    T = x.shape[0]
+    return sum(wk * xp[k:k + T] for k, wk in enumerate(w))
+
+
+def _running_extreme(x, radius, fn):
+    """Running min/max (fn = np.min / np.max) over a window of +-radius frames, (T,)."""
+    if radius <= 0 or x.shape[0] < 2:
+        return x.copy()
+    xp = np.concatenate([np.repeat(x[:1], radius), x, np.repeat(x[-1:], radius)])
+    return fn(np.lib.stride_tricks.sliding_window_view(xp, 2 * radius + 1), axis=-1)
+
+
+def _smooth_bound(x, sigma, upper):
+    """Smooth (T,) signal that stays <= x (upper=True) or >= x (upper=False) everywhere:
+    running min/max over +-3 sigma, then a Gaussian truncated at 3 sigma."""
+    if sigma <= 0:
+        return x.copy()
+    r = int(np.ceil(3 * sigma))
+    return _gaussian_smooth(_running_extreme(x, r, np.min if upper else np.max), sigma)
+
+
+def _ease(u):
+    """Smooth 0 -> 1 ramp on u in [0, 1] (zero velocity at both ends)."""
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(u, 0.0, 1.0))
+
+
+def _band_limited(rng, time_s, rms, n_dims, fps, band=(0.3, 2.0)):
+    """(T, n_dims) sum of three sinusoids per dim, one per log-spaced sub-band of ``band``
+    (Hz, capped at 0.4 fps), amplitude ~ frequency^-1.5, random phases, normalised to ``rms``."""
+    hi = min(band[1], 0.4 * fps)
+    lo = min(band[0], 0.5 * hi)
+    edges = np.geomspace(lo, hi, 4)
+    f = rng.uniform(edges[:-1, None], edges[1:, None], size=(3, n_dims))
+    a = rng.uniform(0.7, 1.0, size=(3, n_dims)) * (f[:1] / f) ** 1.5
+    ph = rng.uniform(0, 2 * np.pi, size=(3, n_dims))
+    s = (a[None] * np.sin(2 * np.pi * f[None] * time_s[:, None, None] + ph[None])).sum(1)
+    return s * (rms / np.sqrt(0.5 * (a ** 2).sum(0)))
+
+
+def _rotvec_to_matrix(w):
+    """Rotation vectors (..., 3) radians -> matrices (..., 3, 3) (Rodrigues)."""
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    Kx = np.zeros(w.shape[:-1] + (3, 3))
+    Kx[..., 0, 1], Kx[..., 0, 2], Kx[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    Kx = Kx - np.swapaxes(Kx, -1, -2)
+    th_safe = np.where(th < 1e-12, 1.0, th)
+    A = np.where(th < 1e-12, 1.0, np.sin(th) / th_safe)
+    B = np.where(th < 1e-12, 0.5, (1 - np.cos(th)) / th_safe ** 2)
+    return np.eye(3) + A * Kx + B * (Kx @ Kx)
+
+
+def _check_image_size(image_size):
+    try:
+        w, h = image_size
+    except (TypeError, ValueError):
+        raise ValueError(f"image_size must be (width, height), got {image_size!r}") from None
+    ints = all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in (w, h))
+    if not ints or w <= 0 or h <= 0:
+        raise ValueError(f"image_size must be two positive ints (width, height), got {image_size!r}")
+    return int(w), int(h)
+
+
+# --------------------------------------------------------------------------------------
+# trajectories: each returns camera centres (T, 3) in world metres
+
+def _horiz(az):
+    return np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], -1)
+
+
+def _traj_orbit(rng, ts, anchor, az0):
+    r0, h0 = rng.uniform(3.8, 6.5), rng.uniform(1.2, 3.2)
+    w = np.deg2rad(rng.uniform(6, 15)) * rng.choice([-1.0, 1.0])
+    ar, ah = rng.uniform(0.1, 0.4), rng.uniform(0.05, 0.25)
+    pr, ph = rng.uniform(6, 15, size=2)
+    fr, fh = rng.uniform(0, 2 * np.pi, size=2)
+    r = np.clip(r0 + ar * np.sin(2 * np.pi * ts / pr + fr), 3.5, 7.0)
+    h = np.clip(h0 + ah * np.sin(2 * np.pi * ts / ph + fh), 1.0, 3.5)
+    c = anchor + r[:, None] * _horiz(az0 + w * ts)
+    c[:, 2] = h
+    return c
+
+
+def _traj_dolly(rng, ts, anchor_mean, az0):
+    r0, h0 = rng.uniform(4.3, 6.0), rng.uniform(1.0, 2.2)
+    speed, push = rng.uniform(0.25, 0.5), rng.uniform(0.3, 0.8) * rng.choice([-1.0, 1.0])
+    sign = rng.choice([-1.0, 1.0])
+    dur = ts[-1] if ts[-1] > 0 else 1.0
+    u = ts / dur
+    L = min(speed * ts[-1], 3.0)
+    radial, tangent = _horiz(np.array(az0)), _horiz(np.array(az0 + np.pi / 2))
+    slide = sign * L * (_ease(u) - 0.5)
+    rad = r0 - push * np.sin(np.pi * u)              # push in (push > 0) then back out
+    c = anchor_mean + rad[:, None] * radial + slide[:, None] * tangent
+    c[:, 2] = h0
+    return c
+
+
+def _traj_handheld(rng, ts, anchor, az0, fps):
+    r0, h0 = rng.uniform(3.5, 5.5), rng.uniform(1.3, 1.8)
+    c = anchor + r0 * _horiz(np.full(ts.shape, az0))
+    c[:, 2] = h0
+    return c + _band_limited(rng, ts, rng.uniform(0.01, 0.025), 3, fps)
+
+
+def _traj_ptz(rng, ts, anchor_mean, az0):
+    r0, h0 = rng.uniform(4.5, 7.0), rng.uniform(1.5, 3.0)
+    c = anchor_mean + r0 * _horiz(np.array(az0))
+    c[2] = h0
+    return np.repeat(c[None], ts.shape[0], 0)
+
+
+def _traj_cable(rng, ts, anchor, az0):
+    r0, h0 = rng.uniform(2.0, 3.0), rng.uniform(4.4, 5.6)
+    w = np.deg2rad(rng.uniform(8, 15)) * rng.choice([-1.0, 1.0])
+    ar, ah = rng.uniform(0.3, 0.6), rng.uniform(0.1, 0.4)
+    pr, ph = rng.uniform(5, 12, size=2)
+    fr, fh = rng.uniform(0, 2 * np.pi, size=2)
+    r = r0 + ar * np.sin(2 * np.pi * ts / pr + fr)
+    h = np.clip(h0 + ah * np.sin(2 * np.pi * ts / ph + fh), 4.0, 6.0)
+    c = anchor + r[:, None] * _horiz(az0 + w * ts)
+    c[:, 2] = h
+    return c
+
+
+def _clearance_deficit(c, pair_centre, joints):
+    """(T,) metres missing to the clearance from the pair centre and from every joint."""
+    d_pc = np.linalg.norm(c - pair_centre, axis=-1)
+    d_j = np.linalg.norm(joints - c[:, None], axis=-1).min(-1)          # joints (T, M, 3)
+    return np.maximum(MIN_CENTRE_DIST_M - d_pc, MIN_JOINT_DIST_M - d_j).clip(0.0)
+
+
+def _enforce_clearance(c, pair_centre, joints, az0, fixed, sigma):
+    """Push camera centres (T, 3) horizontally away from the pair until clear: by a
+    constant offset for fixed-position kinds, by a smooth per-frame push otherwise."""
+    away = _horiz(np.array(az0))
+    for _ in range(50):
+        deficit = _clearance_deficit(c, pair_centre, joints)
+        if not np.any(deficit > 0):
+            return c
+        if fixed:
+            c = c + (deficit.max() + 0.05) * away
+        else:
+            dirn = c - pair_centre
+            dirn[:, 2] = 0.0
+            n = np.linalg.norm(dirn, axis=-1, keepdims=True)
+            dirn = np.where(n > 1e-6, dirn / np.maximum(n, 1e-12), away)
+            c = c + (_smooth_bound(deficit + 0.05, sigma, upper=False))[:, None] * dirn
+    raise RuntimeError("make_rig: could not place a camera clear of the subjects")
+
+
+def _fit_focal(image_wh, R, t, joints, fill, sigma, f_lo, f_hi):
+    """(T,) focal px so all padded joints (T, M, 3) lie within ``fill`` of the half-image."""
+    W, H = image_wh
+    Xc = np.einsum("tij,tmj->tmi", R, joints) + t[:, None]
+    z = np.maximum(Xc[..., 2], 0.05)
+    ex = ((np.abs(Xc[..., 0]) + BODY_PAD_M) / z).max(-1)
+    ey = ((np.abs(Xc[..., 1]) + BODY_PAD_M) / z).max(-1)
+    f_req = np.minimum(fill * W / 2 / ex, fill * H / 2 / ey)
+    f = np.exp(_smooth_bound(np.log(f_req), sigma, upper=True))
+    return np.clip(f, f_lo, f_hi)
+
+
+# --------------------------------------------------------------------------------------
+
+def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=(640, 480),
+             rng: np.random.Generator | None = None, kinds=None, distortion: bool = False,
+             along_pair_axis: bool = False) -> CameraRig:
+    """Build a moving C-camera rig framing the subjects.
+
+    Args:
+        n_cams: number of cameras C, 1..16.
+        subjects_joints3d: (S, T, 17, 3) world metres, H36M joints (joint 0 = pelvis).
+        fps: frames per second (> 0); trajectory speeds are in real time.
+        image_size: (width, height) px.
+        rng: ``np.random.Generator`` (required); the rig is a deterministic function of it.
+        kinds: optional list of C entries of ``TRAJECTORY_KINDS``. Default: the kinds are
+            cycled from a random start (all five appear when C >= 5) and shuffled over
+            the azimuth slots.
+        along_pair_axis: put the first azimuth slot on the line through the two subjects'
+            pelvises (its mean direction over the shot, within +-9 degrees), so one camera looks past one person at
+            the other, as an over-the-shoulder broadcast camera does (more inter-person
+            occlusion); default: the slots start at a uniformly random azimuth.
+        distortion: draw small per-camera distortion (k1 U[-0.1, 0.05], k2 U[-0.02, 0.02],
+            p1, p2 U[-1e-3, 1e-3], k3 = 0); else all zeros.
+
+    Cameras sit in C azimuth slots around the pair (even spacing, random offset, jitter of
+    +-25 % of a slot), 3.5-7 m (horizontal) from the pair centre at 1.0-3.5 m height (cable:
+    4-6 m). All centres stay >= 2.6 m from the pair centre, >= 1 m from every joint and
+    above z = 0.3 m.
+    """
+    if not isinstance(n_cams, (int, np.integer)) or isinstance(n_cams, bool) or not 1 <= n_cams <= MAX_CAMS:
+        raise ValueError(f"n_cams must be an int in 1..{MAX_CAMS}, got {n_cams!r}")
+    J = np.asarray(subjects_joints3d, dtype=float)
+    if J.ndim != 4 or J.shape[2:] != (N_JOINTS, 3) or J.shape[0] < 1 or J.shape[1] < 1:
+        raise ValueError(f"subjects_joints3d must be (S, T, {N_JOINTS}, 3) world metres, got {J.shape}")
+    if not np.all(np.isfinite(J)):
+        raise ValueError("subjects_joints3d contains NaN/inf")
+    try:
+        fps = float(fps)
+    except (TypeError, ValueError):
+        raise ValueError(f"fps must be a positive number, got {fps!r}") from None
+    if not np.isfinite(fps) or fps <= 0:
+        raise ValueError(f"fps must be a positive number, got {fps!r}")
+    W, H = _check_image_size(image_size)
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError("rng must be a np.random.Generator (np.random.default_rng(seed)), "
+                         f"got {type(rng).__name__}")
+    user_kinds = kinds
+    if kinds is not None:
+        kinds = [kinds] if isinstance(kinds, str) else list(kinds)
+        bad = [k for k in kinds if k not in TRAJECTORY_KINDS]
+        if len(kinds) != n_cams or bad:
+            raise ValueError(f"kinds must be {n_cams} entries of {TRAJECTORY_KINDS}, got {kinds!r}")
+
+    S, T = J.shape[:2]
+    ts = np.arange(T) / fps
+    joints = J.transpose(1, 0, 2, 3).reshape(T, S * N_JOINTS, 3)
+    pair_centre = J[:, :, PELVIS].mean(0)                                # (T, 3) raw
+    aim = _gaussian_smooth(pair_centre, 0.25 * fps)
+    aim[:, 2] = AIM_HEIGHT_M
+    anchor = _gaussian_smooth(pair_centre, 1.5 * fps)                    # slow follow
+    anchor[:, 2] = 0.0
+    anchor_mean = anchor.mean(0)
+    f_lo, f_hi = (v * W / 640.0 for v in FOCAL_RANGE_640)
+
+    # kinds and azimuth slots (fixed draw order -> deterministic)
+    start = int(rng.integers(len(TRAJECTORY_KINDS)))
+    perm = rng.permutation(n_cams)
+    if kinds is None:
+        cyc = [TRAJECTORY_KINDS[(start + i) % len(TRAJECTORY_KINDS)] for i in range(n_cams)]
+        kinds = [cyc[p] for p in perm]
+    if along_pair_axis and user_kinds is None:
+        # the axis slots (0 and, for even C, C/2) get the kinds that stay near their slot
+        # and at eye level, so they keep looking past one person at the other
+        pref = {"handheld": 0, "ptz": 1, "orbit": 2, "dolly": 3, "cable": 4}
+        for a in ([0, n_cams // 2] if n_cams % 2 == 0 and n_cams > 1 else [0]):
+            best = min(range(a, n_cams), key=lambda i: (pref[kinds[i]], i)) if a == 0 else \
+                min([i for i in range(1, n_cams)], key=lambda i: (pref[kinds[i]], i))
+            kinds[a], kinds[best] = kinds[best], kinds[a]
+    slot = 2 * np.pi / n_cams
+    az0 = rng.uniform(0, 2 * np.pi)
+    if along_pair_axis and S >= 2:
+        d = J[1, :, PELVIS, :2] - J[0, :, PELVIS, :2]  # mean direction of the pair axis
+        d = (d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)).mean(0)
+        az0 = np.arctan2(d[1], d[0]) + (az0 / (2 * np.pi) - 0.5) * np.deg2rad(18.0)  # reuse the draw
+    jitter = rng.uniform(-0.25, 0.25, n_cams) * slot
+    if along_pair_axis and S >= 2:  # axis slots stay on the axis
+        jitter[[0, n_cams // 2] if n_cams % 2 == 0 else [0]] *= 0.1
+    az = az0 + slot * np.arange(n_cams) + jitter
+
+    Ks, Rs, tt, dists = [], [], [], []
+    for c, kind in enumerate(kinds):
+        if kind == "orbit":
+            centre = _traj_orbit(rng, ts, anchor, az[c])
+        elif kind == "dolly":
+            centre = _traj_dolly(rng, ts, anchor_mean, az[c])
+        elif kind == "handheld":
+            centre = _traj_handheld(rng, ts, anchor, az[c], fps)
+        elif kind == "ptz":
+            centre = _traj_ptz(rng, ts, anchor_mean, az[c])
+        else:
+            centre = _traj_cable(rng, ts, anchor, az[c])
+        centre = _enforce_clearance(centre, pair_centre, joints, az[c], kind in ("ptz", "dolly"), 0.5 * fps)
+        centre[:, 2] = np.maximum(centre[:, 2], MIN_CAM_HEIGHT_M + 0.05)
+
+        target = aim.copy()
+        if kind == "ptz":   # operator reframing: slow wobble of the aim point
+            amp, ph = rng.uniform(0.15, 0.3), rng.uniform(0, 2 * np.pi)
+            u = ts / (ts[-1] if ts[-1] > 0 else 1.0)
+            side = _horiz(np.array(az[c] + np.pi / 2))
+            target = target + amp * np.sin(2 * np.pi * u + ph)[:, None] * side
+            target[:, 2] += 0.5 * amp * np.cos(2 * np.pi * u + ph)
+        R, t = look_at(centre, target)
+        if kind == "handheld":  # rotation shake in the camera frame, then keep the centre
+            rot_rms = np.deg2rad(rng.uniform(0.4, 0.8))
+            R = _rotvec_to_matrix(_band_limited(rng, ts, rot_rms, 3, fps)) @ R
+            t = -np.einsum("tij,tj->ti", R, centre)
+
+        fill = rng.uniform(0.78, 0.88)
+        f = _fit_focal((W, H), R, t, joints, fill, 0.4 * fps, f_lo, f_hi)
+        if kind == "ptz":   # deliberate zoom: widen by up to 25-45 % and back (stays in frame)
+            depth, m, phase = rng.uniform(0.25, 0.45), max(1, int(round(ts[-1] / 4.0))), rng.integers(2)
+            u = ts / (ts[-1] if ts[-1] > 0 else 1.0)
+            f = np.clip(f * (1 - depth * 0.5 * (1 - np.cos(np.pi * (m * u + phase)))), f_lo, f_hi)
+
+        d = np.zeros(5)
+        if distortion:
+            d[:4] = [rng.uniform(-0.1, 0.05), rng.uniform(-0.02, 0.02),
+                     rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3)]
+        Ks.append(intrinsics(f, W, H))
+        Rs.append(R)
+        tt.append(t)
+        dists.append(d)
+
+    rig = CameraRig(np.stack(Ks), np.stack(Rs), np.stack(tt), np.stack(dists), (W, H), list(kinds))
+    cen = rig.centres()
+    if np.any(cen[..., 2] <= MIN_CAM_HEIGHT_M) or np.any(np.linalg.norm(cen - pair_centre, axis=-1) <= 2.5):
+        raise RuntimeError("make_rig: internal error, a camera is below 0.3 m or within 2.5 m of the pair")
+    return rig

@@ -1,0 +1,142 @@
+"""On-disk format of a sequence folder (see docs/format.md) and its atomic writer."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from geometry.skeleton import BONE_NAMES, H36M_JOINTS, H36M_PARENTS, RIG_JOINTS, RIG_PARENTS
+
+FORMAT_VERSION = 1
+COMPLETE_MARKER = "meta.json"  # written last: a folder without it is not a sequence
+
+
+class OutputError(OSError):
+    """The output location cannot be written."""
+
+
+def check_writable(out_root: Path) -> Path:
+    """Create ``out_root`` if needed and prove it is writable; OutputError otherwise."""
+    out_root = Path(out_root)
+    try:
+        out_root.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out_root, prefix=".probe-"):
+            pass
+    except OSError as e:
+        raise OutputError(f"cannot write to output folder {str(out_root)!r}: {e.strerror or e}; "
+                          "pass a writable directory with --out") from None
+    return out_root
+
+
+def sequence_meta(seq, command: str) -> dict:
+    s = seq.scene
+    return {
+        "format_version": FORMAT_VERSION,
+        "scene": s.name,
+        "seed": s.seed,
+        "fps": s.fps,
+        "n_frames": s.n_frames,
+        "image_size": [int(v) for v in seq.cameras.image_size],
+        "subjects": [
+            {"id": k, "name": f"{s.name}_{k}", "height_m": round(float(b.height_m), 4),
+             "build": round(float(b.build), 4), "motion": s.clips[k].name,
+             "skin_rgb": list(b.skin_rgb), "shirt_rgb": list(b.shirt_rgb), "trousers_rgb": list(b.trousers_rgb)}
+            for k, b in enumerate(s.bodies)
+        ],
+        "cameras": [{"id": c, "trajectory": kind} for c, kind in enumerate(seq.cameras.kinds)],
+        "joint_names": list(H36M_JOINTS),
+        "joint_parents": list(H36M_PARENTS),
+        "rig_joint_names": list(RIG_JOINTS),
+        "rig_joint_parents": list(RIG_PARENTS),
+        "bone_names": list(BONE_NAMES),
+        "visibility_codes": {"0": "visible", "1": "self-occluded", "2": "occluded by the other person",
+                             "3": "outside the image or behind the camera"},
+        "scene_info": _jsonable(s.info),
+        "command": command,
+    }
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return x
+
+
+def write_sequence(seq, out_root: Path, command: str = "", extra_files=None) -> Path:
+    """Write ``seq`` to ``out_root/<scene>_s<seed>/`` atomically.
+
+    Files are written into a hidden temporary folder beside the destination, meta.json
+    last, and the folder is renamed into place only when complete; an existing sequence
+    of the same name is replaced only after the new one is complete.
+    ``extra_files``: optional callable(tmp_dir) that adds files (e.g. rendered views)
+    before the folder is committed.
+    """
+    out_root = check_writable(Path(out_root))
+    final = out_root / seq.name
+    tmp = Path(tempfile.mkdtemp(prefix=f".{seq.name}.partial-", dir=out_root))
+    try:
+        np.savez_compressed(
+            tmp / "gt.npz",
+            joints3d_world=seq.joints3d_world.astype(np.float64),
+            joints2d=seq.joints2d.astype(np.float64),
+            visibility=seq.visibility.astype(np.uint8),
+            rotations=seq.rotations.astype(np.float64),
+            root_pos=seq.root_pos.astype(np.float64),
+            bone_lengths=seq.bone_lengths.astype(np.float64),
+            foot_contact=seq.foot_contact.astype(bool),
+            bbox=seq.bbox.astype(np.float64),
+        )
+        cam = seq.cameras
+        np.savez_compressed(tmp / "cameras.npz", K=cam.K, R=cam.R, t=cam.t, dist=cam.dist,
+                            image_size=np.asarray(cam.image_size, dtype=np.int64))
+        if extra_files is not None:
+            extra_files(tmp)
+        with open(tmp / COMPLETE_MARKER, "w") as f:
+            json.dump(sequence_meta(seq, command), f, indent=1)
+        if final.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{seq.name}.old-", dir=out_root))
+            os.replace(final, old / "seq")
+            os.replace(tmp, final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
+@dataclass
+class SequenceData:
+    """A sequence folder read back: ``meta`` (dict), ``gt`` and ``cameras`` (dicts of arrays)."""
+
+    path: Path
+    meta: dict
+    gt: dict
+    cameras: dict
+
+
+def read_sequence(path) -> SequenceData:
+    """Read a sequence folder written by :func:`write_sequence` (or the renderer)."""
+    path = Path(path)
+    if not (path / COMPLETE_MARKER).is_file():
+        raise FileNotFoundError(f"{str(path)!r} is not a complete sequence folder (no {COMPLETE_MARKER})")
+    meta = json.loads((path / COMPLETE_MARKER).read_text())
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: format_version {meta.get('format_version')} not supported (expected {FORMAT_VERSION})")
+    with np.load(path / "gt.npz") as z:
+        gt = {k: z[k] for k in z.files}
+    with np.load(path / "cameras.npz") as z:
+        cams = {k: z[k] for k in z.files}
+    return SequenceData(path=path, meta=meta, gt=gt, cameras=cams)

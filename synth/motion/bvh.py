@@ -1,0 +1,955 @@
+"""BVH motion capture: reading, forward kinematics, retargeting onto the FLEX rig, writing.
+
+Plain numpy. Four pieces:
+
+* :func:`read_bvh` parses any standard BVH file (HIERARCHY / ROOT / JOINT / End Site /
+  MOTION) into :class:`BvhData`, keeping the file's axes, units and channel orders;
+  every problem raises :class:`BvhError` naming the file (and the line when parsing).
+* :func:`bvh_global` is forward kinematics in the file's own frame and units.
+* :func:`retarget` maps a BVH figure onto the 17 H36M joints (:data:`JOINT_MAPS`),
+  converts it to our world frame (metres, Z up), resamples it in time and solves rig
+  rotations with :func:`synth.motion.ik.rig_rotations_from_joints`, producing a
+  :class:`~synth.motion.clip.MotionClip` for a target body's bone lengths.
+* :func:`write_bvh` / :func:`read_rig_bvh` store a MotionClip as a BVH of our 20-joint rig
+  (Y up, metres, Blender-importable) and read it back exactly.
+
+Axes. BVH files are Y up. Our world is Z up. A file vector ``(x, y, z)`` becomes the world
+vector ``(x, -z, y)`` (a proper rotation, :data:`BVH_TO_WORLD`). This is also what
+Blender's BVH importer does with its defaults (forward -Z, up Y), so a file written by
+:func:`write_bvh` imports into Blender at exactly our world coordinates.
+
+Euler angles. A CHANNELS line lists rotation channels in the order the rotations are
+*composed*: ``Zrotation Xrotation Yrotation`` means ``R = R_Z @ R_X @ R_Y`` (intrinsic
+"ZXY"), parent-from-child. The order is read from each joint's CHANNELS line, never
+assumed.
+
+Position channels. On the root they give the root position. On any other joint they
+*replace* the OFFSET (per axis: an axis without a position channel keeps the OFFSET's
+value), which is what some sources (and Blender's importer) do.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from geometry.kinematics import forward_kinematics
+from geometry.rotations import (euler_to_quat, matrix_to_quat, quat_conj, quat_mul, quat_normalize,
+                                quat_to_euler, quat_to_matrix)
+from geometry.skeleton import (BONE_INDEX, H36M_JOINTS, N_BONES, N_RIG, RIG_BONE, RIG_INDEX,
+                               RIG_JOINTS, RIG_PARENTS, RIG_REST_DIR, rig_rest_offsets)
+from synth.motion.clip import MotionClip
+from synth.motion.ik import leg_reach, rig_rotations_from_joints
+
+__all__ = [
+    "BvhError", "BvhData", "read_bvh", "bvh_global", "JOINT_MAPS", "detect_joint_map",
+    "resolve_joint_map", "SourceJoints", "bvh_to_h36m", "retarget", "detect_foot_contact",
+    "write_bvh", "read_rig_bvh", "BVH_TO_WORLD",
+    "CONTACT_HEIGHT_TOL_M", "CONTACT_SPEED_TOL_MPS", "FLOOR_WINDOW_S",
+]
+
+#: (3, 3) rotation taking BVH (Y up) vectors to world (Z up): (x, y, z) -> (x, -z, y)
+BVH_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+_Q_B2W = matrix_to_quat(BVH_TO_WORLD)  # the same rotation as a quaternion (w = cos 45 deg)
+
+#: foot contact: ankle within this height (m) of its floor height ...
+CONTACT_HEIGHT_TOL_M = 0.03
+#: ... and horizontal ankle speed below this (m/s)
+CONTACT_SPEED_TOL_MPS = 0.25
+#: ... where the floor height is the lowest ankle within +- this many seconds (s)
+FLOOR_WINDOW_S = 1.0
+
+_H = {n: i for i, n in enumerate(H36M_JOINTS)}
+_CHANNEL_NAMES = {f"{a}{k}".lower(): f"{a}{k}" for a in "XYZ" for k in ("position", "rotation")}
+
+
+class BvhError(ValueError):
+    """A BVH file is missing, malformed or does not fit; the message names the file."""
+
+
+@dataclass
+class BvhData:
+    """A parsed BVH file, in the file's own axes and units.
+
+    Attributes:
+        names: (J,) joint names in file order (ROOT first; parents precede children).
+        parents: (J,) parent index, -1 for a root.
+        offsets: (J, 3) OFFSET of each joint from its parent, file units.
+        channels: per joint, the channel names in file order, normalised to e.g.
+            ``["Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation"]``.
+        motion: (F, C) float, one row per frame, C = total number of channels, columns in
+            joint order then channel order; rotations in degrees.
+        frame_time: seconds per frame as written in the file.
+        end_sites: joint index -> (3,) End Site offset, file units.
+        path: where it was read from ("" if built in memory); used in error messages.
+    """
+
+    names: list
+    parents: list
+    offsets: np.ndarray
+    channels: list
+    motion: np.ndarray
+    frame_time: float
+    end_sites: dict = field(default_factory=dict)
+    path: str = ""
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.motion.shape[0])
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.names)
+
+    @property
+    def fps(self) -> float:
+        """Frame rate from the Frame Time line (snapped to an integer within 10 ppm)."""
+        return _fps_from_frame_time(self.frame_time)
+
+    def children(self, j: int) -> list:
+        return [i for i, p in enumerate(self.parents) if p == j]
+
+
+def _fps_from_frame_time(ft: float) -> float:
+    """1 / frame time, snapped to the nearest integer when within 10 ppm of it (files write
+    0.00833333 for 120 fps and 0.0166667 for 60 fps)."""
+    fps = 1.0 / float(ft)
+    r = round(fps)
+    return float(r) if r > 0 and abs(fps - r) <= 1e-5 * fps else fps
+
+
+# --------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------
+class _Tokens:
+    """Token stream over the HIERARCHY section: (token, 1-based line number)."""
+
+    def __init__(self, toks, path, last_line):
+        self.toks, self.i, self.path, self.last_line = toks, 0, path, last_line
+
+    def error(self, msg, line=None):
+        if line is None:
+            line = self.toks[self.i][1] if self.i < len(self.toks) else self.last_line
+        return BvhError(f"{self.path}: line {line}: {msg}")
+
+    def peek(self):
+        return self.toks[self.i][0] if self.i < len(self.toks) else None
+
+    def line(self):
+        return self.toks[self.i][1] if self.i < len(self.toks) else self.last_line
+
+    def next(self, what):
+        if self.i >= len(self.toks):
+            raise self.error(f"unexpected end of HIERARCHY, expected {what}")
+        t = self.toks[self.i]
+        self.i += 1
+        return t
+
+    def expect(self, word):
+        t, ln = self.next(repr(word))
+        if t.upper() != word.upper():
+            raise self.error(f"expected {word!r}, found {t!r}", ln)
+        return ln
+
+    def floats(self, n, what):
+        out = []
+        for _ in range(n):
+            t, ln = self.next(f"{n} numbers for {what}")
+            try:
+                out.append(float(t))
+            except ValueError:
+                raise self.error(f"{what}: expected a number, found {t!r}", ln) from None
+        if not np.all(np.isfinite(out)):
+            raise self.error(f"{what}: non-finite value {out}")
+        return out
+
+    def rest_of_line(self, ln):
+        out = []
+        while self.i < len(self.toks) and self.toks[self.i][1] == ln:
+            out.append(self.toks[self.i][0])
+            self.i += 1
+        return out
+
+
+def read_bvh(path) -> BvhData:
+    """Parse a BVH file.
+
+    Args:
+        path: file path.
+
+    Returns:
+        :class:`BvhData` in the file's axes and units (rotation channels in degrees).
+
+    Raises:
+        BvhError: file missing/unreadable/empty, a syntax error (with its line number),
+            a MOTION block with fewer numbers than ``Frames x channels`` or a non-number.
+            Lines after the declared number of frames are ignored.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise BvhError(f"{p}: no such BVH file") from None
+    except OSError as e:
+        raise BvhError(f"{p}: cannot read BVH file ({e})") from None
+    lines = text.splitlines()
+    if not text.strip():
+        raise BvhError(f"{p}: empty BVH file")
+
+    toks, motion_line = [], None
+    for i, line in enumerate(lines):
+        parts = line.split()
+        if parts and parts[0].upper() == "MOTION":
+            motion_line = i
+            break
+        toks.extend((t, i + 1) for t in parts)
+    ts = _Tokens(toks, p, len(lines))
+    ts.expect("HIERARCHY")
+
+    names, parents, offsets, channels, end_sites = [], [], [], [], {}
+
+    def parse_joint(parent, kw_line):
+        name = "_".join(ts.rest_of_line(kw_line))
+        if not name:
+            raise ts.error("joint without a name", kw_line)
+        j = len(names)
+        names.append(name)
+        parents.append(parent)
+        ts.expect("{")
+        ts.expect("OFFSET")
+        offsets.append(ts.floats(3, f"OFFSET of {name!r}"))
+        chans = []
+        if (ts.peek() or "").upper() == "CHANNELS":
+            ln = ts.expect("CHANNELS")
+            t, ln = ts.next("channel count")
+            try:
+                n = int(t)
+            except ValueError:
+                raise ts.error(f"CHANNELS of {name!r}: expected a count, found {t!r}", ln) from None
+            listed = ts.rest_of_line(ln) if ts.line() == ln else []
+            if len(listed) != n:
+                raise ts.error(f"CHANNELS of {name!r} says {n} channels but lists {len(listed)}", ln)
+            for c in listed:
+                if c.lower() not in _CHANNEL_NAMES:
+                    raise ts.error(f"CHANNELS of {name!r}: unknown channel {c!r}", ln)
+                chans.append(_CHANNEL_NAMES[c.lower()])
+        channels.append(chans)
+        while True:
+            t, ln = ts.next(f"JOINT, End Site or '}}' in {name!r}")
+            u = t.upper()
+            if u == "JOINT":
+                parse_joint(j, ln)
+            elif u == "END":
+                ts.expect("Site")
+                ts.rest_of_line(ln)  # some writers name the end site
+                ts.expect("{")
+                ts.expect("OFFSET")
+                end_sites[j] = np.array(ts.floats(3, f"End Site OFFSET of {name!r}"))
+                ts.expect("}")
+            elif t == "}":
+                return
+            else:
+                raise ts.error(f"unexpected {t!r} in joint {name!r}", ln)
+
+    while ts.peek() is not None:
+        t, ln = ts.next("ROOT")
+        if t.upper() != "ROOT":
+            raise ts.error(f"expected ROOT or MOTION, found {t!r}", ln)
+        parse_joint(-1, ln)
+    if not names:
+        raise BvhError(f"{p}: no ROOT joint in HIERARCHY")
+    if motion_line is None:
+        raise BvhError(f"{p}: line {len(lines)}: no MOTION section")
+
+    # MOTION header: "Frames: n" and "Frame Time: t" (tolerates "Frames:n")
+    rest = [(i + 1, lines[i].split()) for i in range(motion_line + 1, len(lines))]
+    rest = [(ln, parts) for ln, parts in rest if parts]
+
+    def header(k, key):
+        if k >= len(rest):
+            raise BvhError(f"{p}: line {len(lines)}: MOTION block ends before {key!r}")
+        ln, parts = rest[k]
+        joined = " ".join(parts)
+        if not joined.lower().startswith(key.lower()):
+            raise BvhError(f"{p}: line {ln}: expected {key!r}, found {joined[:40]!r}")
+        return ln, joined[len(key):].strip()
+
+    ln, v = header(0, "Frames:")
+    try:
+        n_frames = int(v)
+    except ValueError:
+        raise BvhError(f"{p}: line {ln}: bad frame count {v!r}") from None
+    if n_frames < 0:
+        raise BvhError(f"{p}: line {ln}: negative frame count {n_frames}")
+    ln, v = header(1, "Frame Time:")
+    try:
+        frame_time = float(v)
+    except ValueError:
+        raise BvhError(f"{p}: line {ln}: bad frame time {v!r}") from None
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise BvhError(f"{p}: line {ln}: frame time must be > 0, got {frame_time}")
+
+    n_ch = sum(len(c) for c in channels)
+    data = rest[2:2 + n_frames] if n_ch > 0 else []
+    if n_ch > 0 and len(data) < n_frames:
+        have = sum(len(parts) for _, parts in data)
+        raise BvhError(
+            f"{p}: line {len(lines)}: truncated MOTION block: header says {n_frames} frames x "
+            f"{n_ch} channels = {n_frames * n_ch} numbers, file has {len(data)} frame lines "
+            f"({have} numbers)")
+    for k, (ln, parts) in enumerate(data):
+        if len(parts) != n_ch:
+            raise BvhError(f"{p}: line {ln}: frame {k} has {len(parts)} numbers, expected {n_ch} "
+                           f"(one per channel); truncated or malformed MOTION block")
+    try:
+        motion = np.array([parts for _, parts in data], dtype=float).reshape(n_frames, n_ch)
+    except ValueError:
+        for ln, parts in data:
+            for t in parts:
+                try:
+                    float(t)
+                except ValueError:
+                    raise BvhError(f"{p}: line {ln}: not a number: {t!r}") from None
+        raise
+    if not np.all(np.isfinite(motion)):
+        bad = int(np.argwhere(~np.isfinite(motion))[0, 0])
+        raise BvhError(f"{p}: line {data[bad][0]}: non-finite value in frame {bad}")
+    return BvhData(names=names, parents=parents, offsets=np.array(offsets, dtype=float).reshape(-1, 3),
+                   channels=channels, motion=motion, frame_time=frame_time, end_sites=end_sites,
+                   path=str(p))
+
+
+# --------------------------------------------------------------------------------------
+# Forward kinematics in the file's frame
+# --------------------------------------------------------------------------------------
+def _axis_matrix(axis: str, deg: np.ndarray) -> np.ndarray:
+    """Elementary rotation matrices (F, 3, 3) about 'X'/'Y'/'Z' by angles (F,) degrees."""
+    a = np.radians(deg)
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    rows = {
+        "X": [[o, z, z], [z, c, -s], [z, s, c]],
+        "Y": [[c, z, s], [z, o, z], [-s, z, c]],
+        "Z": [[c, -s, z], [s, c, z], [z, z, o]],
+    }[axis]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def _rotation_from_channels(angles: np.ndarray, axes: str) -> np.ndarray:
+    """Rotation channels (F, n) degrees in file order ``axes`` (e.g. "ZXY") -> (F, 3, 3),
+    ``R = R_axes[0] @ R_axes[1] @ ...`` (intrinsic)."""
+    F = angles.shape[0]
+    if len(axes) == 0:
+        return np.broadcast_to(np.eye(3), (F, 3, 3)).copy()
+    if sorted(axes) == ["X", "Y", "Z"]:
+        return quat_to_matrix(euler_to_quat(angles, axes))
+    R = np.broadcast_to(np.eye(3), (F, 3, 3)).copy()
+    for k, ax in enumerate(axes):
+        R = R @ _axis_matrix(ax, angles[:, k])
+    return R
+
+
+def _local_transforms(bvh: BvhData):
+    """Per joint: (translations (F, 3) file units, local rotations (F, 3, 3))."""
+    F = bvh.n_frames
+    col = 0
+    out = []
+    for j in range(bvh.n_joints):
+        ch = bvh.channels[j]
+        vals = bvh.motion[:, col:col + len(ch)]
+        col += len(ch)
+        t = np.repeat(np.asarray(bvh.offsets[j], float)[None], F, axis=0)
+        rot_axes, rot_cols = "", []
+        for k, c in enumerate(ch):
+            if c.endswith("position"):
+                t[:, "XYZ".index(c[0])] = vals[:, k]  # position channels REPLACE the offset
+            else:
+                rot_axes += c[0]
+                rot_cols.append(k)
+        out.append((t, _rotation_from_channels(vals[:, rot_cols], rot_axes)))
+    return out
+
+
+def bvh_global(bvh: BvhData):
+    """Forward kinematics of a BVH figure in the file's own axes and units.
+
+    Each joint: ``R_j = R_parent @ L_j`` and ``p_j = p_parent + R_parent @ t_j`` where
+    ``L_j`` composes the joint's rotation channels in their listed order and ``t_j`` is
+    its OFFSET with any position channels replacing the corresponding components (for
+    the root, ``p = t``).
+
+    Returns:
+        positions (F, J, 3) file units and global rotation matrices (F, J, 3, 3).
+    """
+    F, J = bvh.n_frames, bvh.n_joints
+    pos = np.zeros((F, J, 3))
+    rot = np.zeros((F, J, 3, 3))
+    for j, (t, L) in enumerate(_local_transforms(bvh)):
+        p = bvh.parents[j]
+        if p < 0:
+            rot[:, j], pos[:, j] = L, t
+        else:
+            rot[:, j] = rot[:, p] @ L
+            pos[:, j] = pos[:, p] + np.einsum("fab,fb->fa", rot[:, p], t)
+    return pos, rot
+
+
+def _rest_positions(bvh: BvhData) -> np.ndarray:
+    """(J, 3) joint positions of the bind pose (all channels zero, offsets only)."""
+    pos = np.zeros((bvh.n_joints, 3))
+    for j, p in enumerate(bvh.parents):
+        pos[j] = bvh.offsets[j] + (pos[p] if p >= 0 else 0.0)
+    return pos
+
+
+# --------------------------------------------------------------------------------------
+# Joint maps
+# --------------------------------------------------------------------------------------
+#: H36M joint name -> BVH joint name, per source convention. A value may list
+#: alternatives separated by "|" (the first one present wins). Names match exactly, else
+#: case-insensitively ignoring any "namespace:" prefix (so "Hips" matches "mixamorig:Hips").
+JOINT_MAPS: dict[str, dict[str, str]] = {
+    # CMU mocap in the "Daz-friendly" BVH conversion (see shared/mocap/README.md)
+    "cmu": {
+        "pelvis": "hip", "r_hip": "rThigh", "r_knee": "rShin", "r_ankle": "rFoot",
+        "l_hip": "lThigh", "l_knee": "lShin", "l_ankle": "lFoot",
+        "spine": "abdomen", "thorax": "chest", "neck": "neck", "head": "head",
+        "l_shoulder": "lShldr", "l_elbow": "lForeArm", "l_wrist": "lHand",
+        "r_shoulder": "rShldr", "r_elbow": "rForeArm", "r_wrist": "rHand",
+    },
+    # Mixamo rigs (with or without the "mixamorig:" prefix)
+    "mixamo": {
+        "pelvis": "mixamorig:Hips", "r_hip": "mixamorig:RightUpLeg", "r_knee": "mixamorig:RightLeg",
+        "r_ankle": "mixamorig:RightFoot", "l_hip": "mixamorig:LeftUpLeg", "l_knee": "mixamorig:LeftLeg",
+        "l_ankle": "mixamorig:LeftFoot", "spine": "mixamorig:Spine",
+        "thorax": "mixamorig:Spine2|mixamorig:Spine1", "neck": "mixamorig:Neck", "head": "mixamorig:Head",
+        "l_shoulder": "mixamorig:LeftArm", "l_elbow": "mixamorig:LeftForeArm", "l_wrist": "mixamorig:LeftHand",
+        "r_shoulder": "mixamorig:RightArm", "r_elbow": "mixamorig:RightForeArm",
+        "r_wrist": "mixamorig:RightHand",
+    },
+}
+
+
+def _loose(name: str) -> str:
+    return name.rsplit(":", 1)[-1].strip().lower()
+
+
+def _resolve(bvh: BvhData, table: dict):
+    """(H36M name -> joint index for every resolvable joint, list of missing entries)."""
+    exact = {n: i for i, n in enumerate(bvh.names)}
+    loose = {}
+    for i, n in enumerate(bvh.names):
+        loose.setdefault(_loose(n), i)
+    found, missing = {}, []
+    for h in H36M_JOINTS:
+        spec = table.get(h)
+        if not spec:
+            missing.append(f"{h} (not in map)")
+            continue
+        for alt in str(spec).split("|"):
+            alt = alt.strip()
+            if alt in exact:
+                found[h] = exact[alt]
+                break
+            if _loose(alt) in loose:
+                found[h] = loose[_loose(alt)]
+                break
+        else:
+            missing.append(f"{h}={spec}")
+    return found, missing
+
+
+def detect_joint_map(bvh: BvhData) -> str:
+    """Name of the first entry of :data:`JOINT_MAPS` whose 17 joints all exist in ``bvh``.
+
+    Raises:
+        BvhError: none fits; lists, per map, the joints it could not find.
+    """
+    report = []
+    for name, table in JOINT_MAPS.items():
+        _, missing = _resolve(bvh, table)
+        if not missing:
+            return name
+        report.append(f"{name}: missing {', '.join(missing)}")
+    raise BvhError(f"{bvh.path or '<BvhData>'}: no joint map fits this skeleton "
+                   f"({len(bvh.names)} joints, e.g. {bvh.names[:6]}); " + "; ".join(report))
+
+
+def resolve_joint_map(bvh: BvhData, joint_map=None):
+    """Joint map spec (None = detect, a JOINT_MAPS key, or a dict H36M name -> BVH name)
+    -> (name used, (17,) BVH joint index of each H36M joint in H36M order)."""
+    if joint_map is None:
+        joint_map = detect_joint_map(bvh)
+    if isinstance(joint_map, str):
+        if joint_map not in JOINT_MAPS:
+            raise BvhError(f"{bvh.path or '<BvhData>'}: unknown joint map {joint_map!r}; "
+                           f"known: {sorted(JOINT_MAPS)}")
+        name, table = joint_map, JOINT_MAPS[joint_map]
+    else:
+        name, table = "custom", dict(joint_map)
+    found, missing = _resolve(bvh, table)
+    if missing:
+        raise BvhError(f"{bvh.path or '<BvhData>'}: joint map {name!r} does not fit: missing "
+                       + ", ".join(missing))
+    return name, np.array([found[h] for h in H36M_JOINTS])
+
+
+# --------------------------------------------------------------------------------------
+# Retargeting
+# --------------------------------------------------------------------------------------
+def _unit(v, eps=1e-12):
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
+
+
+@dataclass
+class SourceJoints:
+    """A BVH clip mapped to H36M joints in world metres (Z up), resampled to ``fps``.
+
+    Attributes:
+        joints17: (T, 17, 3) metres, world (Z up), source proportions and position.
+        foot_forward: (T, 2, 3) unit horizontal [right, left] foot forward directions.
+        head_forward: (T, 3) unit facing direction of the head.
+        fps: output frame rate.
+        info: source path, source fps, frames used, joint map, units, leg length...
+    """
+
+    joints17: np.ndarray
+    foot_forward: np.ndarray
+    head_forward: np.ndarray
+    fps: float
+    info: dict
+
+
+def _is_tpose(j17: np.ndarray) -> bool:
+    """Frame (17, 3) world Z-up: both upper arms and forearms within ~20 deg of horizontal."""
+    for s in ("l", "r"):
+        for a, b in ((f"{s}_shoulder", f"{s}_elbow"), (f"{s}_elbow", f"{s}_wrist")):
+            d = _unit(j17[_H[b]] - j17[_H[a]])
+            if abs(d[2]) > 0.35:
+                return False
+    return True
+
+
+def _blend_in_frames(bvh: BvhData, idx) -> int:
+    """Number of frames right after a leading T-pose (frame 0) that blend from the T-pose
+    into the motion. CMU's Daz-friendly conversion does this over frames 1-3 (120 fps):
+    the fastest joint then moves at 15-30 m/s, against 1-6 m/s in the motion. A frame k
+    >= 1 is skipped while its fastest joint's speed to frame k + 1 exceeds
+    max(8 m/s, 2 x the median fastest-joint speed of the first 2 s); at most 0.1 s."""
+    fps = bvh.fps
+    n = min(bvh.n_frames, int(round(2 * fps)) + 1)
+    if n < 3:
+        return 0
+    pos, _ = bvh_global(replace(bvh, motion=bvh.motion[:n]))
+    j = pos[:, idx]
+    leg = np.median(np.linalg.norm(j[:, 1] - j[:, 2], axis=-1) + np.linalg.norm(j[:, 2] - j[:, 3], axis=-1))
+    scale = 0.001 if leg > 300 else 0.01 if leg > 5 else 1.0
+    sp = np.linalg.norm(np.diff(j, axis=0), axis=-1).max(axis=1) * fps * scale  # (n-1,) m/s
+    thr = max(8.0, 2.0 * float(np.median(sp[1:])))
+    limit = min(len(sp), 1 + int(round(0.1 * fps)))
+    k = 1
+    while k < limit and sp[k] > thr:
+        k += 1
+    return k - 1
+
+
+def bvh_to_h36m(path_or_bvh, fps: float, joint_map=None, skip_frames: int | None = None,
+                max_frames: int | None = None) -> SourceJoints:
+    """Source joints of a BVH clip, ready for IK (see :func:`retarget`).
+
+    Steps: map joints (:data:`JOINT_MAPS`); skip leading frames (``skip_frames``; None =
+    skip frame 0 iff it is a T-pose, arms within ~20 deg of horizontal, as CMU adds one,
+    together with the blend-in frames that follow it, see :func:`_blend_in_frames`);
+    convert to world axes (:data:`BVH_TO_WORLD`) and metres (standing leg length, hip to
+    ankle, > 300 units = mm, > 5 units = cm, else m); resample from the file's frame rate
+    to ``fps`` by linear interpolation of joint positions over time (and of the foot/head
+    direction vectors, renormalised; no rotation is interpolated). Output frame k is at
+    time k / fps after the first used frame; ``max_frames`` caps the output length (only
+    the source frames it needs are evaluated).
+    """
+    bvh = path_or_bvh if isinstance(path_or_bvh, BvhData) else read_bvh(path_or_bvh)
+    where = bvh.path or "<BvhData>"
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be > 0, got {fps}")
+    map_name, idx = resolve_joint_map(bvh, joint_map)
+    if bvh.n_frames < 1:
+        raise BvhError(f"{where}: no frames in MOTION block")
+
+    def world_joints(pos):  # file units -> world axes, file units
+        return pos @ BVH_TO_WORLD.T
+
+    tpose, blend = False, 0
+    if skip_frames is None:
+        p0, _ = bvh_global(replace(bvh, motion=bvh.motion[:1]))
+        tpose = _is_tpose(world_joints(p0[0, idx]))
+        skip = 1 if tpose and bvh.n_frames > 1 else 0
+        if skip:
+            blend = _blend_in_frames(bvh, idx)
+            skip += blend
+    else:
+        skip = int(skip_frames)
+        if skip < 0:
+            raise ValueError(f"skip_frames must be >= 0, got {skip_frames}")
+    n_avail = bvh.n_frames - skip
+    if n_avail < 1:
+        raise BvhError(f"{where}: skipping {skip} frames leaves none of {bvh.n_frames}")
+
+    src_fps = bvh.fps
+    n_out = int(np.floor((n_avail - 1) * fps / src_fps + 1e-6)) + 1
+    if max_frames is not None:
+        if max_frames < 1:
+            raise ValueError(f"max_frames must be >= 1, got {max_frames}")
+        n_out = min(n_out, int(max_frames))
+    x = np.arange(n_out) * (src_fps / fps)  # fractional source frame of each output frame
+    n_src = min(n_avail, int(np.floor(x[-1] + 1e-6)) + 2)
+    sub = replace(bvh, motion=bvh.motion[skip:skip + n_src])
+    pos, rot = bvh_global(sub)
+
+    # world axes (still file units)
+    P = world_joints(pos)                                       # (n, J, 3)
+    Rw = BVH_TO_WORLD @ rot @ BVH_TO_WORLD.T                    # (n, J, 3, 3)
+    j17 = P[:, idx]                                             # (n, 17, 3)
+
+    # units from the standing leg length (median over frames, both legs)
+    def seg(a, b):
+        return np.linalg.norm(j17[:, _H[a]] - j17[:, _H[b]], axis=-1)
+    leg = 0.5 * (seg("r_hip", "r_knee") + seg("r_knee", "r_ankle")
+                 + seg("l_hip", "l_knee") + seg("l_knee", "l_ankle"))
+    leg_units = float(np.median(leg))
+    if not leg_units > 0:
+        raise BvhError(f"{where}: degenerate legs (hip-knee-ankle length {leg_units})")
+    scale = 0.001 if leg_units > 300 else 0.01 if leg_units > 5 else 1.0
+
+    # rest-pose facing of the source figure: forward = up x right (right = r_hip - l_hip)
+    rest = _rest_positions(bvh) @ BVH_TO_WORLD.T
+    right_rest = rest[idx[_H["r_hip"]]] - rest[idx[_H["l_hip"]]]
+    right_rest[2] = 0.0
+    if np.linalg.norm(right_rest) < 1e-9:
+        right_rest = np.array([1.0, 0.0, 0.0])
+    right_rest = _unit(right_rest)
+    up = np.array([0.0, 0.0, 1.0])
+    fwd_rest = np.cross(up, right_rest)
+
+    # foot forward: toe direction (child joint, else End Site, else rest forward carried by
+    # the foot's frame) projected horizontally; blended toward up x (foot's lateral axis)
+    # when the toe points near-vertically (tiptoe), so it never degenerates
+    pelvis_right = _unit(j17[:, _H["r_hip"]] - j17[:, _H["l_hip"]])
+    foot_fwd = np.zeros((len(j17), 2, 3))
+    for k, side in enumerate(("r", "l")):
+        fj = int(idx[_H[f"{side}_ankle"]])
+        kids = bvh.children(fj)
+        if kids:
+            toe = P[:, kids].mean(axis=1) - P[:, fj]
+        elif fj in bvh.end_sites:
+            toe = np.einsum("fab,b->fa", Rw[:, fj], BVH_TO_WORLD @ bvh.end_sites[fj])
+        else:
+            toe = np.einsum("fab,b->fa", Rw[:, fj], fwd_rest)
+        lateral = np.einsum("fab,b->fa", Rw[:, fj], right_rest)
+        f_lat = np.cross(up, lateral)
+        f_lat[:, 2] = 0.0
+        f_lat = np.where(np.linalg.norm(f_lat, axis=-1, keepdims=True) < 1e-6,
+                         np.cross(up, pelvis_right), f_lat)
+        toe_u = _unit(toe)
+        toe_h = toe_u.copy()
+        toe_h[:, 2] = 0.0
+        w = np.clip(np.linalg.norm(toe_h, axis=-1, keepdims=True) / 0.5, 0.0, 1.0)
+        f = w * _unit(toe_h) + (1 - w) * _unit(f_lat)
+        f[:, 2] = 0.0
+        foot_fwd[:, k] = _unit(f)
+    hj = int(idx[_H["head"]])
+    head_fwd = _unit(np.einsum("fab,b->fa", Rw[:, hj], fwd_rest))
+
+    # resample (linear in time; directions renormalised)
+    i0 = np.clip(np.floor(x + 1e-9).astype(int), 0, n_src - 1)
+    i1 = np.minimum(i0 + 1, n_src - 1)
+    w = np.clip(x - i0, 0.0, 1.0)
+
+    def lerp(a):
+        ww = w.reshape((-1,) + (1,) * (a.ndim - 1))
+        return (1 - ww) * a[i0] + ww * a[i1]
+
+    info = {
+        "source": where, "source_fps": src_fps, "frames_used": (skip, skip + n_src),
+        "n_source_frames": n_src, "source_total_frames": bvh.n_frames, "skipped_frames": skip,
+        "tpose_skipped": bool(tpose and skip_frames is None and skip >= 1),
+        "blend_in_skipped": blend, "joint_map": map_name,
+        "units_to_m": scale, "leg_length_m": leg_units * scale,
+    }
+    return SourceJoints(joints17=lerp(j17) * scale, foot_forward=_unit(lerp(foot_fwd)),
+                        head_forward=_unit(lerp(head_fwd)), fps=float(fps), info=info)
+
+
+def detect_foot_contact(ankles, fps: float, floor_z: float | None = None,
+                        height_tol: float = CONTACT_HEIGHT_TOL_M,
+                        speed_tol: float = CONTACT_SPEED_TOL_MPS,
+                        window_s: float = FLOOR_WINDOW_S) -> np.ndarray:
+    """Foot contact labels from ankle trajectories.
+
+    A foot is in contact at frame t when its ankle is within ``height_tol`` (3 cm) of the
+    floor height and its horizontal speed (central differences) is below ``speed_tol``
+    (0.25 m/s). The floor height is ``floor_z`` if given, else the lowest ankle height
+    (either foot) within +-``window_s`` (1 s) of t: a local estimate, because captured
+    floors are not always level in the file (CMU 02_01's stance ankles rise ~4 cm over its
+    3.5 m walk).
+
+    Args:
+        ankles: (T, 2, 3) [right, left] ankle positions, world metres, Z up.
+        fps: frame rate.
+        floor_z: ankle height (m) of a planted foot; None = local estimate (above).
+
+    Returns:
+        (T, 2) bool.
+    """
+    a = np.asarray(ankles, float)
+    T = a.shape[0]
+    if T == 0:
+        return np.zeros((0, 2), bool)
+    z = a[..., 2]
+    if floor_z is None:
+        lo = z.min(axis=1)
+        h = max(0, int(round(window_s * fps)))
+        padded = np.pad(lo, h, mode="edge")
+        floor = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1).min(axis=1)[:, None]
+    else:
+        floor = float(floor_z)
+    if T > 1:
+        speed = np.linalg.norm(np.gradient(a[..., :2], 1.0 / fps, axis=0), axis=-1)
+    else:
+        speed = np.zeros((T, 2))
+    return (z <= floor + height_tol) & (speed < speed_tol)
+
+
+def _ankles(joints_rig):
+    return joints_rig[:, [RIG_INDEX["r_ankle"], RIG_INDEX["l_ankle"]]]
+
+
+def retarget(path_or_bvh, bone_lengths: np.ndarray, fps: float, joint_map=None,
+             ankle_height: float = 0.08, skip_frames: int | None = None, name: str = "",
+             max_frames: int | None = None) -> MotionClip:
+    """Retarget a BVH clip onto a FLEX-rig body.
+
+    Args:
+        path_or_bvh: BVH file path or :class:`BvhData`.
+        bone_lengths: (10,) target body's bone lengths, metres.
+        fps: output frame rate (the clip is resampled from the file's rate).
+        joint_map: None = :func:`detect_joint_map`, a :data:`JOINT_MAPS` key or a dict
+            H36M joint name -> BVH joint name.
+        ankle_height: metres; the lowest ankle height over the clip is put here.
+        skip_frames: leading source frames to drop; None = drop frame 0 iff it is a
+            T-pose (arms within ~20 deg of horizontal), as CMU clips start with one,
+            plus the few frames that blend from it into the motion (CMU: frames 1-3 at
+            120 fps, joints moving at 15-30 m/s; see ``_blend_in_frames``). Meta
+            ``skipped_frames`` says how many were dropped.
+        name: clip name (default: the file's stem).
+        max_frames: keep at most this many output frames (None = all).
+
+    Method: :func:`bvh_to_h36m` (axes, units, resampling), then
+    :func:`~synth.motion.ik.rig_rotations_from_joints` with foot and head forward
+    directions (keeps every bone direction, imposes the target bone lengths). The root
+    trajectory is scaled about the world origin by (target leg length / source leg
+    length, hip to ankle) so strides fit the new body, then shifted vertically so the
+    lowest ankle over the clip (FK with the new bones) is at ``ankle_height``; if some
+    other joint centre would then be below the floor (z < 0) the body is raised so that
+    it is not (meta ``floor_raise_m``). ``foot_contact`` is :func:`detect_foot_contact`
+    on the retargeted ankles: ankle within 3 cm of the lowest ankle height within +-1 s
+    and horizontal speed below 0.25 m/s.
+
+    Returns:
+        MotionClip with meta: source, source_fps, frames_used (first, stop) source
+        frames, joint_map, units_to_m, stride_scale, tpose_skipped, floor_raise_m.
+    """
+    bl = np.asarray(bone_lengths, float)
+    if bl.shape != (N_BONES,) or not np.all(np.isfinite(bl)) or np.any(bl <= 0):
+        raise ValueError(f"bone_lengths: expected ({N_BONES},) positive metres, got {bl!r}")
+    src = bvh_to_h36m(path_or_bvh, fps, joint_map=joint_map, skip_frames=skip_frames,
+                      max_frames=max_frames)
+    rot, root_src = rig_rotations_from_joints(src.joints17, src.foot_forward, src.head_forward)
+    k = leg_reach(bl) / src.info["leg_length_m"]
+    root = root_src * k
+    J = forward_kinematics(rot, bl, root)
+    shift = float(ankle_height) - float(_ankles(J)[..., 2].min())
+    lowest = float(J[..., 2].min()) + shift
+    raise_by = max(0.0, -lowest)
+    root[:, 2] += shift + raise_by
+    J[..., 2] += shift + raise_by
+    contact = detect_foot_contact(_ankles(J), fps)
+    meta = dict(src.info)
+    meta.update(stride_scale=k, floor_raise_m=raise_by, ankle_height_m=float(ankle_height))
+    src_name = Path(src.info["source"]).stem if src.info["source"] != "<BvhData>" else "bvh"
+    return MotionClip(rotations=rot, root_pos=root, bone_lengths=bl.copy(), foot_contact=contact,
+                      fps=float(fps), name=name or src_name, meta=meta)
+
+
+# --------------------------------------------------------------------------------------
+# Writing and reading our rig
+# --------------------------------------------------------------------------------------
+_ROOT_CHANNELS = ["Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation"]
+_JOINT_CHANNELS = ["Zrotation", "Xrotation", "Yrotation"]
+_RIG_CHILDREN = [[c for c, p in enumerate(RIG_PARENTS) if p == j] for j in range(N_RIG)]
+
+
+def _rig_end_sites(bl: np.ndarray) -> dict:
+    """World-frame (Z up) End Site offsets (metres) of the rig's leaf joints, in the leaf's
+    rest frame: ankles a toe point forward (~0.12 m for a 1.75 m body), wrists a hand along
+    the forearm, the head a point above it."""
+    s = leg_reach(bl) / 0.896  # 1 for the mean 1.75 m body
+    out = {}
+    for side in ("r", "l"):
+        out[RIG_INDEX[f"{side}_ankle"]] = np.array([0.0, 0.12 * s, 0.0])
+        out[RIG_INDEX[f"{side}_wrist"]] = RIG_REST_DIR[RIG_INDEX[f"{side}_wrist"]] * 0.35 * bl[BONE_INDEX["forearm"]]
+    out[RIG_INDEX["head"]] = np.array([0.0, 0.0, 0.9 * bl[BONE_INDEX["neck_head"]]])
+    return out
+
+
+def _fmt(v, nd=10) -> str:
+    s = f"{v:.{nd}f}"
+    return "0" if float(s) == 0.0 else s
+
+
+def write_bvh(path, clip: MotionClip) -> None:
+    """Write a MotionClip as a BVH of the 20-joint FLEX rig.
+
+    Hierarchy: joints named :data:`geometry.skeleton.RIG_JOINTS`, offsets
+    ``rig_rest_offsets(clip.bone_lengths)``; leaf joints (ankles, wrists, head) get an End
+    Site. Everything is converted to the BVH's Y-up frame (metres): offsets and root
+    position by ``BVH_TO_WORLD.T``, rotations by conjugation ``C^T R C``. Root channels
+    ``Xposition Yposition Zposition Zrotation Xrotation Yrotation``, other joints
+    ``Zrotation Xrotation Yrotation`` (degrees). ``Frame Time`` = 1 / fps. Quaternions are
+    normalised first (zero or non-finite -> identity), so no NaN is written; a
+    non-finite root position or bone length raises ValueError. The file is written to a
+    temporary file in the same folder and renamed into place. The syntax follows the
+    line layout Blender's importer expects. Foot contact, name and meta are not stored.
+    """
+    bl = np.asarray(clip.bone_lengths, float)
+    root = np.asarray(clip.root_pos, float)
+    if not np.all(np.isfinite(bl)):
+        raise ValueError(f"write_bvh({path}): non-finite bone lengths {bl}")
+    if not np.all(np.isfinite(root)):
+        bad = int(np.argwhere(~np.isfinite(root))[0, 0])
+        raise ValueError(f"write_bvh({path}): non-finite root position at frame {bad}")
+    if not (np.isfinite(clip.fps) and clip.fps > 0):
+        raise ValueError(f"write_bvh({path}): fps must be > 0, got {clip.fps}")
+    C = BVH_TO_WORLD
+    q = np.asarray(clip.rotations, float)
+    q = quat_normalize(np.where(np.isfinite(q), q, 0.0))
+    q_file = quat_normalize(quat_mul(quat_mul(quat_conj(_Q_B2W), q), _Q_B2W))  # C^T R C
+    T = q.shape[0]
+    euler = quat_to_euler(q_file, "ZXY") if T else np.zeros((0, N_RIG, 3))  # (T, R, 3) Z, X, Y
+    euler = np.where(np.abs(euler) < 5e-11, 0.0, euler)
+    offsets = rig_rest_offsets(bl) @ C  # world -> file: C^T v (row vectors: v @ C)
+    ends = {j: e @ C for j, e in _rig_end_sites(bl).items()}
+    root_file = root @ C
+
+    out = ["HIERARCHY"]
+
+    def vec(v):
+        return " ".join(_fmt(x, 12) for x in v)
+
+    def emit(j, depth):
+        ind = "\t" * depth
+        kw = "ROOT" if RIG_PARENTS[j] < 0 else "JOINT"
+        out.append(f"{ind}{kw} {RIG_JOINTS[j]}")
+        out.append(f"{ind}{{")
+        out.append(f"{ind}\tOFFSET {vec(offsets[j])}")
+        ch = _ROOT_CHANNELS if RIG_PARENTS[j] < 0 else _JOINT_CHANNELS
+        out.append(f"{ind}\tCHANNELS {len(ch)} {' '.join(ch)}")
+        for c in _RIG_CHILDREN[j]:
+            emit(c, depth + 1)
+        if not _RIG_CHILDREN[j]:
+            out.append(f"{ind}\tEnd Site")
+            out.append(f"{ind}\t{{")
+            out.append(f"{ind}\t\tOFFSET {vec(ends[j])}")
+            out.append(f"{ind}\t}}")
+        out.append(f"{ind}}}")
+
+    for j in range(N_RIG):
+        if RIG_PARENTS[j] < 0:
+            emit(j, 0)
+    out.append("MOTION")
+    out.append(f"Frames: {T}")
+    out.append(f"Frame Time: {_fmt(1.0 / clip.fps, 15)}")
+    for t in range(T):
+        vals = list(root_file[t]) + list(euler[t].reshape(-1))  # joint order = file order
+        out.append(" ".join(_fmt(v, 10) for v in vals))
+    text = "\n".join(out) + "\n"
+    assert "nan" not in text.lower() and "inf" not in text.lower()
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def read_rig_bvh(path) -> MotionClip:
+    """Read a BVH written by :func:`write_bvh` back into a MotionClip (the exact inverse:
+    rotations to ~1e-10, root to ~1e-10 m, bone lengths from the OFFSET lengths, fps from
+    Frame Time snapped to an integer within 10 ppm).
+
+    Rotation channels may be in any order and the root's rotation may be anywhere in its
+    CHANNELS line. Foot contact is not stored in BVH: it is recomputed with
+    :func:`detect_foot_contact` (ankle within 3 cm of the lowest ankle height within
+    +-1 s and horizontal speed below 0.25 m/s), the same rule :func:`retarget` uses.
+
+    Raises:
+        BvhError: the file is not a FLEX-rig BVH (joint names/parents, channels, or
+            offsets not along the rig's rest directions).
+    """
+    bvh = read_bvh(path)
+    where = bvh.path
+    if list(bvh.names) != list(RIG_JOINTS) or list(bvh.parents) != list(RIG_PARENTS):
+        raise BvhError(f"{where}: not a FLEX-rig BVH: joints {bvh.names[:5]}... do not match "
+                       f"the rig's {N_RIG} joints {list(RIG_JOINTS[:5])}...")
+    for j, ch in enumerate(bvh.channels):
+        pos = [c for c in ch if c.endswith("position")]
+        rots = [c for c in ch if c.endswith("rotation")]
+        want_pos = 3 if j == 0 else 0
+        if len(pos) != want_pos or sorted(c[0] for c in rots) != ["X", "Y", "Z"]:
+            raise BvhError(f"{where}: joint {bvh.names[j]!r}: channels {ch} are not a rig BVH's "
+                           f"({'3 positions and ' if j == 0 else ''}3 rotations)")
+    C = BVH_TO_WORLD
+    off_world = bvh.offsets @ C.T
+    bl = np.zeros(N_BONES)
+    for b in range(N_BONES):
+        bl[b] = np.mean(np.linalg.norm(off_world[RIG_BONE == b], axis=-1))
+    expect = rig_rest_offsets(bl)
+    err = np.abs(off_world - expect).max()
+    if err > 1e-6:
+        raise BvhError(f"{where}: OFFSETs are not the rig's rest pose (max deviation {err:.3g} m)")
+
+    T = bvh.n_frames
+    q = np.zeros((T, N_RIG, 4))
+    root = np.zeros((T, 3))
+    col = 0
+    for j, ch in enumerate(bvh.channels):
+        vals = bvh.motion[:, col:col + len(ch)]
+        col += len(ch)
+        order = "".join(c[0] for c in ch if c.endswith("rotation"))
+        ang = vals[:, [k for k, c in enumerate(ch) if c.endswith("rotation")]]
+        q_file = euler_to_quat(ang, order) if T else np.zeros((0, 4))
+        q[:, j] = quat_mul(quat_mul(_Q_B2W, q_file), quat_conj(_Q_B2W)) if T else q_file
+        if j == 0:
+            p = np.zeros((T, 3))
+            for k, c in enumerate(ch):
+                if c.endswith("position"):
+                    p[:, "XYZ".index(c[0])] = vals[:, k]
+            root = p @ C.T
+    q = quat_normalize(q) if T else q
+    fps = bvh.fps
+    joints = forward_kinematics(q, bl, root) if T else np.zeros((0, N_RIG, 3))
+    contact = detect_foot_contact(_ankles(joints), fps)
+    return MotionClip(rotations=q, root_pos=root, bone_lengths=bl, foot_contact=contact, fps=fps,
+                      name=Path(where).stem, meta={"source": where})

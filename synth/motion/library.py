@@ -1,0 +1,85 @@
+"""The motion library: named two-person scenes, seeded, plus BVH replacement."""
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..body import BodySpec, sample_body
+from . import boxing, crossing, dance
+from .clip import MotionClip
+
+SCENES = {
+    "boxing": boxing.generate,
+    "dance": dance.generate,
+    "crossing": crossing.generate,
+}
+
+
+class SceneError(ValueError):
+    """A scene request that cannot be satisfied (unknown name, bad length...)."""
+
+
+def scene_rng(scene: str, seed: int, *stream) -> np.random.Generator:
+    """Independent generator for (scene, seed, *stream), stable across runs and machines
+    (a name hash from zlib.crc32, not Python's salted hash())."""
+    words = [zlib.crc32(scene.encode()), int(seed)] + [zlib.crc32(str(s).encode()) for s in stream]
+    return np.random.default_rng(np.random.SeedSequence(words))
+
+
+@dataclass
+class Scene:
+    """Two subjects' bodies and motions, and what the generator decided."""
+
+    name: str
+    seed: int
+    fps: float
+    bodies: list[BodySpec]
+    clips: list[MotionClip]
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return self.clips[0].n_frames
+
+
+def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str | Path] | None = None) -> Scene:
+    """Generate scene ``scene`` with ``seed``.
+
+    bvh: up to two BVH files; file k replaces subject k's procedural motion (retargeted
+    onto that subject's body, resampled to ``fps``, trimmed or padded by holding the last
+    frame to ``n_frames``). The other subject keeps its procedural motion.
+    """
+    if scene not in SCENES:
+        raise SceneError(f"unknown scene {scene!r}; choose one of: {', '.join(SCENES)}")
+    if n_frames < 2:
+        raise SceneError(f"frames must be >= 2, got {n_frames}")
+    if not (1.0 <= fps <= 240.0):
+        raise SceneError(f"fps must be in [1, 240], got {fps}")
+    bvh = list(bvh or [])
+    if len(bvh) > 2:
+        raise SceneError(f"at most two BVH files (one per subject), got {len(bvh)}")
+    bodies = [sample_body(scene_rng(scene, seed, "body", k)) for k in range(2)]
+    clips, info = SCENES[scene](scene_rng(scene, seed, "motion"), bodies, n_frames, float(fps))
+    for k, path in enumerate(bvh):
+        from .bvh import retarget  # imported here: the procedural path does not need it
+        clip = retarget(path, bodies[k].bone_lengths, fps=float(fps), ankle_height=bodies[k].ankle_height_m,
+                        name=f"bvh:{Path(path).name}")
+        clip = _fit_length(clip, n_frames)
+        # place the BVH subject where the procedural one stood at the start, keep its path
+        offset = clips[k].root_pos[0, :2] - clip.root_pos[0, :2]
+        clip.root_pos[:, :2] += offset
+        clips[k] = clip
+        info.setdefault("bvh", {})[k] = str(path)
+    return Scene(name=scene, seed=int(seed), fps=float(fps), bodies=bodies, clips=clips, info=info)
+
+
+def _fit_length(clip: MotionClip, n_frames: int) -> MotionClip:
+    """Trim, or pad by holding the last frame, to exactly n_frames."""
+    T = clip.n_frames
+    idx = np.minimum(np.arange(n_frames), T - 1)
+    return MotionClip(rotations=clip.rotations[idx], root_pos=clip.root_pos[idx].copy(),
+                      bone_lengths=clip.bone_lengths, foot_contact=clip.foot_contact[idx],
+                      fps=clip.fps, name=clip.name, meta=dict(clip.meta))

@@ -1,0 +1,143 @@
+"""``python -m synth.render``: generate one multi-camera sequence.
+
+    python -m synth.render --scene boxing --cams 4 --labels-only --frames 250
+
+writes ``synth_out/boxing_s0/`` with meta.json, gt.npz and cameras.npz (docs/format.md).
+Without ``--labels-only`` the Blender studio (synth/blender) also renders the views.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from .motion.library import SCENES
+
+ENGINES = ("workbench", "cycles")
+
+
+class CliError(Exception):
+    """Bad command-line input; the message is the one line the user sees."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one clear line instead of usage + error
+        raise CliError(f"{message} (see --help)")
+
+
+@dataclass
+class RenderConfig:
+    """What to generate. Every field is a command-line flag of the same name."""
+
+    scene: str = "boxing"          #: motion library scene
+    cams: int = 4                  #: number of moving cameras (1-16)
+    frames: int = 250              #: sequence length in frames
+    fps: float = 25.0              #: frames per second
+    res: tuple = (640, 480)        #: image size (width, height) in pixels
+    seed: int = 0                  #: seed of motion, bodies and cameras
+    out: str = "synth_out"         #: output root; the sequence goes to OUT/<scene>_s<seed>/
+    bvh: tuple = ()                #: up to two BVH files replacing subject 0 (and 1) motion
+    labels_only: bool = False      #: write ground truth only, no images
+    engine: str = "workbench"      #: Blender engine when rendering
+    samples: int = 16              #: Cycles samples per pixel
+    distortion: bool = False       #: give cameras small lens distortion
+
+
+def _res(text: str):
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--res must look like 640x480, got {text!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise argparse.ArgumentTypeError(f"--res sides must be in 16..8192 pixels, got {text!r}")
+    return (w, h)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = RenderConfig()
+    p = _Parser(prog="python -m synth.render", description=__doc__.split("\n")[0])
+    p.add_argument("--scene", default=d.scene, help=f"scene: {', '.join(SCENES)} (default {d.scene})")
+    p.add_argument("--cams", type=int, default=d.cams, help=f"number of cameras, 1-16 (default {d.cams})")
+    p.add_argument("--frames", type=int, default=d.frames, help=f"frames, >= 2 (default {d.frames})")
+    p.add_argument("--fps", type=float, default=d.fps, help=f"frames per second (default {d.fps:g})")
+    p.add_argument("--res", type=_res, default=d.res, help="image size WxH in pixels (default 640x480)")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default {d.seed})")
+    p.add_argument("--out", default=d.out, help=f"output root folder (default {d.out}/)")
+    p.add_argument("--bvh", nargs="+", default=[], metavar="FILE.bvh",
+                   help="one or two BVH files replacing the motion of subject 0 (and 1)")
+    p.add_argument("--labels-only", action="store_true", help="write ground truth only, no images (fast)")
+    p.add_argument("--engine", default=d.engine, help=f"render engine: {', '.join(ENGINES)} (default {d.engine})")
+    p.add_argument("--samples", type=int, default=d.samples, help=f"Cycles samples (default {d.samples})")
+    p.add_argument("--distortion", action="store_true", help="small random lens distortion per camera")
+    return p
+
+
+def parse_config(argv) -> RenderConfig:
+    a = build_parser().parse_args(argv)
+    if a.scene not in SCENES:
+        raise CliError(f"unknown scene {a.scene!r}; choose one of: {', '.join(SCENES)}")
+    if not 1 <= a.cams <= 16:
+        raise CliError(f"--cams must be between 1 and 16, got {a.cams}")
+    if a.frames < 2:
+        raise CliError(f"--frames must be at least 2, got {a.frames}")
+    if not 1.0 <= a.fps <= 240.0:
+        raise CliError(f"--fps must be between 1 and 240, got {a.fps:g}")
+    if a.engine not in ENGINES:
+        raise CliError(f"unknown --engine {a.engine!r}; choose one of: {', '.join(ENGINES)}")
+    if a.samples < 1:
+        raise CliError(f"--samples must be >= 1, got {a.samples}")
+    if len(a.bvh) > 2:
+        raise CliError(f"--bvh takes one or two files (one per subject), got {len(a.bvh)}")
+    for f in a.bvh:
+        if not Path(f).is_file():
+            raise CliError(f"--bvh file not found: {f}")
+    return RenderConfig(scene=a.scene, cams=a.cams, frames=a.frames, fps=a.fps, res=a.res, seed=a.seed,
+                        out=a.out, bvh=tuple(a.bvh), labels_only=a.labels_only, engine=a.engine,
+                        samples=a.samples, distortion=a.distortion)
+
+
+def run(cfg: RenderConfig, command: str = "") -> Path:
+    """Generate (and, unless labels_only, render) one sequence; returns its folder."""
+    from .io import check_writable, write_sequence
+    from .motion.library import make_scene
+    from .sequence import build_sequence
+
+    check_writable(Path(cfg.out))  # fail before any work is done
+    scene = make_scene(cfg.scene, cfg.seed, cfg.frames, cfg.fps, bvh=list(cfg.bvh))
+    seq = build_sequence(scene, cfg.cams, image_size=cfg.res, distortion=cfg.distortion)
+    extra = None
+    if not cfg.labels_only:
+        try:
+            from .blender.studio import render_views
+        except ImportError as e:
+            raise CliError(f"image rendering is unavailable ({e}); rerun with --labels-only") from None
+        def extra(tmp_dir):
+            render_views(seq, tmp_dir, engine=cfg.engine, samples=cfg.samples)
+    return write_sequence(seq, Path(cfg.out), command=command, extra_files=extra)
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = "python -m synth.render " + " ".join(shlex.quote(a) for a in argv)
+    t0 = time.perf_counter()
+    try:
+        cfg = parse_config(argv)
+        path = run(cfg, command)
+    except KeyboardInterrupt:
+        print("error: interrupted; no sequence was written", file=sys.stderr)
+        return 130
+    except (CliError, ValueError, OSError) as e:  # BvhError, SceneError, OutputError are among these
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    dt = time.perf_counter() - t0
+    n = cfg.frames * cfg.cams
+    print(f"wrote {path}/ ({cfg.scene}, {cfg.cams} cameras x {cfg.frames} frames, "
+          f"{'labels only' if cfg.labels_only else cfg.engine}) in {dt:.2f} s ({n / dt:.0f} view-frames/s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

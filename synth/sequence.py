@@ -1,0 +1,102 @@
+"""A sequence = a scene filmed by a camera rig, with all its ground truth.
+
+This is the one source of ground truth: the labels-only writer stores it as is and the
+Blender renderer consumes the same object (bodies, motions, cameras) to make pixels.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .body import body_capsules
+from .cameras import CameraRig, make_rig
+from .motion.library import Scene, scene_rng
+from .visibility import compute_visibility
+
+
+@dataclass
+class Sequence:
+    """Ground truth of one sequence. S subjects, C cameras, T frames, 17 H36M joints.
+
+    joints3d_world (S, T, 17, 3) m; joints2d (S, C, T, 17, 2) px (NaN behind a camera);
+    visibility (S, C, T, 17) uint8 (0 visible, 1 self-occluded, 2 other person, 3 out of
+    frame); rotations (S, T, 20, 4) local rig quaternions wxyz; root_pos (S, T, 3) m;
+    bone_lengths (S, 10) m; foot_contact (S, T, 2) bool [right, left]; bbox (S, C, T, 4)
+    px xyxy of the body's capsules clipped to the image (NaN where no part is in view).
+    """
+
+    scene: Scene
+    cameras: CameraRig
+    joints3d_world: np.ndarray
+    joints2d: np.ndarray
+    visibility: np.ndarray
+    bbox: np.ndarray
+
+    @property
+    def name(self) -> str:
+        return f"{self.scene.name}_s{self.scene.seed}"
+
+    @property
+    def rotations(self) -> np.ndarray:
+        return np.stack([c.rotations for c in self.scene.clips])
+
+    @property
+    def root_pos(self) -> np.ndarray:
+        return np.stack([c.root_pos for c in self.scene.clips])
+
+    @property
+    def bone_lengths(self) -> np.ndarray:
+        return np.stack([c.bone_lengths for c in self.scene.clips])
+
+    @property
+    def foot_contact(self) -> np.ndarray:
+        return np.stack([c.foot_contact for c in self.scene.clips])
+
+    def capsules(self):
+        """Per subject (a (T, M, 3), b (T, M, 3), radius (M,)) of the posed bodies."""
+        return [body_capsules(self.joints3d_world[s], clip.foot_forward(), body)
+                for s, (clip, body) in enumerate(zip(self.scene.clips, self.scene.bodies))]
+
+
+def body_bbox(caps, rig: CameraRig) -> np.ndarray:
+    """(C, T, 4) xyxy pixel box of one body's capsules seen by each camera, clipped to
+    the image; NaN where the body is entirely outside the image or behind the camera."""
+    a, b, r = caps
+    pts = np.concatenate([a, b, 0.5 * (a + b)], axis=1)  # (T, 3M, 3)
+    rad = np.concatenate([r, r, r])
+    uv, depth = rig.project(pts)  # (C, T, 3M, 2), (C, T, 3M)
+    f = rig.K[:, :, 0, 0][..., None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pr = f * rad / depth
+    ok = (depth > 1e-3) & np.isfinite(uv).all(-1)
+    w, h = rig.image_size
+    big = np.where(ok, 0.0, np.inf)
+    x0 = np.min(np.where(ok, uv[..., 0] - pr, np.inf) + big, axis=-1)
+    y0 = np.min(np.where(ok, uv[..., 1] - pr, np.inf) + big, axis=-1)
+    x1 = np.max(np.where(ok, uv[..., 0] + pr, -np.inf) - big, axis=-1)
+    y1 = np.max(np.where(ok, uv[..., 1] + pr, -np.inf) - big, axis=-1)
+    box = np.stack([np.clip(x0, 0, w), np.clip(y0, 0, h), np.clip(x1, 0, w), np.clip(y1, 0, h)], -1)
+    empty = ~((box[..., 2] > box[..., 0]) & (box[..., 3] > box[..., 1]) & np.isfinite(box).all(-1))
+    box[empty] = np.nan
+    return box
+
+
+#: scenes whose rig puts one camera on the line through the pair (over-the-shoulder)
+OVER_THE_SHOULDER = {"boxing"}
+
+
+def build_sequence(scene: Scene, n_cams: int, image_size=(640, 480), distortion: bool = False) -> Sequence:
+    """Film ``scene`` with a seeded rig of ``n_cams`` moving cameras and compute labels."""
+    joints = np.stack([c.joints3d() for c in scene.clips])  # (S, T, 17, 3)
+    rig = make_rig(n_cams, joints, scene.fps, image_size=image_size,
+                   rng=scene_rng(scene.name, scene.seed, "cameras", n_cams), distortion=distortion,
+                   along_pair_axis=scene.name in OVER_THE_SHOULDER)
+    uv, _ = rig.project(joints)  # (C, S, T, 17, 2)
+    joints2d = np.moveaxis(uv, 0, 1)
+    seq = Sequence(scene=scene, cameras=rig, joints3d_world=joints, joints2d=joints2d,
+                   visibility=np.zeros(joints2d.shape[:-1], np.uint8), bbox=np.zeros(joints2d.shape[:3] + (4,)))
+    caps = seq.capsules()
+    seq.visibility = compute_visibility(joints, caps, rig.K, rig.R, rig.t, rig.dist, rig.image_size)
+    seq.bbox = np.stack([body_bbox(c, rig) for c in caps])
+    return seq
