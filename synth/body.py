@@ -152,3 +152,33 @@ def body_capsules(joints3d, foot_dirs, spec: BodySpec):
     a = np.stack([pts[s[1]] for s in _SEGMENTS], axis=-2)
     b = np.stack([pts[s[2]] for s in _SEGMENTS], axis=-2)
     return a, b, spec.radii
+
+
+def segment_distance(p1, q1, p2, q2):
+    """Closest distance between segments [p1, q1] and [p2, q2], all (..., 3) -> (...)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = np.sum(d1 * d1, -1)
+    e = np.sum(d2 * d2, -1)
+    f = np.sum(d2 * r, -1)
+    c = np.sum(d1 * r, -1)
+    b = np.sum(d1 * d2, -1)
+    denom = a * e - b * b
+    eps = 1e-12
+    s = np.where(denom > eps, np.clip((b * f - c * e) / np.maximum(denom, eps), 0, 1), 0.0)
+    s = np.where(a > eps, s, 0.0)
+    t = np.where(e > eps, (b * s + f) / np.maximum(e, eps), 0.0)
+    # clamp t, then recompute s for the clamped t
+    t_c = np.clip(t, 0, 1)
+    s = np.where(a > eps, np.clip((b * t_c - c) / np.maximum(a, eps), 0, 1), 0.0)
+    cp1 = p1 + s[..., None] * d1
+    cp2 = p2 + t_c[..., None] * d2
+    return np.linalg.norm(cp1 - cp2, axis=-1)
+
+
+def capsule_clearance(caps_a, caps_b) -> np.ndarray:
+    """Smallest surface-to-surface distance (T,) metres between two posed bodies (the
+    output of :func:`body_capsules` for each); negative where the bodies interpenetrate."""
+    a1, b1, r1 = caps_a
+    a2, b2, r2 = caps_b
+    d = segment_distance(a1[:, :, None], b1[:, :, None], a2[:, None, :], b2[:, None, :])
+    return np.min(d - r1[:, None] - r2[None, :], axis=(1, 2))

@@ -11,13 +11,14 @@ from scipy.ndimage import gaussian_filter1d
 
 from geometry.skeleton import BONE_INDEX, H36M_JOINTS, RIG_INDEX, rig_to_h36m
 
-from ..body import BodySpec
+from ..body import SEGMENT_NAMES, BodySpec, body_capsules, segment_distance
 from .compose import BodyControls, compose, standing_pelvis_height, torso_joints
 from .locomotion import plan_feet
 from .signals import body_to_world, bump, facing_yaw, smooth_noise, unwrap_smooth
 
 H = {n: i for i, n in enumerate(H36M_JOINTS)}
 
+MIN_PELVIS_GAP_M = 1.05  # the step-ins of both boxers never bring the pelvises closer
 ACTIONS = ("jab", "cross", "hook", "uppercut", "slip", "duck")
 _ACTION_P = np.array([0.32, 0.24, 0.16, 0.10, 0.12, 0.06])
 _DURATION = {"jab": (0.32, 0.42), "cross": (0.42, 0.55), "hook": (0.5, 0.62),
@@ -49,9 +50,19 @@ def generate(rng: np.random.Generator, bodies: list[BodySpec], n_frames: int, fp
            + smooth_noise(rng, T, fps, 1.5, 0.08)[:, 0])
     centre = smooth_noise(rng, T, fps, 2.0, 0.25, dims=2)
     u = np.stack([np.cos(phi), np.sin(phi)], -1)
-    roots = [centre - 0.5 * spacing[:, None] * u, centre + 0.5 * spacing[:, None] * u]
     stance = [int(rng.choice([1, -1], p=[0.75, 0.25])) for _ in range(2)]  # 1 orthodox (left lead)
-    rate = rng.uniform(0.7, 1.6)
+    rate = rng.uniform(1.0, 2.2)
+    events_all = [_schedule(rng, T / fps, rate) for _ in range(2)]
+    # punches are thrown with a step-in: the pelvis shifts toward the partner and back
+    lunge = np.zeros((2, T))
+    for i in range(2):
+        for kind, s0, dur, _ in events_all[i]:
+            if kind not in ("slip", "duck"):
+                lunge[i] += rng.uniform(0.12, 0.25) * bump(t, s0 - 0.05, dur + 0.15, peak=0.4)
+    total = lunge.sum(0)
+    room = np.maximum(spacing - MIN_PELVIS_GAP_M, 0.0)
+    lunge *= np.where(total > room, room / np.maximum(total, 1e-9), 1.0)
+    roots = [centre - (0.5 * spacing - lunge[0])[:, None] * u, centre + (0.5 * spacing - lunge[1])[:, None] * u]
     info = {"spacing_m": float(spacing0), "circling_amplitude_rad": float(swing), "circling_rate_rad_s": float(omega), "rate_per_s": float(rate),
             "stance": ["orthodox" if s > 0 else "southpaw" for s in stance], "events": []}
 
@@ -66,7 +77,7 @@ def generate(rng: np.random.Generator, bodies: list[BodySpec], n_frames: int, fp
         spine = np.zeros((T, 3))
         spine[:, 0] = rng.uniform(0.08, 0.16)
         shrug = np.zeros((T, 2))
-        events = _schedule(rng, T / fps, rate)
+        events = events_all[i]
         info["events"].append([(k, round(s, 3), round(d, 3), h) for k, s, d, h in events])
         lead_side = -stance[i]  # orthodox: lead = left = -X side in the body frame
         for kind, s0, dur, hand in events:
@@ -82,6 +93,7 @@ def generate(rng: np.random.Generator, bodies: list[BodySpec], n_frames: int, fp
             else:
                 twist = {"jab": 0.12, "cross": 0.38, "hook": 0.34, "uppercut": 0.2}[kind]
                 spine[:, 2] += (side * twist) * b  # right hand (+X side) turns the trunk left (+Z)
+                spine[:, 0] += 0.1 * b  # lean into the punch
                 shrug[:, 0 if side > 0 else 1] += 0.22 * b
                 if kind == "uppercut":
                     drop += 0.06 * b
@@ -94,7 +106,7 @@ def generate(rng: np.random.Generator, bodies: list[BodySpec], n_frames: int, fp
         trunks.append(rig_to_h36m(torso_joints(body, roots[i], c["yaw"], z, np.asarray(c["spine"]),
                                                c["shrug"], np.zeros((T, 2)))))
 
-    clips = []
+    controls_all, guards = [], []
     for i, body in enumerate(bodies):
         c, j, pj = ctl[i], trunks[i], trunks[1 - i]
         partner = bodies[1 - i]
@@ -140,7 +152,7 @@ def generate(rng: np.random.Generator, bodies: list[BodySpec], n_frames: int, fp
                 wrist[:, k] = np.where((b > 0)[:, None], w, wrist[:, k])
         wrist = gaussian_filter1d(wrist, 0.8, axis=0, mode="nearest")
         st = c["lead_side"]
-        feet_off = np.array([[0.16, -0.20 if st < 0 else 0.20], [-0.16, 0.20 if st < 0 else -0.20]]) * s
+        feet_off = np.array([[0.16, -0.20 if st < 0 else 0.17], [-0.16, 0.17 if st < 0 else -0.20]]) * s
         # orthodox (lead = left, st = -1): left foot forward, right foot back
         feet_yaw = np.array([-0.55, -0.15]) if st < 0 else np.array([0.15, 0.55])
         feet = plan_feet(roots[i], c["yaw"], feet_off, feet_yaw, body.ankle_height_m, fps,
@@ -149,5 +161,37 @@ def generate(rng: np.random.Generator, bodies: list[BodySpec], n_frames: int, fp
         controls = BodyControls(root_xy=roots[i], yaw=c["yaw"], pelvis_drop=c["drop"], spine=c["spine"],
                                 hip_sway=np.zeros(T), shrug=c["shrug"], wrist=wrist,
                                 elbow_pole=elbow_pole, look_at=look, feet=feet)
-        clips.append(compose(body, controls, fps, name=f"boxing/{i}"))
+        controls_all.append(controls)
+        guards.append(guard)
+    clips = _resolve_glove_contacts(bodies, controls_all, guards, fps)
     return clips, info
+
+
+_ARM_SEGMENTS = {0: [SEGMENT_NAMES.index("r_hand"), SEGMENT_NAMES.index("r_forearm")],
+                 1: [SEGMENT_NAMES.index("l_hand"), SEGMENT_NAMES.index("l_forearm")]}
+
+
+def _resolve_glove_contacts(bodies, controls, guards, fps, margin=0.005, max_iter=10):
+    """Compose both boxers, pulling a punch back toward the guard wherever its glove or
+    forearm would pass into the partner (a blocked punch stops at the block)."""
+    for _ in range(max_iter):
+        clips = [compose(b, c, fps, name=f"boxing/{i}") for i, (b, c) in enumerate(zip(bodies, controls))]
+        caps = [body_capsules(cl.joints3d(), cl.foot_forward(), b) for cl, b in zip(clips, bodies)]
+        changed = False
+        for i in range(2):
+            a1, b1, r1 = caps[i]
+            a2, b2, r2 = caps[1 - i]
+            for k, segs in _ARM_SEGMENTS.items():
+                d = segment_distance(a1[:, segs, None], b1[:, segs, None], a2[:, None], b2[:, None])
+                gap = np.min(d - r1[segs][:, None] - r2[None, :], axis=(1, 2))
+                hit = gap < margin
+                if not hit.any():
+                    continue
+                changed = True
+                w = gaussian_filter1d(hit.astype(float), 1.5, mode="constant") * 2.5
+                retract = np.clip(w, 0, 1) * 0.4
+                wr = controls[i].wrist
+                wr[:, k] = guards[i][:, k] + (wr[:, k] - guards[i][:, k]) * (1 - retract[:, None])
+        if not changed:
+            break
+    return clips

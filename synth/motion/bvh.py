@@ -48,7 +48,8 @@ __all__ = [
     "BvhError", "BvhData", "read_bvh", "bvh_global", "JOINT_MAPS", "detect_joint_map",
     "resolve_joint_map", "SourceJoints", "bvh_to_h36m", "retarget", "detect_foot_contact",
     "write_bvh", "read_rig_bvh", "BVH_TO_WORLD",
-    "CONTACT_HEIGHT_TOL_M", "CONTACT_SPEED_TOL_MPS", "FLOOR_WINDOW_S",
+    "CONTACT_HEIGHT_TOL_M", "CONTACT_SPEED_TOL_MPS", "CONTACT_HOLD_SPEED_TOL_MPS",
+    "FLOOR_WINDOW_S", "FLOOR_GUARD_M",
 ]
 
 #: (3, 3) rotation taking BVH (Y up) vectors to world (Z up): (x, y, z) -> (x, -z, y)
@@ -59,8 +60,12 @@ _Q_B2W = matrix_to_quat(BVH_TO_WORLD)  # the same rotation as a quaternion (w = 
 CONTACT_HEIGHT_TOL_M = 0.03
 #: ... and horizontal ankle speed below this (m/s)
 CONTACT_SPEED_TOL_MPS = 0.25
-#: ... where the floor height is the lowest ankle within +- this many seconds (s)
-FLOOR_WINDOW_S = 1.0
+#: ... a contact run may extend through frames up to this speed (m/s), see detect_foot_contact
+CONTACT_HOLD_SPEED_TOL_MPS = 0.5
+#: the floor height under a foot is the lowest ankle height within +- this many seconds
+FLOOR_WINDOW_S = 0.5
+#: ... but at most this much (m) above the lowest of both ankles
+FLOOR_GUARD_M = 0.05
 
 _H = {n: i for i, n in enumerate(H36M_JOINTS)}
 _CHANNEL_NAMES = {f"{a}{k}".lower(): f"{a}{k}" for a in "XYZ" for k in ("position", "rotation")}
@@ -604,7 +609,7 @@ def bvh_to_h36m(path_or_bvh, fps: float, joint_map=None, skip_frames: int | None
             raise ValueError(f"max_frames must be >= 1, got {max_frames}")
         n_out = min(n_out, int(max_frames))
     x = np.arange(n_out) * (src_fps / fps)  # fractional source frame of each output frame
-    n_src = min(n_avail, int(np.floor(x[-1] + 1e-6)) + 2)
+    n_src = min(n_avail, int(np.ceil(x[-1] - 1e-9)) + 1)  # source frames needed
     sub = replace(bvh, motion=bvh.motion[skip:skip + n_src])
     pos, rot = bvh_global(sub)
 
@@ -682,23 +687,39 @@ def bvh_to_h36m(path_or_bvh, fps: float, joint_map=None, skip_frames: int | None
                         head_forward=_unit(lerp(head_fwd)), fps=float(fps), info=info)
 
 
+def _window_min(x: np.ndarray, h: int) -> np.ndarray:
+    """Running minimum over frames t-h..t+h (edges padded) of a (T,) array."""
+    if h <= 0:
+        return x.copy()
+    return np.lib.stride_tricks.sliding_window_view(np.pad(x, h, mode="edge"), 2 * h + 1).min(axis=1)
+
+
 def detect_foot_contact(ankles, fps: float, floor_z: float | None = None,
                         height_tol: float = CONTACT_HEIGHT_TOL_M,
                         speed_tol: float = CONTACT_SPEED_TOL_MPS,
-                        window_s: float = FLOOR_WINDOW_S) -> np.ndarray:
-    """Foot contact labels from ankle trajectories.
+                        hold_speed_tol: float = CONTACT_HOLD_SPEED_TOL_MPS,
+                        window_s: float = FLOOR_WINDOW_S,
+                        floor_guard: float = FLOOR_GUARD_M) -> np.ndarray:
+    """Foot contact labels from ankle trajectories (the one rule used by retarget and
+    read_rig_bvh).
 
-    A foot is in contact at frame t when its ankle is within ``height_tol`` (3 cm) of the
-    floor height and its horizontal speed (central differences) is below ``speed_tol``
-    (0.25 m/s). The floor height is ``floor_z`` if given, else the lowest ankle height
-    (either foot) within +-``window_s`` (1 s) of t: a local estimate, because captured
-    floors are not always level in the file (CMU 02_01's stance ankles rise ~4 cm over its
-    3.5 m walk).
+    A foot is in contact during a run of frames where its ankle is *low* (z within
+    ``height_tol`` = 3 cm of its floor height) and *slow* (horizontal speed, central
+    differences, below ``hold_speed_tol`` = 0.5 m/s), provided the run contains at least
+    one frame where the ankle is nearly at rest (speed below ``speed_tol`` = 0.25 m/s).
+    The hysteresis keeps the heel-strike and heel-off frames of a step, where the ankle
+    rolls forward at 0.3-0.5 m/s while the foot is on the floor, without labelling a
+    foot that merely slides slowly.
+
+    The floor height is ``floor_z`` if given; else it is estimated locally per foot: the
+    lowest height of that ankle within +-``window_s`` (0.5 s), but at most ``floor_guard``
+    (5 cm) above the lowest height of either ankle in the same window (so a leg held up
+    is not "on the floor"). Local, because captured floors are not always level in the
+    file: CMU 02_01's stance ankles rise ~4 cm over its 3.5 m walk, 08_01's ~7 cm.
 
     Args:
         ankles: (T, 2, 3) [right, left] ankle positions, world metres, Z up.
         fps: frame rate.
-        floor_z: ankle height (m) of a planted foot; None = local estimate (above).
 
     Returns:
         (T, 2) bool.
@@ -709,17 +730,24 @@ def detect_foot_contact(ankles, fps: float, floor_z: float | None = None,
         return np.zeros((0, 2), bool)
     z = a[..., 2]
     if floor_z is None:
-        lo = z.min(axis=1)
         h = max(0, int(round(window_s * fps)))
-        padded = np.pad(lo, h, mode="edge")
-        floor = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1).min(axis=1)[:, None]
+        both = _window_min(z.min(axis=1), h)
+        floor = np.stack([np.minimum(_window_min(z[:, k], h), both + floor_guard) for k in range(2)], axis=1)
     else:
-        floor = float(floor_z)
+        floor = np.full((T, 2), float(floor_z))
     if T > 1:
         speed = np.linalg.norm(np.gradient(a[..., :2], 1.0 / fps, axis=0), axis=-1)
     else:
         speed = np.zeros((T, 2))
-    return (z <= floor + height_tol) & (speed < speed_tol)
+    cand = (z <= floor + height_tol) & (speed < hold_speed_tol)
+    rest = cand & (speed < speed_tol)
+    out = np.zeros((T, 2), bool)
+    for k in range(2):
+        run = np.cumsum(np.r_[cand[0, k], cand[1:, k] & ~cand[:-1, k]])  # run id per frame
+        keep = np.zeros(run.max() + 1, bool)
+        keep[run[rest[:, k]]] = True
+        out[:, k] = cand[:, k] & keep[run]
+    return out
 
 
 def _ankles(joints_rig):
@@ -754,8 +782,8 @@ def retarget(path_or_bvh, bone_lengths: np.ndarray, fps: float, joint_map=None,
     lowest ankle over the clip (FK with the new bones) is at ``ankle_height``; if some
     other joint centre would then be below the floor (z < 0) the body is raised so that
     it is not (meta ``floor_raise_m``). ``foot_contact`` is :func:`detect_foot_contact`
-    on the retargeted ankles: ankle within 3 cm of the lowest ankle height within +-1 s
-    and horizontal speed below 0.25 m/s.
+    on the retargeted ankles: ankle within 3 cm of its local floor height (lowest within
+    +-0.5 s) and slow (runs below 0.5 m/s that come to rest below 0.25 m/s).
 
     Returns:
         MotionClip with meta: source, source_fps, frames_used (first, stop) source
@@ -885,6 +913,9 @@ def write_bvh(path, clip: MotionClip) -> None:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, p)
     except BaseException:
         try:
@@ -901,8 +932,9 @@ def read_rig_bvh(path) -> MotionClip:
 
     Rotation channels may be in any order and the root's rotation may be anywhere in its
     CHANNELS line. Foot contact is not stored in BVH: it is recomputed with
-    :func:`detect_foot_contact` (ankle within 3 cm of the lowest ankle height within
-    +-1 s and horizontal speed below 0.25 m/s), the same rule :func:`retarget` uses.
+    :func:`detect_foot_contact` (ankle within 3 cm of its local floor height and slow:
+    runs below 0.5 m/s that come to rest below 0.25 m/s), the same rule :func:`retarget`
+    uses.
 
     Raises:
         BvhError: the file is not a FLEX-rig BVH (joint names/parents, channels, or

@@ -124,7 +124,9 @@ def compose(body: BodySpec, c: BodyControls, fps: float, name: str = "") -> Moti
     j = rig_to_h36m(rig).copy()
     for side, k in (("r", 0), ("l", 1)):
         hip = j[:, H[f"{side}_hip"]]
-        pole = c.feet.forward[:, k] + np.array([0.0, 0.0, 0.05])
+        # knees point between the foot and the pelvis heading (the hip absorbs the twist)
+        body_fwd = np.concatenate([yaw_forward(c.yaw), np.zeros((T, 1))], -1)
+        pole = c.feet.forward[:, k] + body_fwd + np.array([0.0, 0.0, 0.05])
         knee, ankle = two_bone_ik(hip, c.feet.ankle[:, k], thigh, shin, pole)
         j[:, H[f"{side}_knee"]], j[:, H[f"{side}_ankle"]] = knee, ankle
         sh = j[:, H[f"{side}_shoulder"]]

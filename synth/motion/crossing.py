@@ -57,7 +57,7 @@ def generate(rng: np.random.Generator, bodies: list[BodySpec], n_frames: int, fp
             if tt <= 0:
                 continue
             new_dir = np.sign(v[min(int((tt + 0.6) * fps), T - 1)]) or 1.0
-            yaw += (-side * new_dir * np.pi) * ease(t, tt - 0.55, 1.1)
+            yaw += (-side * new_dir * np.pi) * ease(t, tt - 0.9, 1.8)
         drop = 0.015 + 0.01 * np.cos(4 * np.pi * t * speeds[i] / (1.3 * sc))
         spine = np.zeros((T, 3))
         spine[:, 0] = 0.05
