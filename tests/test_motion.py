@@ -128,3 +128,9 @@ def test_crossing_walkers_pass_each_other():
 def test_unknown_scene_names_the_choices():
     with pytest.raises(SceneError, match="unknown scene 'boxin'; choose one of: boxing, dance, crossing"):
         make_scene("boxin", 0, 10, FPS)
+
+
+def test_subjects_look_different():
+    for seed in range(20):
+        b = make_scene("dance", seed, 3, FPS).bodies
+        assert np.linalg.norm(np.subtract(b[0].shirt_rgb, b[1].shirt_rgb)) >= 0.5

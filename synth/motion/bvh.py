@@ -786,8 +786,10 @@ def retarget(path_or_bvh, bone_lengths: np.ndarray, fps: float, joint_map=None,
     +-0.5 s) and slow (runs below 0.5 m/s that come to rest below 0.25 m/s).
 
     Returns:
-        MotionClip with meta: source, source_fps, frames_used (first, stop) source
-        frames, joint_map, units_to_m, stride_scale, tpose_skipped, floor_raise_m.
+        MotionClip with meta: source (path), source_fps, frames_used (first, stop)
+        source frame indices, skipped_frames, tpose_skipped, blend_in_skipped, joint_map
+        (name, or "custom"), units_to_m, leg_length_m (source), stride_scale,
+        ankle_height_m, floor_raise_m.
     """
     bl = np.asarray(bone_lengths, float)
     if bl.shape != (N_BONES,) or not np.all(np.isfinite(bl)) or np.any(bl <= 0):

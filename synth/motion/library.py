@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -61,19 +61,37 @@ def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str |
     bvh = list(bvh or [])
     if len(bvh) > 2:
         raise SceneError(f"at most two BVH files (one per subject), got {len(bvh)}")
-    bodies = [sample_body(scene_rng(scene, seed, "body", k)) for k in range(2)]
+    bodies = _distinct_looks([sample_body(scene_rng(scene, seed, "body", k)) for k in range(2)])
     clips, info = SCENES[scene](scene_rng(scene, seed, "motion"), bodies, n_frames, float(fps))
+    retargeted = {}
     for k, path in enumerate(bvh):
         from .bvh import retarget  # imported here: the procedural path does not need it
         clip = retarget(path, bodies[k].bone_lengths, fps=float(fps), ankle_height=bodies[k].ankle_height_m,
                         name=f"bvh:{Path(path).name}")
-        clip = _fit_length(clip, n_frames)
-        # place the BVH subject where the procedural one stood at the start, keep its path
-        offset = clips[k].root_pos[0, :2] - clip.root_pos[0, :2]
-        clip.root_pos[:, :2] += offset
-        clips[k] = clip
+        retargeted[k] = _fit_length(clip, n_frames)
         info.setdefault("bvh", {})[k] = str(path)
+    if retargeted:
+        # move the BVH subject(s) to where the procedural ones started; two files move by one
+        # common offset, so a pair captured together (CMU salsa) keeps its spacing
+        ks = sorted(retargeted)
+        offset = (np.mean([clips[k].root_pos[0, :2] for k in ks], axis=0)
+                  - np.mean([retargeted[k].root_pos[0, :2] for k in ks], axis=0))
+        for k in ks:
+            retargeted[k].root_pos[:, :2] += offset
+            clips[k] = retargeted[k]
     return Scene(name=scene, seed=int(seed), fps=float(fps), bodies=bodies, clips=clips, info=info)
+
+
+def _distinct_looks(bodies: list[BodySpec]) -> list[BodySpec]:
+    """Make the second subject's shirt clearly different from the first's (RGB distance
+    >= 0.5), so a person can tell the two apart in every view."""
+    a, b = np.array(bodies[0].shirt_rgb), np.array(bodies[1].shirt_rgb)
+    if np.linalg.norm(a - b) < 0.5:
+        b = np.clip(1.0 - a, 0.05, 0.95)
+        if np.linalg.norm(a - b) < 0.5:  # a mid-grey first shirt: go dark or light
+            b = np.full(3, 0.1 if a.mean() > 0.5 else 0.9)
+        bodies = [bodies[0], replace(bodies[1], shirt_rgb=tuple(float(v) for v in b))]
+    return bodies
 
 
 def _fit_length(clip: MotionClip, n_frames: int) -> MotionClip:

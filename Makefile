@@ -1,0 +1,27 @@
+# Two entry points (README "Quick start"): `make demo` and `make test`.
+# Both create .venv on first use and install the project into it.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test install clean
+
+$(STAMP): pyproject.toml
+	@command -v $(PY) >/dev/null || { echo "error: $(PY) not found; this project needs Python 3.11 (set PY=/path/to/python3.11)"; exit 2; }
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/python -m synth.render --scene boxing --cams 4 --labels-only
+	$(BIN)/python -m synth.preview synth_out/boxing_s0
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+clean:
+	rm -rf $(VENV) synth_out eval_out
