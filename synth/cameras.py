@@ -30,6 +30,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d, maximum_filter1d, minimum_filter1d
+from scipy.spatial.transform import Rotation
 
 from geometry.camera import camera_centre, intrinsics, look_at, project_points
 
@@ -121,24 +123,19 @@ class CameraRig:
 # small time-series helpers (axis 0 is time)
 
 def _gaussian_smooth(x, sigma):
-    """Gaussian filter along axis 0 (sigma in frames), edge-replicating borders."""
+    """Gaussian filter along axis 0 (sigma in frames, truncated at 3 sigma), edge-replicating."""
     x = np.asarray(x, dtype=float)
     if sigma <= 0 or x.shape[0] < 2:
         return x.copy()
-    r = int(np.ceil(3 * sigma))
-    w = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-    w /= w.sum()
-    xp = np.concatenate([np.repeat(x[:1], r, 0), x, np.repeat(x[-1:], r, 0)], 0)
-    T = x.shape[0]
-    return sum(wk * xp[k:k + T] for k, wk in enumerate(w))
+    return gaussian_filter1d(x, sigma, axis=0, mode="nearest", truncate=3.0)
 
 
 def _running_extreme(x, radius, fn):
     """Running min/max (fn = np.min / np.max) over a window of +-radius frames, (T,)."""
     if radius <= 0 or x.shape[0] < 2:
         return x.copy()
-    xp = np.concatenate([np.repeat(x[:1], radius), x, np.repeat(x[-1:], radius)])
-    return fn(np.lib.stride_tricks.sliding_window_view(xp, 2 * radius + 1), axis=-1)
+    filt = minimum_filter1d if fn is np.min else maximum_filter1d
+    return filt(x, 2 * radius + 1, mode="nearest")
 
 
 def _smooth_bound(x, sigma, upper):
@@ -169,15 +166,9 @@ def _band_limited(rng, time_s, rms, n_dims, fps, band=(0.3, 2.0)):
 
 
 def _rotvec_to_matrix(w):
-    """Rotation vectors (..., 3) radians -> matrices (..., 3, 3) (Rodrigues)."""
-    th = np.linalg.norm(w, axis=-1)[..., None, None]
-    Kx = np.zeros(w.shape[:-1] + (3, 3))
-    Kx[..., 0, 1], Kx[..., 0, 2], Kx[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    Kx = Kx - np.swapaxes(Kx, -1, -2)
-    th_safe = np.where(th < 1e-12, 1.0, th)
-    A = np.where(th < 1e-12, 1.0, np.sin(th) / th_safe)
-    B = np.where(th < 1e-12, 0.5, (1 - np.cos(th)) / th_safe ** 2)
-    return np.eye(3) + A * Kx + B * (Kx @ Kx)
+    """Rotation vectors (..., 3) radians -> matrices (..., 3, 3)."""
+    w = np.asarray(w, dtype=float)
+    return Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(w.shape[:-1] + (3, 3))
 
 
 def _check_image_size(image_size):
