@@ -26,7 +26,8 @@ _SEGMENTS = (
     ("pelvis", "r_hip", "l_hip", 0.115),
     ("abdomen", "pelvis", "spine", 0.125),
     ("chest", "spine", "thorax", 0.135),
-    ("shoulders", "r_shoulder", "l_shoulder", 0.065),
+    ("r_clavicle", "thorax", "r_shoulder", 0.065),
+    ("l_clavicle", "thorax", "l_shoulder", 0.065),
     ("neck", "thorax", "neck", 0.055),
     ("head", "head_c", "head_c", 0.105),
     ("r_thigh", "r_hip", "r_knee", 0.075),
@@ -43,6 +44,24 @@ _SEGMENTS = (
     ("l_hand", "l_wrist", "l_hand_tip", 0.042),
 )
 SEGMENT_NAMES = tuple(s[0] for s in _SEGMENTS)
+
+#: the rig joint whose global frame carries each segment rigidly (the Blender body binds
+#: every segment's vertices to this bone, so the rendered body is this capsule model)
+SEGMENT_RIG_BONE = {
+    "pelvis": "pelvis", "abdomen": "pelvis_spine", "chest": "spine", "r_clavicle": "thorax_r",
+    "l_clavicle": "thorax_l", "neck": "thorax", "head": "neck",
+    "r_thigh": "r_hip", "r_shin": "r_knee", "r_foot": "r_ankle",
+    "l_thigh": "l_hip", "l_shin": "l_knee", "l_foot": "l_ankle",
+    "r_upper_arm": "r_shoulder", "r_forearm": "r_elbow", "r_hand": "r_elbow",
+    "l_upper_arm": "l_shoulder", "l_forearm": "l_elbow", "l_hand": "l_elbow",
+}
+#: which garment each segment is drawn with
+SEGMENT_GARMENT = {
+    "pelvis": "trousers", "abdomen": "shirt", "chest": "shirt", "r_clavicle": "shirt", "l_clavicle": "shirt",
+    "neck": "skin", "head": "skin", "r_thigh": "trousers", "r_shin": "trousers", "r_foot": "shoes",
+    "l_thigh": "trousers", "l_shin": "trousers", "l_foot": "shoes", "r_upper_arm": "shirt",
+    "r_forearm": "skin", "r_hand": "skin", "l_upper_arm": "shirt", "l_forearm": "skin", "l_hand": "skin",
+}
 
 #: H36M joints that lie inside each segment (a joint is never occluded by its own segments)
 SEGMENT_JOINTS: tuple[tuple[int, ...], ...] = tuple(
@@ -141,7 +160,8 @@ def body_capsules(joints3d, foot_dirs, spec: BodySpec):
         raise ValueError(f"body_capsules: expected joints (..., 17, 3) and foot_dirs (..., 2, 3), got {j.shape}, {fd.shape}")
     pts = {n: j[..., i, :] for n, i in H.items()}
     pts["head_c"] = pts["neck"] + 0.45 * (pts["head"] - pts["neck"])
-    drop = np.array([0.0, 0.0, -0.6 * spec.ankle_height_m])
+    r_foot = spec.radii[SEGMENT_NAMES.index("r_foot")]
+    drop = np.array([0.0, 0.0, -max(spec.ankle_height_m - r_foot - 0.003, 0.0)])  # sole just above the floor
     pts["r_toe"] = pts["r_ankle"] + spec.foot_length_m * fd[..., 0, :] + drop
     pts["l_toe"] = pts["l_ankle"] + spec.foot_length_m * fd[..., 1, :] + drop
     hand = 0.085 * spec.height_m / 1.75

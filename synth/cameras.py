@@ -298,7 +298,8 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
         kinds: optional list of C entries of ``TRAJECTORY_KINDS``. Default: the kinds are
             cycled from a random start (all five appear when C >= 5) and shuffled over
             the azimuth slots.
-        along_pair_axis: put the first azimuth slot on the line through the two subjects'
+        along_pair_axis: put the first azimuth slot (a handheld camera; for even C also slot
+            C/2, a PTZ) on the line through the two subjects'
             pelvises (its mean direction over the shot, within +-9 degrees), so one camera looks past one person at
             the other, as an over-the-shoulder broadcast camera does (more inter-person
             occlusion); default: the slots start at a uniformly random azimuth.
@@ -352,13 +353,12 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
         cyc = [TRAJECTORY_KINDS[(start + i) % len(TRAJECTORY_KINDS)] for i in range(n_cams)]
         kinds = [cyc[p] for p in perm]
     if along_pair_axis and user_kinds is None:
-        # the axis slots (0 and, for even C, C/2) get the kinds that stay near their slot
-        # and at eye level, so they keep looking past one person at the other
-        pref = {"handheld": 0, "ptz": 1, "orbit": 2, "dolly": 3, "cable": 4}
-        for a in ([0, n_cams // 2] if n_cams % 2 == 0 and n_cams > 1 else [0]):
-            best = min(range(a, n_cams), key=lambda i: (pref[kinds[i]], i)) if a == 0 else \
-                min([i for i in range(1, n_cams)], key=lambda i: (pref[kinds[i]], i))
-            kinds[a], kinds[best] = kinds[best], kinds[a]
+        # over-the-shoulder operators on the pair axis: a handheld camera in slot 0 and, for
+        # even C, a PTZ in slot C/2; both stay at their slot and near eye level, so they
+        # keep looking past one person at the other. The other slots keep their mix.
+        kinds[0] = "handheld"
+        if n_cams % 2 == 0 and n_cams > 1:
+            kinds[n_cams // 2] = "ptz"
     slot = 2 * np.pi / n_cams
     az0 = rng.uniform(0, 2 * np.pi)
     if along_pair_axis and S >= 2:

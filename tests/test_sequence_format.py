@@ -84,7 +84,7 @@ def test_bbox_contains_visible_joints(boxing_dir):
 
 def test_boxing_default_shows_inter_person_occlusion(tmp_path):
     """The issue's acceptance: the default boxing sequence has code 2 in >= 5% of joint-views
-    (measured 5.9% for seed 0; mean 8.7% over seeds 0-11)."""
+    (measured 6.5% for seed 0; 5.1-15%, mean 10.3%, over seeds 0-15)."""
     assert main(["--scene", "boxing", "--cams", "4", "--labels-only", "--frames", "250", "--out", str(tmp_path)]) == 0
     v = read_sequence(tmp_path / "boxing_s0").gt["visibility"]
     assert (v == 2).mean() >= 0.05

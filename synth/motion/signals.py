@@ -9,11 +9,13 @@ from .locomotion import yaw_forward, yaw_right
 
 def smooth_noise(rng: np.random.Generator, T: int, fps: float, sigma_s: float, amp: float, dims: int = 1) -> np.ndarray:
     """Band-limited noise (T, dims): white noise blurred by a Gaussian of ``sigma_s``
-    seconds, normalised to standard deviation ``amp``."""
-    x = rng.normal(size=(T + 200, dims))
-    x = gaussian_filter1d(x, sigma_s * fps, axis=0, mode="wrap")[100:100 + T]
-    sd = x.std(axis=0, keepdims=True)
-    return x / np.maximum(sd, 1e-9) * amp
+    seconds, scaled to an expected standard deviation of ``amp`` (the theoretical one of
+    blurred unit white noise, 1 / sqrt(2 sqrt(pi) sigma), so short clips are not inflated)."""
+    sigma = max(sigma_s * fps, 1e-3)
+    pad = int(4 * sigma) + 1
+    x = rng.normal(size=(T + 2 * pad, dims))
+    x = gaussian_filter1d(x, sigma, axis=0, mode="wrap")[pad:pad + T]
+    return x * np.sqrt(2.0 * np.sqrt(np.pi) * sigma) * amp
 
 
 def bump(t, t0: float, dur: float, peak: float = 0.5) -> np.ndarray:

@@ -1,0 +1,456 @@
+"""The Blender studio: builds a scene from a :class:`synth.sequence.Sequence` and renders
+every camera's view, plus per-view instance masks from the same scene.
+
+Nothing here invents ground truth: armatures are keyed from the sequence's rotations and
+root trajectory, bodies are the sequence's capsule model bound rigidly to the bones that
+carry each capsule, and Blender cameras are keyed from ``cameras.npz``'s K, R, t.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import bpy  # noqa: E402  (this package is the only place that imports bpy)
+
+from geometry.kinematics import forward_kinematics, forward_kinematics_global
+from geometry.rotations import matrix_to_quat, quat_identity
+from geometry.skeleton import N_RIG, RIG_JOINTS, RIG_PARENTS
+
+from ..body import SEGMENT_GARMENT, SEGMENT_NAMES, SEGMENT_RIG_BONE, body_capsules
+
+ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES"}
+MASK_COLOURS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  # subject 0, 1, 2 in mask renders
+SENSOR_WIDTH_MM = 36.0
+_CV_TO_BLENDER_CAM = np.diag([1.0, -1.0, -1.0])  # OpenCV camera axes -> Blender camera axes
+
+
+@dataclass
+class RenderStats:
+    """Timing of a render run (seconds)."""
+
+    n_view_frames: int = 0
+    render_s: float = 0.0   # inside bpy.ops.render.render (colour + mask renders)
+    total_s: float = 0.0    # the whole render loop (posing, file I/O, video encoding, masks)
+    build_s: float = 0.0    # building the Blender scene
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def overhead_share(self) -> float:
+        return 1.0 - self.render_s / self.total_s if self.total_s > 0 else 0.0
+
+
+# ----------------------------------------------------------------------------------------
+# animation helpers (Blender 4.4+ slotted actions)
+
+def _new_action(id_block, name: str, id_type: str):
+    act = bpy.data.actions.new(name)
+    slot = act.slots.new(id_type=id_type, name=name)
+    strip = act.layers.new("layer").strips.new(type="KEYFRAME")
+    id_block.animation_data_create()
+    id_block.animation_data.action = act
+    id_block.animation_data.action_slot = slot
+    return strip.channelbag(slot, ensure=True)
+
+
+def _key(channelbag, data_path: str, values: np.ndarray, group: str = ""):
+    """Key ``values`` (T, D) on frames 0..T-1 with constant interpolation (exact at frames)."""
+    values = np.asarray(values, float)
+    if values.ndim == 1:
+        values = values[:, None]
+    T = values.shape[0]
+    frames = np.arange(T, dtype=float)
+    for i in range(values.shape[1]):
+        fc = channelbag.fcurves.new(data_path, index=i, group_name=group)
+        fc.keyframe_points.add(T)
+        fc.keyframe_points.foreach_set("co", np.stack([frames, values[:, i]], 1).ravel())
+        fc.keyframe_points.foreach_set("interpolation", np.zeros(T, dtype=np.int32))  # CONSTANT
+        fc.update()
+
+
+def _mat4(R, p):
+    M = np.zeros(R.shape[:-2] + (4, 4))
+    M[..., :3, :3] = R
+    M[..., :3, 3] = p
+    M[..., 3, 3] = 1.0
+    return M
+
+
+# ----------------------------------------------------------------------------------------
+# scene construction
+
+def _material(name: str, rgb, roughness: float = 0.6):
+    m = bpy.data.materials.new(name)
+    m.diffuse_color = (*rgb, 1.0)  # what Workbench shows
+    m.roughness = roughness
+    nt = m.node_tree if getattr(m, "node_tree", None) is not None else None
+    if nt is None and hasattr(m, "use_nodes"):
+        m.use_nodes = True
+        nt = m.node_tree
+    if nt is not None:  # what Cycles shows
+        bsdf = nt.nodes.get("Principled BSDF")
+        if bsdf is not None:
+            bsdf.inputs["Base Color"].default_value = (*rgb, 1.0)
+            bsdf.inputs["Roughness"].default_value = roughness
+    return m
+
+
+def _capsule_mesh(a, b, r):
+    """Vertices (V, 3) and faces (F, 3) of a capsule from a to b with radius r."""
+    import trimesh
+    L = float(np.linalg.norm(b - a))
+    m = trimesh.creation.capsule(height=max(L, 1e-4), radius=float(r), count=[12, 16])
+    v = np.asarray(m.vertices)
+    z = (b - a) / L if L > 1e-6 else np.array([0.0, 0.0, 1.0])
+    x = np.cross(z, [0.0, 1.0, 0.0]) if abs(z[1]) < 0.9 else np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    v = v @ np.stack([x, y, z]) + 0.5 * (a + b)
+    return v, np.asarray(m.faces)
+
+
+def _build_character(k: int, body, clip, collection):
+    """Armature + capsule body of subject k, keyed over the whole clip. Returns
+    (armature object, mesh object, face -> segment index array)."""
+    T = clip.n_frames
+    rest_pos = forward_kinematics(quat_identity((N_RIG,)), body.bone_lengths)  # (R, 3)
+    arm_data = bpy.data.armatures.new(f"rig_{k}")
+    arm = bpy.data.objects.new(f"subject_{k}_rig", arm_data)
+    collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    ebones = []
+    for j, name in enumerate(RIG_JOINTS):
+        eb = arm_data.edit_bones.new(name)
+        eb.head = rest_pos[j]
+        eb.tail = rest_pos[j] + np.array([0.0, 0.0, 0.08])
+        eb.roll = 0.0
+        ebones.append(eb)
+    for j, p in enumerate(RIG_PARENTS):
+        if p >= 0:
+            ebones[j].parent = ebones[p]
+            ebones[j].use_connect = False
+    bpy.ops.object.mode_set(mode="OBJECT")
+    ML = np.array([np.array(arm_data.bones[n].matrix_local) for n in RIG_JOINTS])  # (R, 4, 4)
+
+    # pose: armature-space target of bone j = [G_j @ R_rest_j | p_j]; Blender composes
+    # pose_j = pose_parent @ (ML_parent^-1 @ ML_j) @ basis_j, so solve for basis_j
+    pos, G = forward_kinematics_global(clip.rotations, clip.bone_lengths, clip.root_pos)
+    M = _mat4(G @ ML[None, :, :3, :3], pos)  # (T, R, 4, 4)
+    inv = np.linalg.inv
+    basis = np.empty_like(M)
+    for j, p in enumerate(RIG_PARENTS):
+        if p < 0:
+            basis[:, j] = inv(ML[j]) @ M[:, j]
+        else:
+            basis[:, j] = inv(ML[j]) @ ML[p] @ inv(M[:, p]) @ M[:, j]
+    cb = _new_action(arm, f"subject_{k}_motion", "OBJECT")
+    for j, name in enumerate(RIG_JOINTS):
+        pb = arm.pose.bones[name]
+        pb.rotation_mode = "QUATERNION"
+        q = matrix_to_quat(basis[:, j, :3, :3])
+        q[1:] = np.where(np.sum(q[1:] * q[:-1], -1, keepdims=True) < 0, -q[1:], q[1:])  # no sign flips
+        _key(cb, f'pose.bones["{name}"].location', basis[:, j, :3, 3], group=name)
+        _key(cb, f'pose.bones["{name}"].rotation_quaternion', q, group=name)
+
+    # body: the capsule model in rest pose, each capsule bound to the bone that carries it
+    rest17 = rest_pos[[RIG_JOINTS.index(n) for n in (
+        "pelvis", "r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle", "spine", "thorax", "neck",
+        "head", "l_shoulder", "l_elbow", "l_wrist", "r_shoulder", "r_elbow", "r_wrist")]]
+    a, b, r = body_capsules(rest17[None], np.array([[[0.0, 1.0, 0.0], [0.0, 1.0, 0.0]]]), body)
+    verts, faces, face_seg, groups = [], [], [], []
+    garments = {"skin": body.skin_rgb, "shirt": body.shirt_rgb, "trousers": body.trousers_rgb,
+                "shoes": (0.06, 0.06, 0.07)}
+    mats = {g: _material(f"subject_{k}_{g}", rgb) for g, rgb in garments.items()}
+    mat_index = {g: i for i, g in enumerate(mats)}
+    face_mat = []
+    nv = 0
+    for s, seg in enumerate(SEGMENT_NAMES):
+        v, f = _capsule_mesh(a[0, s], b[0, s], r[s])
+        verts.append(v)
+        faces.append(f + nv)
+        face_seg.append(np.full(len(f), s))
+        face_mat.append(np.full(len(f), mat_index[SEGMENT_GARMENT[seg]]))
+        groups.append((SEGMENT_RIG_BONE[seg], np.arange(nv, nv + len(v))))
+        nv += len(v)
+    mesh = bpy.data.meshes.new(f"subject_{k}_body")
+    mesh.from_pydata(np.concatenate(verts).tolist(), [], np.concatenate(faces).tolist())
+    mesh.update()
+    for m in mats.values():
+        mesh.materials.append(m)
+    mesh.polygons.foreach_set("material_index", np.concatenate(face_mat).astype(np.int32))
+    mesh.polygons.foreach_set("use_smooth", np.ones(len(mesh.polygons), dtype=bool))
+    obj = bpy.data.objects.new(f"subject_{k}", mesh)
+    collection.objects.link(obj)
+    for bone, idx in groups:
+        vg = obj.vertex_groups.get(bone) or obj.vertex_groups.new(name=bone)
+        vg.add(idx.tolist(), 1.0, "REPLACE")
+    mod = obj.modifiers.new("rig", "ARMATURE")
+    mod.object = arm
+    obj.parent = arm
+    obj["subject_id"] = k
+    return arm, obj, np.concatenate(face_seg)
+
+
+def _build_set(scene_name: str, rng: np.random.Generator, collection):
+    """Floor and a simple setting per scene; far backdrop walls (beyond every camera)."""
+    objs = []
+
+    def plane(name, size, loc, rgb, rot=(0.0, 0.0, 0.0)):
+        me = bpy.data.meshes.new(name)
+        h = size / 2
+        me.from_pydata([(-h, -h, 0), (h, -h, 0), (h, h, 0), (-h, h, 0)], [], [(0, 1, 2, 3)])
+        ob = bpy.data.objects.new(name, me)
+        ob.location = loc
+        ob.rotation_euler = rot
+        me.materials.append(_material(name + "_mat", rgb, 0.8))
+        collection.objects.link(ob)
+        objs.append(ob)
+        return ob
+
+    base = rng.uniform(0.25, 0.55, size=3)
+    plane("floor", 40.0, (0, 0, -0.002), tuple(base * 0.6))
+    if scene_name == "boxing":  # ring canvas with a white border
+        plane("ring_border", 6.4, (0, 0, -0.001), (0.9, 0.9, 0.9))
+        plane("ring_canvas", 6.0, (0, 0, 0.0), tuple(rng.uniform([0.05, 0.1, 0.35], [0.15, 0.25, 0.6])))
+    elif scene_name == "dance":  # a wooden stage
+        plane("stage", 7.0, (0, 0, 0.0), tuple(rng.uniform([0.45, 0.28, 0.12], [0.6, 0.38, 0.2])))
+    else:  # a walkway
+        plane("walkway", 10.0, (0, 0, 0.0), tuple(rng.uniform(0.5, 0.7, size=3)))
+    wall = tuple(rng.uniform(0.35, 0.75, size=3))
+    for i in range(4):  # backdrop at 14 m: further than any camera, never between camera and people
+        a = i * np.pi / 2
+        plane(f"wall_{i}", 28.0, (14 * np.cos(a), 14 * np.sin(a), 6.0), wall, rot=(np.pi / 2, 0.0, a + np.pi / 2))
+    return objs
+
+
+def _build_cameras(rig, collection):
+    """One Blender camera per rig camera, keyed per frame from K, R, t."""
+    W, H = rig.image_size
+    cams = []
+    for c in range(rig.n_cams):
+        data = bpy.data.cameras.new(f"cam{c}")
+        data.sensor_fit = "HORIZONTAL"
+        data.sensor_width = SENSOR_WIDTH_MM
+        data.clip_start = 0.05
+        data.clip_end = 100.0
+        ob = bpy.data.objects.new(f"cam{c}", data)
+        collection.objects.link(ob)
+        ob.rotation_mode = "QUATERNION"
+        R_world_cam = np.swapaxes(rig.R[c], -1, -2) @ _CV_TO_BLENDER_CAM  # (T, 3, 3)
+        centre = rig.centres()[c]
+        q = matrix_to_quat(R_world_cam)
+        q[1:] = np.where(np.sum(q[1:] * q[:-1], -1, keepdims=True) < 0, -q[1:], q[1:])
+        cb = _new_action(ob, f"cam{c}_motion", "OBJECT")
+        _key(cb, "location", centre)
+        _key(cb, "rotation_quaternion", q)
+        K = rig.K[c]
+        cbd = _new_action(data, f"cam{c}_lens", "CAMERA")
+        _key(cbd, "lens", K[:, 0, 0] * SENSOR_WIDTH_MM / W)
+        big = float(max(W, H))
+        _key(cbd, "shift_x", (W / 2.0 - K[:, 0, 2]) / big)
+        _key(cbd, "shift_y", (K[:, 1, 2] - H / 2.0) / big)
+        cams.append(ob)
+    return cams
+
+
+class Studio:
+    """A built Blender scene for one sequence."""
+
+    def __init__(self, seq, engine: str = "workbench", samples: int = 16, seed_look: int | None = None):
+        if engine not in ENGINES:
+            raise ValueError(f"unknown engine {engine!r}; choose one of: {', '.join(ENGINES)}")
+        if np.any(seq.cameras.dist):
+            raise ValueError("lens distortion cannot be rendered; drop --distortion or use --labels-only")
+        t0 = time.perf_counter()
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        self.seq = seq
+        self.scene = sc = bpy.context.scene
+        W, H = seq.cameras.image_size
+        sc.render.resolution_x, sc.render.resolution_y = int(W), int(H)
+        sc.render.resolution_percentage = 100
+        sc.render.fps = int(round(seq.scene.fps))
+        sc.frame_start, sc.frame_end = 0, seq.scene.n_frames - 1
+        sc.render.image_settings.file_format = "PNG"
+        sc.render.image_settings.color_mode = "RGB"
+        sc.view_settings.view_transform = "Standard"
+        world = bpy.data.worlds.new("world")
+        sc.world = world
+        rng = np.random.default_rng(seq.scene.seed if seed_look is None else seed_look)
+        world.color = tuple(rng.uniform(0.3, 0.6, size=3))
+        coll = sc.collection
+        self.set_objects = _build_set(seq.scene.name, rng, coll)
+        self.rigs, self.bodies, self.face_segment = [], [], []
+        for k, (body, clip) in enumerate(zip(seq.scene.bodies, seq.scene.clips)):
+            arm, obj, fs = _build_character(k, body, clip, coll)
+            self.rigs.append(arm)
+            self.bodies.append(obj)
+            self.face_segment.append(fs)
+        self.cameras = _build_cameras(seq.cameras, coll)
+        self._lights(coll, rng)
+        self.engine = engine
+        self.samples = samples
+        self._configure(engine)
+        self.build_s = time.perf_counter() - t0
+
+    def _lights(self, coll, rng):
+        sun = bpy.data.lights.new("sun", "SUN")
+        sun.energy = 3.0
+        ob = bpy.data.objects.new("sun", sun)
+        ob.rotation_euler = (np.radians(rng.uniform(30, 50)), 0.0, rng.uniform(0, 2 * np.pi))
+        coll.objects.link(ob)
+        for i in range(3):
+            a = bpy.data.lights.new(f"area{i}", "AREA")
+            a.energy, a.size = 600.0, 4.0
+            o = bpy.data.objects.new(f"area{i}", a)
+            ang = 2 * np.pi * i / 3 + rng.uniform(0, 1)
+            o.location = (6 * np.cos(ang), 6 * np.sin(ang), 5.0)
+            o.rotation_mode = "QUATERNION"
+            d = -np.array(o.location) / np.linalg.norm(o.location)
+            o.rotation_quaternion = _quat_to_look(d)
+            coll.objects.link(o)
+
+    def _configure(self, mode: str):
+        """mode: 'workbench' / 'cycles' colour render, or 'mask' (flat object colours)."""
+        sc = self.scene
+        if mode == "mask":
+            sc.render.engine = ENGINES["workbench"]
+            sh = sc.display.shading
+            sh.light = "FLAT"
+            sh.color_type = "OBJECT"
+            sh.show_shadows = False
+            sh.show_cavity = False
+            sc.display.render_aa = "OFF"
+            self._world_rgb = tuple(sc.world.color)
+            sc.world.color = (0.0, 0.0, 0.0)
+            for ob in self.set_objects:
+                ob.hide_render = True
+            for k, ob in enumerate(self.bodies):
+                ob.color = (*MASK_COLOURS[k], 1.0)
+            return
+        for ob in self.set_objects:
+            ob.hide_render = False
+        if getattr(self, "_world_rgb", None) is not None:
+            sc.world.color = self._world_rgb
+        sc.render.engine = ENGINES[mode]
+        if mode == "workbench":
+            sh = sc.display.shading
+            sh.light = "STUDIO"
+            sh.color_type = "MATERIAL"
+            sh.show_shadows = True
+            sh.shadow_intensity = 0.4
+            sh.show_cavity = False
+            sc.display.render_aa = "5"
+        else:
+            sc.cycles.samples = int(self.samples)
+            sc.cycles.use_denoising = False
+            sc.cycles.device = "CPU"
+            sc.world.use_nodes = True if hasattr(sc.world, "use_nodes") else None
+            bg = sc.world.node_tree.nodes.get("Background") if sc.world.node_tree else None
+            if bg is not None:
+                bg.inputs["Color"].default_value = (*sc.world.color, 1.0)
+
+    def set_frame(self, t: int, cam: int):
+        self.scene.frame_set(int(t))
+        self.scene.camera = self.cameras[cam]
+
+    def render_to(self, path: str) -> float:
+        """Render the current frame/camera to a PNG file; returns seconds in the render call."""
+        self.scene.render.filepath = path
+        t0 = time.perf_counter()
+        bpy.ops.render.render(write_still=True)
+        return time.perf_counter() - t0
+
+    def render_views(self, out_dir: Path, png: bool = False, progress: bool = True) -> RenderStats:
+        """Render every camera x frame into ``out_dir``: views/cam{c}.mp4 (MPEG-4 part 2),
+        masks/cam{c}.npz (uint8 (T, H, W): 0 background, 1 + subject id), optionally
+        views/cam{c}/%06d.png."""
+        import cv2
+        from tqdm import tqdm
+
+        seq = self.seq
+        T, C = seq.scene.n_frames, seq.cameras.n_cams
+        W, H = seq.cameras.image_size
+        out_dir = Path(out_dir)
+        (out_dir / "views").mkdir(parents=True, exist_ok=True)
+        (out_dir / "masks").mkdir(parents=True, exist_ok=True)
+        stats = RenderStats(n_view_frames=T * C, build_s=self.build_s)
+        masks = np.zeros((C, T, H, W), np.uint8)
+        writers = [cv2.VideoWriter(str(out_dir / "views" / f"cam{c}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"),
+                                   float(seq.scene.fps), (int(W), int(H))) for c in range(C)]
+        if not all(w.isOpened() for w in writers):
+            raise RuntimeError("OpenCV cannot open an MPEG-4 video writer here")
+        tmp = tempfile.mkdtemp(prefix="render-")
+        rgb_png, mask_png = os.path.join(tmp, "rgb.png"), os.path.join(tmp, "mask.png")
+        t_start = time.perf_counter()
+        bar = tqdm(total=T * C, desc=f"rendering {seq.name} ({self.engine})", unit="view-frame",
+                   disable=not progress)
+        try:
+            for t in range(T):
+                for c in range(C):
+                    self.set_frame(t, c)
+                    self._configure(self.engine)
+                    stats.render_s += self.render_to(rgb_png)
+                    img = cv2.imread(rgb_png, cv2.IMREAD_COLOR)
+                    writers[c].write(img)
+                    if png:
+                        d = out_dir / "views" / f"cam{c}"
+                        d.mkdir(exist_ok=True)
+                        cv2.imwrite(str(d / f"{t:06d}.png"), img)
+                    self._configure("mask")
+                    stats.render_s += self.render_to(mask_png)
+                    m = cv2.imread(mask_png, cv2.IMREAD_COLOR)[..., ::-1]  # RGB
+                    lab = np.zeros((H, W), np.uint8)
+                    for k in range(len(self.bodies)):
+                        ch = m[..., k]
+                        lab[(ch > 127) & (m.sum(-1) - ch.astype(int) < 128)] = k + 1
+                    masks[c, t] = lab
+                    bar.update(1)
+        finally:
+            bar.close()
+            for w in writers:
+                w.release()
+        for c in range(C):
+            np.savez_compressed(out_dir / "masks" / f"cam{c}.npz", mask=masks[c])
+        stats.total_s = time.perf_counter() - t_start
+        return stats
+
+    def save_blend(self, path: Path):
+        bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False, compress=True)
+
+    # ------------------------------------------------------------------ checks / queries
+    def joints_world(self, t: int) -> np.ndarray:
+        """(S, R, 3) world positions of every rig bone head after depsgraph evaluation."""
+        self.scene.frame_set(int(t))
+        dg = bpy.context.evaluated_depsgraph_get()
+        out = []
+        for arm in self.rigs:
+            ev = arm.evaluated_get(dg)
+            mw = np.array(ev.matrix_world)
+            heads = np.array([np.array(ev.pose.bones[n].head) for n in RIG_JOINTS])
+            out.append(heads @ mw[:3, :3].T + mw[:3, 3])
+        return np.stack(out)
+
+
+def _quat_to_look(d):
+    """Quaternion (wxyz) turning a Blender object's -Z toward direction d."""
+    z = -np.asarray(d, float)
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([1.0, 0.0, 0.0])
+    y = np.cross(z, x)
+    return tuple(matrix_to_quat(np.stack([x, y, z], axis=1)))
+
+
+def render_views(seq, out_dir, engine: str = "workbench", samples: int = 16, png: bool = False,
+                 progress: bool = True, blend: bool = False) -> RenderStats:
+    """Build the studio for ``seq`` and render all views into ``out_dir`` (see Studio)."""
+    studio = Studio(seq, engine=engine, samples=samples)
+    stats = studio.render_views(Path(out_dir), png=png, progress=progress)
+    if blend:
+        studio.save_blend(Path(out_dir) / "studio.blend")
+    return stats
