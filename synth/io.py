@@ -12,6 +12,8 @@ import numpy as np
 
 from geometry.skeleton import BONE_NAMES, H36M_JOINTS, H36M_PARENTS, RIG_JOINTS, RIG_PARENTS
 
+from .coco import write_coco
+
 FORMAT_VERSION = 1
 COMPLETE_MARKER = "meta.json"  # written last: a folder without it is not a sequence
 
@@ -100,6 +102,7 @@ def write_sequence(seq, out_root: Path, command: str = "", extra_files=None) -> 
         cam = seq.cameras
         np.savez_compressed(tmp / "cameras.npz", K=cam.K, R=cam.R, t=cam.t, dist=cam.dist,
                             image_size=np.asarray(cam.image_size, dtype=np.int64))
+        write_coco(seq, tmp)
         if extra_files is not None:
             extra_files(tmp)
         with open(tmp / COMPLETE_MARKER, "w") as f:

@@ -43,7 +43,10 @@ class RenderConfig:
     labels_only: bool = False      #: write ground truth only, no images
     engine: str = "workbench"      #: Blender engine when rendering
     samples: int = 16              #: Cycles samples per pixel
-    distortion: bool = False       #: give cameras small lens distortion
+    distortion: bool = False       #: give cameras small lens distortion (labels only)
+    png: bool = False              #: also write every rendered frame as PNG
+    overlay: bool = False          #: draw the 2D ground truth over the rendered views
+    blend: bool = False            #: save the animated Blender scene as studio.blend
 
 
 def _res(text: str):
@@ -71,7 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--labels-only", action="store_true", help="write ground truth only, no images (fast)")
     p.add_argument("--engine", default=d.engine, help=f"render engine: {', '.join(ENGINES)} (default {d.engine})")
     p.add_argument("--samples", type=int, default=d.samples, help=f"Cycles samples (default {d.samples})")
-    p.add_argument("--distortion", action="store_true", help="small random lens distortion per camera")
+    p.add_argument("--distortion", action="store_true", help="small random lens distortion per camera (labels only)")
+    p.add_argument("--png", action="store_true", help="also write views/cam{c}/NNNNNN.png frames")
+    p.add_argument("--overlay", action="store_true", help="write overlay/ videos with the 2D ground truth drawn on")
+    p.add_argument("--blend", action="store_true", help="save the animated scene as studio.blend")
     return p
 
 
@@ -94,9 +100,13 @@ def parse_config(argv) -> RenderConfig:
     for f in a.bvh:
         if not Path(f).is_file():
             raise CliError(f"--bvh file not found: {f}")
+    if a.distortion and not a.labels_only:
+        raise CliError("--distortion cannot be rendered (Blender has no OpenCV lens model); add --labels-only")
+    if a.labels_only and (a.png or a.overlay or a.blend):
+        raise CliError("--png, --overlay and --blend need rendered views; drop --labels-only")
     return RenderConfig(scene=a.scene, cams=a.cams, frames=a.frames, fps=a.fps, res=a.res, seed=a.seed,
                         out=a.out, bvh=tuple(a.bvh), labels_only=a.labels_only, engine=a.engine,
-                        samples=a.samples, distortion=a.distortion)
+                        samples=a.samples, distortion=a.distortion, png=a.png, overlay=a.overlay, blend=a.blend)
 
 
 def run(cfg: RenderConfig, command: str = "") -> Path:
@@ -114,9 +124,16 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
             from .blender.studio import render_views
         except ImportError as e:
             raise CliError(f"image rendering is unavailable ({e}); rerun with --labels-only") from None
+
         def extra(tmp_dir):
-            render_views(seq, tmp_dir, engine=cfg.engine, samples=cfg.samples)
-    return write_sequence(seq, Path(cfg.out), command=command, extra_files=extra)
+            stats = render_views(seq, tmp_dir, engine=cfg.engine, samples=cfg.samples, png=cfg.png, blend=cfg.blend)
+            print(f"rendered {stats.n_view_frames} view-frames: {stats.total_s / stats.n_view_frames:.3f} s each "
+                  f"({stats.overhead_share:.0%} outside the render call)", file=sys.stderr)
+    path = write_sequence(seq, Path(cfg.out), command=command, extra_files=extra)
+    if cfg.overlay:
+        from .overlay import overlay_sequence
+        overlay_sequence(path)
+    return path
 
 
 def main(argv=None) -> int:

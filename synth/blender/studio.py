@@ -7,7 +7,9 @@ carry each capsule, and Blender cameras are keyed from ``cameras.npz``'s K, R, t
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -251,9 +253,11 @@ def _build_cameras(rig, collection):
         K = rig.K[c]
         cbd = _new_action(data, f"cam{c}_lens", "CAMERA")
         _key(cbd, "lens", K[:, 0, 0] * SENSOR_WIDTH_MM / W)
+        # Blender puts the optical axis at the frame centre, which in OpenCV pixel-centre
+        # coordinates is ((W - 1) / 2, (H - 1) / 2); shifts move it to (cx, cy)
         big = float(max(W, H))
-        _key(cbd, "shift_x", (W / 2.0 - K[:, 0, 2]) / big)
-        _key(cbd, "shift_y", (K[:, 1, 2] - H / 2.0) / big)
+        _key(cbd, "shift_x", ((W - 1) / 2.0 - K[:, 0, 2]) / big)
+        _key(cbd, "shift_y", (K[:, 1, 2] - (H - 1) / 2.0) / big)
         cams.append(ob)
     return cams
 
@@ -361,9 +365,11 @@ class Studio:
     def render_to(self, path: str) -> float:
         """Render the current frame/camera to a PNG file; returns seconds in the render call."""
         self.scene.render.filepath = path
-        t0 = time.perf_counter()
-        bpy.ops.render.render(write_still=True)
-        return time.perf_counter() - t0
+        with _quiet():
+            t0 = time.perf_counter()
+            bpy.ops.render.render(write_still=True)
+            dt = time.perf_counter() - t0
+        return dt
 
     def render_views(self, out_dir: Path, png: bool = False, progress: bool = True) -> RenderStats:
         """Render every camera x frame into ``out_dir``: views/cam{c}.mp4 (MPEG-4 part 2),
@@ -434,6 +440,22 @@ class Studio:
             heads = np.array([np.array(ev.pose.bones[n].head) for n in RIG_JOINTS])
             out.append(heads @ mw[:3, :3].T + mw[:3, 3])
         return np.stack(out)
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Silence Blender's per-render log lines ("Saved: ...") at the file-descriptor level,
+    so the progress bar stays readable; Python-level errors still propagate."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
 
 
 def _quat_to_look(d):

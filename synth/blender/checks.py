@@ -1,0 +1,112 @@
+"""Cross-checks of the studio against Blender's own evaluation (used by tests and the
+benchmark): ray-cast visibility against the evaluated meshes, and a rendered marker."""
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+
+import bpy
+from mathutils import Vector
+
+from ..body import SEGMENT_JOINTS
+from ..visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBLE
+
+
+def _contains(caps, t, j_pos):
+    """(M,) bool: which capsules of one posed body (frame t) contain the point j_pos."""
+    a, b, r = caps
+    ab = b[t] - a[t]
+    L2 = np.maximum(np.sum(ab * ab, -1), 1e-12)
+    s = np.clip(np.sum((j_pos - a[t]) * ab, -1) / L2, 0, 1)
+    d = np.linalg.norm(a[t] + s[:, None] * ab - j_pos, axis=-1)
+    return d <= r
+
+
+def raycast_visibility(studio, margin: float = 0.01, frames=None) -> np.ndarray:
+    """Visibility codes (S, C, T, 17) recomputed by casting rays in Blender's evaluated
+    scene (the deformed body meshes), with the labels' rules: out of frame -> 3 (from the
+    labels' own projection), a capsule of the joint's own body that contains the joint is
+    looked through, the first other blocking hit decides 1 (own body) or 2 (other person).
+    Frames not in ``frames`` are left as 255."""
+    seq = studio.seq
+    S, C, T, J = seq.visibility.shape
+    frames = range(T) if frames is None else frames
+    caps = seq.capsules()
+    owner = {ob.name: k for k, ob in enumerate(studio.bodies)}
+    out = np.full((S, C, T, J), 255, np.uint8)
+    centres = seq.cameras.centres()
+    for t in frames:
+        studio.scene.frame_set(int(t))
+        dg = bpy.context.evaluated_depsgraph_get()
+        for c in range(C):
+            o = centres[c, t]
+            for s in range(S):
+                for j in range(J):
+                    if seq.visibility[s, c, t, j] == OUT_OF_FRAME:
+                        out[s, c, t, j] = OUT_OF_FRAME
+                        continue
+                    p = seq.joints3d_world[s, t, j]
+                    d = p - o
+                    dist = float(np.linalg.norm(d))
+                    d /= dist
+                    inside = _contains(caps[s], t, p)
+                    inside[list(SEGMENT_JOINTS_IDX[j])] = True  # same exclusions as the labels
+                    start, code = o.copy(), VISIBLE
+                    for _ in range(16):
+                        remaining = dist - margin - float(np.dot(start - o, d))
+                        if remaining <= 0:
+                            break
+                        hit, loc, _, face, obj, _ = studio.scene.ray_cast(dg, Vector(start), Vector(d), distance=remaining)
+                        if not hit:
+                            break
+                        k = owner.get(obj.name)
+                        loc = np.array(loc)
+                        if k is not None:
+                            seg = studio.face_segment[k][face]
+                            if not (k == s and inside[seg]):
+                                code = SELF_OCCLUDED if k == s else OTHER_OCCLUDED
+                                break
+                        start = loc + d * 1e-4
+                    out[s, c, t, j] = code
+    return out
+
+
+# joint -> the segments SEGMENT_JOINTS lists as containing it (looked through, as in the labels)
+SEGMENT_JOINTS_IDX = {j: tuple(m for m, js in enumerate(SEGMENT_JOINTS) if j in js) for j in range(17)}
+
+
+def render_marker(studio, point_world, t: int, cam: int, radius: float = 0.03) -> tuple[float, float]:
+    """Render a small sphere at ``point_world`` (metres) alone in camera ``cam`` at frame
+    ``t`` (flat colours, no anti-aliasing) and return the centroid (u, v) of its pixels."""
+    import cv2
+    me = bpy.data.meshes.new("marker")
+    ob = bpy.data.objects.new("marker", me)
+    studio.scene.collection.objects.link(ob)
+    import bmesh
+    bm = bmesh.new()
+    bmesh.ops.create_uvsphere(bm, u_segments=32, v_segments=16, radius=radius)
+    bm.to_mesh(me)
+    bm.free()
+    ob.location = tuple(float(v) for v in point_world)
+    ob.color = (1.0, 1.0, 1.0, 1.0)
+    hidden = [o for o in studio.bodies]
+    try:
+        for o in hidden:
+            o.hide_render = True
+        studio.set_frame(t, cam)
+        studio._configure("mask")
+        path = os.path.join(tempfile.mkdtemp(prefix="marker-"), "m.png")
+        studio.render_to(path)
+        img = cv2.imread(path, cv2.IMREAD_GRAYSCALE).astype(float)
+    finally:
+        for o in hidden:
+            o.hide_render = False
+        bpy.data.objects.remove(ob)
+        studio._configure(studio.engine)
+    ys, xs = np.nonzero(img > 127)
+    if len(xs) == 0:
+        raise RuntimeError("marker not visible in the render")
+    # OpenCV pixel coordinates: the centre of pixel (row i, column j) is (u, v) = (j, i)
+    return float(xs.mean()), float(ys.mean())

@@ -1,0 +1,99 @@
+"""The Blender studio against the ground truth it was built from (bpy, headless)."""
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from geometry.skeleton import RIG_TO_H36M
+from synth.io import read_sequence
+from synth.motion.library import make_scene
+from synth.render import main
+from synth.sequence import build_sequence
+
+bpy = pytest.importorskip("bpy")
+from synth.blender.checks import raycast_visibility, render_marker  # noqa: E402
+from synth.blender.studio import Studio  # noqa: E402
+
+pytestmark = pytest.mark.blender
+T, RES = 6, (320, 240)
+
+
+@pytest.fixture(scope="module")
+def studio():
+    seq = build_sequence(make_scene("boxing", 0, T, 25.0), 3, image_size=RES)
+    return Studio(seq)
+
+
+def test_armature_joints_equal_ground_truth(studio):
+    """Evaluated armature bone heads = joints3d_world to < 1 mm (measured ~3e-4 mm: float32)."""
+    for t in range(T):
+        heads = studio.joints_world(t)  # (S, 20, 3)
+        err = np.abs(heads[:, RIG_TO_H36M] - studio.seq.joints3d_world[:, t]).max()
+        assert err < 1e-3
+
+
+def test_marker_renders_at_projected_pixel(studio):
+    """A 3 cm sphere at a known world point lands at the pixel the cameras.npz model
+    predicts, to < 0.5 px (measured <= 0.1 px), in several cameras and frames."""
+    seq = studio.seq
+    for t, c in [(0, 0), (3, 1), (5, 2)]:
+        p = seq.joints3d_world[0, t, 0] + np.array([0.3, -0.2, 0.5])
+        u, v = render_marker(studio, p, t, c)
+        uv, _ = seq.cameras.project(np.broadcast_to(p, (T, 1, 3)))
+        assert np.hypot(u - uv[c, t, 0, 0], v - uv[c, t, 0, 1]) < 0.5
+
+
+def test_raycast_visibility_agrees_with_labels(studio):
+    """Blender ray casts against the deformed meshes reproduce the labels-only codes on
+    >= 95% of joint-views (measured 98.5%); the difference is mesh tessellation."""
+    vb = raycast_visibility(studio)
+    assert (vb == studio.seq.visibility).mean() >= 0.95
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    out = tmp_path_factory.mktemp("render")
+    rc = main(["--scene", "boxing", "--cams", "2", "--frames", "5", "--res", "320x240", "--out", str(out), "--overlay"])
+    assert rc == 0
+    return out / "boxing_s0"
+
+
+def test_rendered_outputs(rendered):
+    d = read_sequence(rendered)
+    for c in range(2):
+        cap = cv2.VideoCapture(str(rendered / "views" / f"cam{c}.mp4"))
+        assert cap.get(cv2.CAP_PROP_FRAME_COUNT) == 5 and cap.get(cv2.CAP_PROP_FPS) == 25
+        ok, img = cap.read()
+        assert ok and img.shape == (240, 320, 3)
+        assert img.std() > 5  # a real picture, not a blank frame
+        m = np.load(rendered / "masks" / f"cam{c}.npz")["mask"]
+        assert m.shape == (5, 240, 320) and set(np.unique(m)) <= {0, 1, 2}
+        coco = json.loads((rendered / "coco" / f"cam{c}.json").read_text())
+        assert len(coco["images"]) == 5 and coco["categories"][0]["keypoints"][0] == "pelvis"
+        assert all(len(a["keypoints"]) == 51 for a in coco["annotations"])
+    assert (rendered / "overlay" / "check.png").is_file()
+    assert d.meta["n_frames"] == 5
+
+
+def test_visible_joints_fall_inside_their_own_mask(rendered):
+    """2D of joints marked visible lies on that subject's mask pixels (>= 97%; a joint is
+    inside its body, so only tessellation at silhouettes can miss)."""
+    d = read_sequence(rendered)
+    j2, vis = d.gt["joints2d"], d.gt["visibility"]
+    hits, n = 0, 0
+    for c in range(2):
+        m = np.load(rendered / "masks" / f"cam{c}.npz")["mask"]
+        for s in range(2):
+            for t in range(5):
+                for j in np.nonzero(vis[s, c, t] == 0)[0]:
+                    u, v = np.round(j2[s, c, t, j]).astype(int)
+                    if 0 <= u < 320 and 0 <= v < 240:
+                        n += 1
+                        hits += m[t, v, u] == s + 1
+    assert n > 50 and hits / n >= 0.97
+
+
+def test_distortion_cannot_be_rendered(tmp_path):
+    assert main(["--distortion", "--frames", "3", "--out", str(tmp_path)]) == 2
+    assert list(tmp_path.iterdir()) == []
