@@ -17,8 +17,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m synth.render --scene boxing --cams 4 --labels-only
-	$(BIN)/python -m synth.preview synth_out/boxing_s0
+	$(BIN)/python -m synth.render --scene boxing --cams 4 --overlay
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -12,7 +12,7 @@ For each subject, camera, frame and H36M joint the label is one of
 A joint is never blocked by the capsules of its own body that contain it: the segments
 listed in :data:`synth.body.SEGMENT_JOINTS`, plus any own capsule whose solid contains
 the joint in that frame (e.g. the pelvis joint lies inside the hip-to-hip "pelvis"
-capsule, the thorax inside "shoulders", the neck inside "chest"; without this they
+capsule, the thorax inside the clavicles, the neck inside "chest"; without this they
 would be self-occluded from every direction). Capsules of *other* subjects that contain
 the joint (contact, interpenetration) do block it.
 

@@ -37,6 +37,8 @@ class RenderStats:
 
     n_view_frames: int = 0
     render_s: float = 0.0   # inside bpy.ops.render.render (colour + mask renders)
+    colour_s: float = 0.0   # ... of which the colour renders
+    mask_s: float = 0.0     # ... of which the instance-mask renders
     total_s: float = 0.0    # the whole render loop (posing, file I/O, video encoding, masks)
     build_s: float = 0.0    # building the Blender scene
     extra: dict = field(default_factory=dict)
@@ -265,11 +267,20 @@ def _build_cameras(rig, collection):
 class Studio:
     """A built Blender scene for one sequence."""
 
-    def __init__(self, seq, engine: str = "workbench", samples: int = 16, seed_look: int | None = None):
+    def __init__(self, seq, engine: str = "workbench", samples: int = 16, seed_look: int | None = None,
+                 character=None):
+        """``character``: None (the built-in capsule bodies) or a user's rigged character:
+        a :class:`synth.blender.character.CharacterSpec` (see ``character_spec``), or a
+        path / list of paths (default "mixamo" bone map); one file serves every subject
+        (each gets its own imported copy), two files give one per subject."""
         if engine not in ENGINES:
             raise ValueError(f"unknown engine {engine!r}; choose one of: {', '.join(ENGINES)}")
         if np.any(seq.cameras.dist):
             raise ValueError("lens distortion cannot be rendered; drop --distortion or use --labels-only")
+        spec = None
+        if character is not None:
+            from .character import as_character_spec
+            spec = as_character_spec(character)  # checks paths and map before any work
         t0 = time.perf_counter()
         bpy.ops.wm.read_factory_settings(use_empty=True)
         self.seq = seq
@@ -288,12 +299,28 @@ class Studio:
         world.color = tuple(rng.uniform(0.3, 0.6, size=3))
         coll = sc.collection
         self.set_objects = _build_set(seq.scene.name, rng, coll)
-        self.rigs, self.bodies, self.face_segment = [], [], []
+        # per subject: armature, its mesh (one object), face -> capsule segment, and the bone
+        # standing for each of our rig joints (None: not pinned to a bone)
+        self.rigs, self.bodies, self.face_segment, self.rig_bones = [], [], [], []
+        self.characters = []  # synth.blender.character.BuiltCharacter per subject (user characters)
         for k, (body, clip) in enumerate(zip(seq.scene.bodies, seq.scene.clips)):
-            arm, obj, fs = _build_character(k, body, clip, coll)
+            if spec is None:
+                arm, obj, fs = _build_character(k, body, clip, coll)
+                bones = list(RIG_JOINTS)
+            else:
+                from .character import build_user_character
+                ch = build_user_character(k, spec, body, clip, coll)
+                arm, obj, fs, bones = ch.armature, ch.body, ch.face_segment, ch.rig_bones
+                self.characters.append(ch)
             self.rigs.append(arm)
             self.bodies.append(obj)
             self.face_segment.append(fs)
+            self.rig_bones.append(bones)
+        if spec is not None:  # importers may touch scene settings
+            sc.render.resolution_x, sc.render.resolution_y = int(W), int(H)
+            sc.render.fps = int(round(seq.scene.fps))
+            sc.render.fps_base = 1.0
+            sc.frame_start, sc.frame_end = 0, seq.scene.n_frames - 1
         self.cameras = _build_cameras(seq.cameras, coll)
         self._lights(coll, rng)
         self.engine = engine
@@ -350,9 +377,15 @@ class Studio:
             sh.show_cavity = False
             sc.display.render_aa = "5"
         else:
-            sc.cycles.samples = int(self.samples)
-            sc.cycles.use_denoising = False
-            sc.cycles.device = "CPU"
+            cy = sc.cycles
+            cy.samples = int(self.samples)
+            cy.use_denoising = False
+            cy.device = "CPU"
+            # a lit studio of matte bodies needs few bounces; this keeps 8-16 spp at ~1-3 s
+            cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces = 3, 2, 1
+            cy.transmission_bounces = cy.volume_bounces = cy.transparent_max_bounces = 0
+            cy.use_adaptive_sampling = True
+            sc.render.use_persistent_data = True
             sc.world.use_nodes = True if hasattr(sc.world, "use_nodes") else None
             bg = sc.world.node_tree.nodes.get("Background") if sc.world.node_tree else None
             if bg is not None:
@@ -400,7 +433,9 @@ class Studio:
                 for c in range(C):
                     self.set_frame(t, c)
                     self._configure(self.engine)
-                    stats.render_s += self.render_to(rgb_png)
+                    dt = self.render_to(rgb_png)
+                    stats.render_s += dt
+                    stats.colour_s += dt
                     img = cv2.imread(rgb_png, cv2.IMREAD_COLOR)
                     writers[c].write(img)
                     if png:
@@ -408,7 +443,9 @@ class Studio:
                         d.mkdir(exist_ok=True)
                         cv2.imwrite(str(d / f"{t:06d}.png"), img)
                     self._configure("mask")
-                    stats.render_s += self.render_to(mask_png)
+                    dt = self.render_to(mask_png)
+                    stats.render_s += dt
+                    stats.mask_s += dt
                     m = cv2.imread(mask_png, cv2.IMREAD_COLOR)[..., ::-1]  # RGB
                     lab = np.zeros((H, W), np.uint8)
                     for k in range(len(self.bodies)):
@@ -430,31 +467,39 @@ class Studio:
 
     # ------------------------------------------------------------------ checks / queries
     def joints_world(self, t: int) -> np.ndarray:
-        """(S, R, 3) world positions of every rig bone head after depsgraph evaluation."""
+        """(S, R, 3) world positions of every rig bone head after depsgraph evaluation (for a
+        user character: the head of the bone mapped to each rig joint's H36M joint, the
+        duplicates taking the pelvis / thorax bone; NaN where no bone is mapped)."""
         self.scene.frame_set(int(t))
         dg = bpy.context.evaluated_depsgraph_get()
         out = []
-        for arm in self.rigs:
+        for arm, bones in zip(self.rigs, self.rig_bones):
             ev = arm.evaluated_get(dg)
             mw = np.array(ev.matrix_world)
-            heads = np.array([np.array(ev.pose.bones[n].head) for n in RIG_JOINTS])
+            heads = np.array([np.array(ev.pose.bones[n].head) if n is not None else np.full(3, np.nan)
+                              for n in bones])
             out.append(heads @ mw[:3, :3].T + mw[:3, 3])
         return np.stack(out)
 
 
 @contextlib.contextmanager
 def _quiet():
-    """Silence Blender's per-render log lines ("Saved: ...") at the file-descriptor level,
-    so the progress bar stays readable; Python-level errors still propagate."""
+    """Silence Blender's per-render log lines ("Saved: ...", the software-GL start-up
+    notice) at the file-descriptor level so the progress bar stays readable; Python-level
+    errors from the render still propagate as exceptions."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = (os.dup(1), os.dup(2))
     null = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(null, 1)
+        os.dup2(null, 2)
         yield
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        os.close(saved[0])
+        os.close(saved[1])
         os.close(null)
 
 
@@ -469,9 +514,10 @@ def _quat_to_look(d):
 
 
 def render_views(seq, out_dir, engine: str = "workbench", samples: int = 16, png: bool = False,
-                 progress: bool = True, blend: bool = False) -> RenderStats:
-    """Build the studio for ``seq`` and render all views into ``out_dir`` (see Studio)."""
-    studio = Studio(seq, engine=engine, samples=samples)
+                 progress: bool = True, blend: bool = False, character=None) -> RenderStats:
+    """Build the studio for ``seq`` and render all views into ``out_dir`` (see Studio;
+    ``character``: None = built-in bodies, else a user's rigged character)."""
+    studio = Studio(seq, engine=engine, samples=samples, character=character)
     stats = studio.render_views(Path(out_dir), png=png, progress=progress)
     if blend:
         studio.save_blend(Path(out_dir) / "studio.blend")
