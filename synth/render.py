@@ -47,6 +47,8 @@ class RenderConfig:
     png: bool = False              #: also write every rendered frame as PNG
     overlay: bool = False          #: draw the 2D ground truth over the rendered views
     blend: bool = False            #: save the animated Blender scene as studio.blend
+    character: tuple = ()          #: one rigged character file (.glb/.gltf/.fbx) for both subjects, or one per subject
+    character_map: str = "mixamo"  #: bone map of --character: mixamo or a JSON file {H36M joint: bone name}
 
 
 def _res(text: str):
@@ -78,6 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", action="store_true", help="also write views/cam{c}/NNNNNN.png frames")
     p.add_argument("--overlay", action="store_true", help="write overlay/ videos with the 2D ground truth drawn on")
     p.add_argument("--blend", action="store_true", help="save the animated scene as studio.blend")
+    p.add_argument("--character", nargs="+", default=[], metavar="FILE.glb",
+                   help="your own rigged character (.glb, .gltf, .fbx) replacing the built-in bodies: "
+                        "one file for both subjects, or two (subject 0, subject 1)")
+    p.add_argument("--character-map", default=None, metavar="mixamo|MAP.json",
+                   help="bone map of --character: mixamo (default) or a JSON file {H36M joint: bone name}")
     return p
 
 
@@ -104,9 +111,21 @@ def parse_config(argv) -> RenderConfig:
         raise CliError("--distortion cannot be rendered (Blender has no OpenCV lens model); add --labels-only")
     if a.labels_only and (a.png or a.overlay or a.blend):
         raise CliError("--png, --overlay and --blend need rendered views; drop --labels-only")
+    if a.character_map is not None and not a.character:
+        raise CliError("--character-map needs --character")
+    if a.character and a.labels_only:
+        raise CliError("--character needs rendered views; drop --labels-only")
+    character_map = "mixamo" if a.character_map is None else a.character_map
+    if a.character:
+        from .blender.character import character_spec  # checks only; needs no Blender
+        try:
+            character_spec(a.character, character_map)
+        except ValueError as e:
+            raise CliError(str(e)) from None
     return RenderConfig(scene=a.scene, cams=a.cams, frames=a.frames, fps=a.fps, res=a.res, seed=a.seed,
                         out=a.out, bvh=tuple(a.bvh), labels_only=a.labels_only, engine=a.engine,
-                        samples=a.samples, distortion=a.distortion, png=a.png, overlay=a.overlay, blend=a.blend)
+                        samples=a.samples, distortion=a.distortion, png=a.png, overlay=a.overlay, blend=a.blend,
+                        character=tuple(a.character), character_map=character_map)
 
 
 def run(cfg: RenderConfig, command: str = "") -> Path:
@@ -115,6 +134,12 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
     from .motion.library import make_scene
     from .sequence import build_sequence
 
+    character = None
+    if cfg.character:
+        if cfg.labels_only:
+            raise CliError("--character needs rendered views; drop --labels-only")
+        from .blender.character import character_spec
+        character = character_spec(cfg.character, cfg.character_map)  # ValueError: one line
     check_writable(Path(cfg.out))  # fail before any work is done
     scene = make_scene(cfg.scene, cfg.seed, cfg.frames, cfg.fps, bvh=list(cfg.bvh))
     seq = build_sequence(scene, cfg.cams, image_size=cfg.res, distortion=cfg.distortion)
@@ -126,7 +151,8 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
             raise CliError(f"image rendering is unavailable ({e}); rerun with --labels-only") from None
 
         def extra(tmp_dir):
-            stats = render_views(seq, tmp_dir, engine=cfg.engine, samples=cfg.samples, png=cfg.png, blend=cfg.blend)
+            stats = render_views(seq, tmp_dir, engine=cfg.engine, samples=cfg.samples, png=cfg.png, blend=cfg.blend,
+                                 character=character)
             print(f"rendered {stats.n_view_frames} view-frames: {stats.total_s / stats.n_view_frames:.3f} s each "
                   f"({stats.overhead_share:.0%} outside the render call)", file=sys.stderr)
     path = write_sequence(seq, Path(cfg.out), command=command, extra_files=extra)

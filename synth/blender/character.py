@@ -92,8 +92,8 @@ def load_bone_map(spec) -> tuple[str, dict]:
     else:
         p = Path(spec)
         if p.suffix.lower() != ".json":
-            raise ValueError(f"unknown character bone map {str(spec)!r}; use one of: "
-                             f"{', '.join(_bvh.JOINT_MAPS)}, or a .json file mapping H36M joint names to bone names")
+            raise ValueError(f"unknown character bone map {str(spec)!r}; use one of: {', '.join(_bvh.JOINT_MAPS)}, "
+                             "or a .json file mapping H36M joint names to bone names")
         if not p.is_file():
             raise ValueError(f"character bone map file not found: {p}")
         try:
@@ -106,7 +106,8 @@ def load_bone_map(spec) -> tuple[str, dict]:
         raise ValueError(f"{name}: a bone map must be a JSON object of H36M joint name -> bone name (strings)")
     unknown = sorted(set(table) - set(H36M_JOINTS))
     if unknown:
-        raise ValueError(f"{name}: unknown joint names {', '.join(unknown)}; H36M joints are {', '.join(H36M_JOINTS)}")
+        raise ValueError(f"{name}: unknown joint names {', '.join(unknown)}; "
+                         f"H36M joints are {', '.join(H36M_JOINTS)}")
     absent = [h for h in H36M_JOINTS if h not in table and h not in OPTIONAL_JOINTS]
     if absent:
         raise ValueError(f"{name}: no bone given for {', '.join(absent)} (only {' and '.join(OPTIONAL_JOINTS)} "
@@ -120,7 +121,8 @@ def character_spec(paths, bone_map=None) -> CharacterSpec:
         paths = [paths]
     paths = tuple(Path(p) for p in paths)
     if not 1 <= len(paths) <= 2:
-        raise ValueError(f"--character takes one file (used for both subjects) or two (one per subject), got {len(paths)}")
+        raise ValueError("--character takes one file (used for both subjects) or two (one per subject), "
+                         f"got {len(paths)}")
     for p in paths:
         if p.suffix.lower() not in IMPORTERS:
             raise ValueError(f"{p}: unsupported character file type {p.suffix or '(none)'!r}; "
@@ -345,8 +347,8 @@ def build_user_character(k: int, spec: CharacterSpec, body, clip, collection) ->
     arms = [o for o in new if o.type == "ARMATURE"]
     if not arms:
         kinds = sorted({o.type.lower() for o in new})
-        raise ValueError(f"{path}: no armature in the file (found {len(new)} objects: {', '.join(kinds) or 'none'}); "
-                         "a rigged character is needed")
+        raise ValueError(f"{path}: no armature in the file (found {len(new)} objects: "
+                         f"{', '.join(kinds) or 'none'}); a rigged character is needed")
     errors, arm, mapped = [], None, None
     for a in arms:
         try:
@@ -374,20 +376,25 @@ def build_user_character(k: int, spec: CharacterSpec, body, clip, collection) ->
             o.parent = None
             o.matrix_world = mw
     _remove([o for o in new if o not in keep])
-    arm.animation_data_clear()
+    arm.animation_data_clear()  # the file's own animation, drivers, constraints and pose go
     for o in meshes:
         o.animation_data_clear()
-    for coll in list(arm.users_collection):  # keep everything in the studio's collection
-        if coll != collection:
-            coll.objects.unlink(arm)
-    if arm.name not in collection.objects:
-        collection.objects.link(arm)
-    for o in meshes:
+    arm.data.pose_position = "POSE"  # rest pose, evaluated as a pose
+    for pb in arm.pose.bones:
+        for c in list(pb.constraints):
+            pb.constraints.remove(c)
+        pb.rotation_mode = "QUATERNION"
+        pb.location = (0.0, 0.0, 0.0)
+        pb.rotation_quaternion = (1.0, 0.0, 0.0, 0.0)
+        pb.scale = (1.0, 1.0, 1.0)
+    for o in [arm] + meshes:  # everything in the studio's collection, visible, renderable
+        if o.name not in collection.objects:
+            collection.objects.link(o)
         for coll in list(o.users_collection):
             if coll != collection:
                 coll.objects.unlink(o)
-        if o.name not in collection.objects:
-            collection.objects.link(o)
+        o.hide_viewport = o.hide_render = o.hide_select = False
+        o.hide_set(False)
 
     # rigid bone-parented meshes become skinned (weight 1 to their bone), then all are joined
     bpy.context.view_layer.update()
@@ -425,10 +432,6 @@ def build_user_character(k: int, spec: CharacterSpec, body, clip, collection) ->
             m.diffuse_color = tuple(bsdf.inputs["Base Color"].default_value)
 
     # bones: unconnected, no scale inheritance, local location, no constraints, rest pose
-    if arm.parent is not None:
-        mw = arm.matrix_world.copy()
-        arm.parent = None
-        arm.matrix_world = mw
     bpy.context.view_layer.objects.active = arm
     bpy.ops.object.mode_set(mode="EDIT")
     for eb in arm.data.edit_bones:
@@ -437,21 +440,13 @@ def build_user_character(k: int, spec: CharacterSpec, body, clip, collection) ->
         eb.use_inherit_rotation = True
         eb.use_local_location = True
     bpy.ops.object.mode_set(mode="OBJECT")
-    arm.data.pose_position = "POSE"
-    for pb in arm.pose.bones:
-        for c in list(pb.constraints):
-            pb.constraints.remove(c)
-        pb.rotation_mode = "QUATERNION"
-        pb.location = (0.0, 0.0, 0.0)
-        pb.rotation_quaternion = (1.0, 0.0, 0.0, 0.0)
-        pb.scale = (1.0, 1.0, 1.0)
 
     # uniform size: the character's pelvis->neck + mean leg length = the subject's
     A = np.array(arm.matrix_world)
     sv = np.linalg.svd(A[:3, :3], compute_uv=False)
-    if sv.max() / sv.min() > 1.001:
-        raise ValueError(f"{path}: armature {arm.name!r} has a non-uniform object scale {tuple(np.round(sv, 4))}; "
-                         "apply the scale in Blender first")
+    if np.linalg.det(A[:3, :3]) <= 0 or sv.max() / sv.min() > 1.001:
+        raise ValueError(f"{path}: armature {arm.name!r} has a non-uniform or mirroring object scale "
+                         f"{tuple(np.round(sv, 4))}; apply the scale in Blender first")
     bones = list(arm.data.bones)
     depth = {b.name: len(b.parent_recursive) for b in bones}
     bones.sort(key=lambda b: depth[b.name])
@@ -464,8 +459,8 @@ def build_user_character(k: int, spec: CharacterSpec, body, clip, collection) ->
     Hh = {h: i for i, h in enumerate(H36M_JOINTS)}
 
     def size(pts):
-        legs = np.mean([np.linalg.norm(pts[f"{s}_hip"] - pts[f"{s}_knee"]) + np.linalg.norm(pts[f"{s}_knee"] - pts[f"{s}_ankle"])
-                        for s in "rl"])
+        legs = np.mean([np.linalg.norm(pts[f"{s}_hip"] - pts[f"{s}_knee"])
+                        + np.linalg.norm(pts[f"{s}_knee"] - pts[f"{s}_ankle"]) for s in "rl"])
         return float(np.linalg.norm(pts["neck"] - pts["pelvis"]) + legs)
     hw = {h: A[:3, :3] @ ML[index[b], :3, 3] + A[:3, 3] for h, b in mapped.items()}
     u = size({h: R36[Hh[h]] for h in H36M_JOINTS}) / max(size(hw), 1e-9)

@@ -3,7 +3,8 @@ every camera's view, plus per-view instance masks from the same scene.
 
 Nothing here invents ground truth: armatures are keyed from the sequence's rotations and
 root trajectory, bodies are the sequence's capsule model bound rigidly to the bones that
-carry each capsule, and Blender cameras are keyed from ``cameras.npz``'s K, R, t.
+carry each capsule (or a user's rigged character fitted to the same joints, see
+:mod:`synth.blender.character`), and Blender cameras are keyed from ``cameras.npz``'s K, R, t.
 """
 from __future__ import annotations
 

@@ -1,0 +1,1 @@
+"""Evaluator: detections, tracking, reconstruction, baselines, metrics and reports."""

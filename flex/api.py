@@ -1,0 +1,114 @@
+"""Inference API: ``flex.load()`` and ``FlexReconstructor.reconstruct(kp2d) -> FlexOutput``."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .model import Flex, FlexConfig
+from .normalize import normalize_views
+
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "flex_default.pt"
+#: frames the temporal convolutions see on each side add up to this window (F_S: 3 blocks
+#: of kernel 5); shorter inputs give the network no temporal context and are refused
+RECEPTIVE_FIELD = 13
+MAX_VIEWS = 8
+
+
+@dataclass
+class FlexOutput:
+    """A reconstruction (numpy). K views, T frames.
+
+    joints3d: (K, T, 17, 3) metres, root-relative, in each input view's camera frame
+        (OpenCV axes: x right, y down, z forward).
+    bones: (10,) metres, the one symmetric skeleton (geometry.skeleton.BONE_NAMES).
+    rotations: (T, 20, 4) local rig quaternions wxyz shared by all views; the root entry
+        is the root rotation in view 0's camera frame.
+    root_rotations: (K, T, 4) root rotation in each view's camera frame.
+    root_depth_over_focal: (K, T) root depth divided by the focal length (m / px): with a
+        known focal length f (px), depth = f * this.
+    contacts: (T, 2) probability that [right, left] foot is planted.
+    """
+
+    joints3d: np.ndarray
+    bones: np.ndarray
+    rotations: np.ndarray
+    root_rotations: np.ndarray
+    root_depth_over_focal: np.ndarray
+    contacts: np.ndarray
+
+    def to_bvh(self, path, fps: float = 25.0, view: int = 0):
+        """Export the motion as BVH (our rig; root path at the origin, the root rotation of
+        ``view`` turned from OpenCV camera axes to an upright Z-up world)."""
+        from synth.motion.bvh import write_bvh  # the BVH writer lives with the motion library
+        from synth.motion.clip import MotionClip
+        from geometry.rotations import matrix_to_quat, quat_to_matrix
+        q = self.rotations.copy()
+        # camera frame (y down, z forward) -> a world frame with z up: x_w = x_c, y_w = z_c, z_w = -y_c
+        cam_to_world = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+        q[:, 0] = matrix_to_quat(cam_to_world @ quat_to_matrix(self.root_rotations[view]))
+        T = q.shape[0]
+        root = np.zeros((T, 3))
+        root[:, 2] = self.bones[1] + self.bones[2] + 0.08
+        clip = MotionClip(rotations=q, root_pos=root, bone_lengths=self.bones.astype(float),
+                          foot_contact=self.contacts > 0.5, fps=fps, name="flex")
+        write_bvh(path, clip)
+
+
+class FlexReconstructor:
+    """A loaded FLEX generator in inference mode."""
+
+    def __init__(self, model: Flex, facts: dict | None = None):
+        self.model = model.eval()
+        self.facts = facts or {}
+
+    @torch.no_grad()
+    def reconstruct(self, kp2d) -> FlexOutput:
+        """kp2d: (K, T, 17, 3) pixel x, pixel y, confidence (H36M-17 order). NaN joints
+        and confidence 0 are missing; a view may be missing in some frames."""
+        a = np.asarray(kp2d, dtype=np.float32)
+        if a.ndim != 4 or a.shape[2:] != (17, 3):
+            raise ValueError(f"kp2d must be (K, T, 17, 3) = views, frames, H36M joints, (x px, y px, confidence); got {a.shape}")
+        K, T = a.shape[:2]
+        if not 1 <= K <= MAX_VIEWS:
+            raise ValueError(f"kp2d must have 1 to {MAX_VIEWS} views, got K = {K}")
+        if T < RECEPTIVE_FIELD:
+            raise ValueError(f"kp2d has {T} frames; FLEX needs at least {RECEPTIVE_FIELD} (its receptive field)")
+        a = a.copy()
+        bad = ~np.isfinite(a).all(-1)
+        a[bad] = 0.0  # NaN joints are missing: confidence 0, never propagated
+        a[..., 2] = np.clip(a[..., 2], 0.0, 1.0)
+        if not (a[..., 2] > 0).any():
+            raise ValueError("kp2d has no joint with confidence > 0")
+        kp = torch.from_numpy(a)[None]
+        nv = normalize_views(kp)
+        out = self.model(nv["x"], nv["log_size"], nv["view_mask"])
+        log_zf = (out.log_depth - nv["log_scale"][..., None])[0]
+        rot = out.local_quats[0].clone()
+        rot[:, 0] = out.root_quats[0, 0]
+        return FlexOutput(joints3d=out.joints3d[0].numpy().astype(np.float64),
+                          bones=out.bones[0].numpy().astype(np.float64),
+                          rotations=rot.numpy().astype(np.float64),
+                          root_rotations=out.root_quats[0].numpy().astype(np.float64),
+                          root_depth_over_focal=np.exp(log_zf.numpy()).astype(np.float64),
+                          contacts=torch.sigmoid(out.contact_logits[0]).numpy().astype(np.float64))
+
+
+def load(path=None) -> FlexReconstructor:
+    """Load FLEX weights: the bundled ``assets/flex_default.pt`` by default, else ``path``
+    (an exported file or a training checkpoint ``last.pt``)."""
+    path = Path(path) if path is not None else DEFAULT_WEIGHTS
+    if not path.is_file():
+        raise FileNotFoundError(f"FLEX weights not found at {path}; train with `python -m flex.train --export {path}`")
+    st = torch.load(path, map_location="cpu", weights_only=False)
+    if "state_dict" in st:  # exported file
+        cfg, state, facts = FlexConfig(**st["config"]), st["state_dict"], st.get("facts", {})
+    elif "model" in st:  # training checkpoint
+        cfg, state, facts = FlexConfig(**st["config"]), st["model"], {"step": st.get("step")}
+    else:
+        raise ValueError(f"{path} is not a FLEX weights file (no state_dict / model entry)")
+    model = Flex(cfg)
+    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
+    return FlexReconstructor(model, facts)

@@ -1,0 +1,58 @@
+"""FLEX losses (paper, "Losses"): L = L_P + 0.1 L_S + 1.0 L_GAN + 1.3 L_R + 0.5 L_F + 0.5 L_FC.
+
+Positions enter L_P and L_FC in decimetres so that the paper's relative weights balance
+against the least-squares GAN term (whose scale is ~0.25) at our error levels.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+
+from .model import FlexRaw
+
+R_ANKLE, L_ANKLE = 3, 6
+DM = 10.0  # metres -> decimetres
+
+
+@dataclass
+class LossWeights:
+    """Weights of the loss terms (defaults: the paper's)."""
+
+    P: float = 1.0     #: 3D joints per view (camera frame, root-relative)
+    S: float = 0.1     #: bone lengths
+    GAN: float = 1.0   #: least-squares adversarial term on rotation differences
+    R: float = 1.3     #: root depth
+    F: float = 0.5     #: foot-contact labels
+    FC: float = 0.5    #: foot velocity on contact frames
+
+    def to_dict(self):
+        return asdict(self)
+
+
+def generator_losses(out: FlexRaw, batch: dict, view_mask, log_scale, disc, w: LossWeights) -> dict:
+    """All generator terms (tensors) and their weighted sum under key "total".
+
+    batch: joints_cam (B, K, T, 17, 3), bones (B, 10), log_zf (B, K, T), contact (B, T, 2),
+    root_cam (B, K, T, 3) (metres, camera frame; only for the foot-velocity term)."""
+    m = view_mask.float()
+    err = torch.linalg.norm(out.joints3d - batch["joints_cam"], dim=-1).mean(-1)  # (B, K, T) metres
+    L_P = DM * (err * m).sum() / m.sum().clamp_min(1)
+    L_S = F.mse_loss(DM * out.bones, DM * batch["bones"])
+    target_depth = batch["log_zf"] + log_scale[..., None]  # scale-free log depth
+    L_R = (((out.log_depth - target_depth) ** 2) * m).sum() / m.sum().clamp_min(1)
+    L_F = F.binary_cross_entropy_with_logits(out.contact_logits, batch["contact"])
+    # predicted feet in camera frame: ground-truth root path + predicted root-relative feet
+    feet = out.joints3d[..., [R_ANKLE, L_ANKLE], :] + batch["root_cam"][..., None, :]
+    vel = torch.linalg.norm(feet[:, :, 1:] - feet[:, :, :-1], dim=-1)  # (B, K, T-1, 2)
+    c = (batch["contact"][:, 1:] * batch["contact"][:, :-1])[:, None] * (m[:, :, 1:] * m[:, :, :-1])[..., None]
+    L_FC = DM * (vel * c).sum() / c.sum().clamp_min(1)
+    L_GAN = ((disc(out.local_quats) - 1.0) ** 2).mean()  # not detached: it trains the generator
+    total = w.P * L_P + w.S * L_S + w.GAN * L_GAN + w.R * L_R + w.F * L_F + w.FC * L_FC
+    return {"total": total, "P": L_P, "S": L_S, "GAN": L_GAN, "R": L_R, "F": L_F, "FC": L_FC}
+
+
+def discriminator_loss(disc, real_quats, fake_quats) -> torch.Tensor:
+    """Least squares: real -> 1, generated (detached here, for D's own update) -> 0."""
+    return ((disc(real_quats) - 1.0) ** 2).mean() + (disc(fake_quats.detach()) ** 2).mean()

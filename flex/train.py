@@ -1,0 +1,208 @@
+"""``python -m flex.train``: train FLEX on data drawn on the fly from our generator.
+
+    python -m flex.train --steps 6000 --bvh-dir ../shared/mocap --out runs/flex --export assets/flex_default.pt
+
+Data: a pool of labels-only sequences (every motion-library scene with fresh seeds, and
+BVH clips from --bvh-dir retarget onto random bodies), refreshed as training goes; each
+batch takes windows of one subject seen by a random subset of 1-6 moving cameras in random
+order, with simulated-detector 2D (synth.detector_sim) or exact 2D. Validation: a fixed
+held-out set (seeds >= 10,000, never used for training; held-out BVH files), MPJPE logged
+at every checkpoint. Checkpoints are resumable (--resume). This entry point is the one
+place in flex/ that imports synth/ (it needs the generator); the model itself does not.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .losses import LossWeights, discriminator_loss, generator_losses
+from .model import Flex, FlexConfig, JointDiscriminators
+from .normalize import normalize_views
+
+VAL_SEED0 = 10_000
+
+
+def to_torch(batch: dict) -> dict:
+    return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in batch.items()}
+
+
+def forward_batch(model, batch):
+    """Normalise the batch's 2D and run the generator. Returns (raw output, normalisation)."""
+    nv = normalize_views(batch["kp"])
+    out = model(nv["x"], nv["log_size"], nv["view_mask"])
+    return out, nv
+
+
+def mpjpe_scaled_mm(pred, gt, mask):
+    """Paper-style MPJPE (mm): prediction rescaled once per sequence (here: per batch
+    item) so its mean bone length equals the ground truth's. pred/gt (B, K, T, 17, 3)."""
+    from geometry.skeleton import H36M_PARENTS
+    child = [j for j, p in enumerate(H36M_PARENTS) if p >= 0]
+    par = [H36M_PARENTS[j] for j in child]
+    lp = torch.linalg.norm(pred[..., child, :] - pred[..., par, :], dim=-1).mean(dim=(1, 2, 3))
+    lg = torch.linalg.norm(gt[..., child, :] - gt[..., par, :], dim=-1).mean(dim=(1, 2, 3))
+    k = (lg / lp.clamp_min(1e-6))[:, None, None, None, None]
+    e = torch.linalg.norm(pred * k - gt, dim=-1).mean(-1)
+    e_raw = torch.linalg.norm(pred - gt, dim=-1).mean(-1)
+    m = mask.float()
+    return float(1000 * (e * m).sum() / m.sum()), float(1000 * (e_raw * m).sum() / m.sum())
+
+
+def build_val_set(window: int, bvh_held=(), n_views=(1, 4)):
+    """Fixed held-out windows: every scene x 2 seeds >= VAL_SEED0 (+ held-out BVH clips),
+    4 cameras, first window, views fixed, for exact and simulated-detector 2D."""
+    from synth.motion.library import SCENES
+    from synth.training import generate, sample_window
+    items = []
+    seqs = [generate(s, VAL_SEED0 + k, window, 4) for s in sorted(SCENES) for k in range(2)]
+    seqs += [generate("crossing", VAL_SEED0 + 7 + k, window, 4, bvh=f) for k, f in enumerate(bvh_held)]
+    for i, ps in enumerate(seqs):
+        for det in ("gt", "sim"):
+            for nv in n_views:
+                rng = np.random.default_rng(1000 + i)
+                items.append((det, nv, sample_window(ps, rng, window, nv, detector=det, subject=0,
+                                                     start=0, views=list(range(nv)))))
+    return items
+
+
+@torch.no_grad()
+def validate(model, val_items) -> dict:
+    model.eval()
+    res = {}
+    for det, nv, item in val_items:
+        b = to_torch({k: v[None] for k, v in item.items()})
+        out, n = forward_batch(model, b)
+        s, r = mpjpe_scaled_mm(out.joints3d, b["joints_cam"], n["view_mask"])
+        res.setdefault(f"{det}_{nv}v", []).append(s)
+        res.setdefault(f"{det}_{nv}v_metric", []).append(r)
+    model.train()
+    return {k: float(np.mean(v)) for k, v in res.items()}
+
+
+def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history, args):
+    tmp = Path(str(path) + ".tmp")
+    torch.save({"model": model.state_dict(), "disc": disc.state_dict(), "opt_g": opt_g.state_dict(),
+                "opt_d": opt_d.state_dict(), "step": step, "config": cfg.to_dict(), "weights": weights.to_dict(),
+                "history": history, "args": vars(args)}, tmp)
+    tmp.replace(path)
+
+
+def export_weights(path, model, cfg, facts):
+    """The shipped file: generator weights (fp16 to stay small), config and training facts."""
+    state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(str(path) + ".tmp")
+    torch.save({"format": "flexstudio-flex-v1", "config": cfg.to_dict(), "state_dict": state, "facts": facts}, tmp)
+    tmp.replace(path)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m flex.train", description=__doc__.split("\n")[0])
+    p.add_argument("--steps", type=int, default=6000, help="generator updates (default 6000)")
+    p.add_argument("--batch", type=int, default=16, help="windows per batch (default 16)")
+    p.add_argument("--window", type=int, default=48, help="frames per window (default 48)")
+    p.add_argument("--width", type=int, default=FlexConfig.width, help="network width W (default 128)")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3, cosine decay)")
+    p.add_argument("--pool", type=int, default=120, help="sequences in the data pool (default 120)")
+    p.add_argument("--refresh-every", type=int, default=10, help="replace one pool sequence every N steps")
+    p.add_argument("--bvh-dir", default=None, help="folder of BVH files mixed into the data (e.g. ../shared/mocap)")
+    p.add_argument("--val-every", type=int, default=500, help="validate + checkpoint every N steps")
+    p.add_argument("--out", default="runs/flex", help="checkpoint folder (default runs/flex)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--export", default=None, help="write the final generator weights here (e.g. assets/flex_default.pt)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
+    args = p.parse_args(argv)
+    if args.steps < 1 or args.batch < 1 or args.window < 16:
+        print("error: --steps and --batch must be >= 1 and --window >= 16", file=sys.stderr)
+        return 2
+    from tqdm import tqdm
+    from synth.training import Pool, split_bvh_files
+
+    torch.manual_seed(args.seed)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    bvh_train, bvh_held = ([], [])
+    if args.bvh_dir:
+        try:
+            bvh_train, bvh_held = split_bvh_files(args.bvh_dir)
+        except FileNotFoundError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    cfg = FlexConfig(width=args.width)
+    weights = LossWeights()
+    model, disc = Flex(cfg), JointDiscriminators(cfg)
+    opt_g = torch.optim.Adam(model.parameters(), lr=args.lr)
+    opt_d = torch.optim.Adam(disc.parameters(), lr=args.lr)
+    step, history = 0, []
+    ckpt = out_dir / "last.pt"
+    if args.resume and ckpt.is_file():
+        st = torch.load(ckpt, weights_only=False)
+        model.load_state_dict(st["model"])
+        disc.load_state_dict(st["disc"])
+        opt_g.load_state_dict(st["opt_g"])
+        opt_d.load_state_dict(st["opt_d"])
+        step, history = st["step"], st["history"]
+        print(f"resumed from {ckpt} at step {step}")
+    sched = lambda s: 0.5 * (1 + np.cos(np.pi * min(s, args.steps) / args.steps)) * 0.95 + 0.05  # noqa: E731
+    pool = Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_train)
+    val = build_val_set(args.window * 2, bvh_held=bvh_held[:2])
+    t0 = time.time()
+    bar = tqdm(total=args.steps, initial=step, desc="training FLEX", unit="step")
+    rng = np.random.default_rng(args.seed + 17 + step)
+    log = open(out_dir / "log.jsonl", "a")
+    while step < args.steps:
+        for g in (opt_g, opt_d):
+            for pg in g.param_groups:
+                pg["lr"] = args.lr * sched(step)
+        n_views = int(rng.integers(1, 7))
+        b = to_torch(pool.batch(args.batch, args.window, n_views))
+        out, nv = forward_batch(model, b)
+        # discriminator: real = ground-truth local rotations, fake = generated
+        opt_d.zero_grad()
+        loss_d = discriminator_loss(disc, b["rotations"], out.local_quats)
+        loss_d.backward()
+        opt_d.step()
+        opt_g.zero_grad()
+        terms = generator_losses(out, b, nv["view_mask"], nv["log_scale"], disc, weights)
+        terms["total"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+        opt_g.step()
+        step += 1
+        bar.update(1)
+        if step % 10 == 0:
+            bar.set_postfix(P=f"{terms['P'].item() * 100:.0f}mm", D=f"{loss_d.item():.2f}")
+        if step % args.refresh_every == 0:
+            pool.refresh(1)
+        if step % args.val_every == 0 or step == args.steps:
+            v = validate(model, val)
+            rec = {"step": step, "wall_s": round(time.time() - t0, 1), "loss": {k: round(float(x), 4) for k, x in terms.items()},
+                   "loss_D": round(float(loss_d), 4), "val_mpjpe_mm": {k: round(x, 1) for k, x in v.items()}}
+            history.append(rec)
+            log.write(json.dumps(rec) + "\n")
+            log.flush()
+            save_checkpoint(ckpt, model, disc, opt_g, opt_d, step, cfg, weights, history, args)
+            tqdm.write(f"step {step}: val MPJPE (mm) " + ", ".join(f"{k} {x:.1f}" for k, x in v.items() if "metric" not in k))
+    bar.close()
+    if args.export:
+        facts = {"steps": step, "batch": args.batch, "window": args.window, "lr": args.lr,
+                 "pool": args.pool, "bvh_train": [str(f) for f in bvh_train], "bvh_held_out": [str(f) for f in bvh_held],
+                 "wall_s_this_run": round(time.time() - t0, 1), "history": history, "loss_weights": asdict(weights)}
+        export_weights(args.export, model, cfg, facts)
+        print(f"wrote {args.export}")
+    print(f"checkpoint {ckpt}; last validation: {history[-1]['val_mpjpe_mm'] if history else 'none'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,359 @@
+"""Simulated 2D pose detector: corrupts ground-truth 2D joints the way a real one fails.
+
+This is *the* corruption model of the project: FLEX training (input augmentation) and the
+evaluator's simulated detector both call :func:`simulate_detections`, so what the model
+learns to be robust to is exactly what it is tested against.
+
+Input is the ground truth of :mod:`synth.sequence` / ``gt.npz`` (``joints2d`` (S, C, T, 17, 2)
+px, ``visibility`` (S, C, T, 17) codes 0 visible / 1 self-occluded / 2 occluded by the other
+person / 3 out of frame). Output is ``kp`` (S, C, T, 17, 3): x px, y px, confidence in
+[0, 1]; identities are kept (``kp[s]`` is still subject ``s``).
+
+What a real detector does, and how it is imitated (in this order):
+
+1. **Jitter.** Every joint gets an error ``z * std * size``: ``size`` is the subject's 2D body
+   size in that view and frame (:func:`body_size_px`), ``std`` the per-coordinate standard
+   deviation for the joint's visibility case (``jitter_visible`` / ``jitter_self`` /
+   ``jitter_other``, smoothed over time so the error grows gradually as a joint becomes
+   occluded), and ``z`` a unit-variance Gaussian field smoothed over time with a Gaussian
+   of ``temporal_sigma_frames``: a detector's errors drift smoothly, they are not white
+   (lag-k autocorrelation ``exp(-k^2 / (4 sigma^2))``, 0.94 at lag 1 for sigma = 2).
+2. **Confidence.** Uniform in the case's range (``conf_visible`` / ``conf_self`` /
+   ``conf_other``), temporally smooth (a Gaussian copula of a smoothed field) and
+   correlated with the size of the joint's own error (``conf_error_corr``): large errors
+   tend to come with low confidence, as with a real heatmap peak.
+3. **Snapping.** For each run of consecutive frames in which a joint is occluded by another
+   person (code 2), with probability ``p_snap_other`` the whole run is replaced by the
+   position of the nearest joint (codes 0/1) of another subject in that view (per frame),
+   plus a small smooth jitter (``jitter_snap``), with a mid confidence (``conf_snap``).
+4. **Drops.** Each detection is missed with probability ``p_drop`` (confidence 0, NaN).
+   Out-of-frame (code 3) and non-finite ground-truth joints are always missed.
+5. **Swaps.** Per subject and view, runs of ``swap_frames`` frames (uniform, 3-15 by
+   default) in which a limb pair is exchanged (one of :data:`LIMB_SWAP_GROUPS`, e.g. the
+   two wrists, or the two forearms) or the whole body is mirrored left/right
+   (``H36M_FLIP``); coordinates and confidences move together (the output slot of the
+   left wrist holds the detection of the right wrist).
+6. **Image bounds.** With ``image_size`` (w, h), detections outside ``[0, w) x [0, h)`` are
+   missed (confidence 0, NaN), as for ``synth.visibility``.
+
+Everything is vectorised over (S, C, T, 17) and deterministic given ``rng``; random numbers
+are drawn in a fixed order with shapes that depend only on (S, C, T), never on the data.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+from scipy.ndimage import convolve1d, gaussian_filter1d
+from scipy.special import ndtr, ndtri
+
+from geometry.skeleton import H36M_FLIP, H36M_JOINTS, N_JOINTS
+from synth.visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBLE
+
+_H = {n: i for i, n in enumerate(H36M_JOINTS)}
+
+
+def _pair_perm(*names: str) -> np.ndarray:
+    """Permutation of the 17 joints swapping ``l_<name>`` and ``r_<name>`` for each name."""
+    p = np.arange(N_JOINTS)
+    for n in names:
+        li, ri = _H[f"l_{n}"], _H[f"r_{n}"]
+        p[li], p[ri] = ri, li
+    return p
+
+
+#: limb pairs a detector confuses, as joint permutations (one is picked per limb-swap run)
+LIMB_SWAP_GROUPS: dict[str, np.ndarray] = {
+    "wrists": _pair_perm("wrist"),
+    "forearms": _pair_perm("elbow", "wrist"),
+    "ankles": _pair_perm("ankle"),
+    "shins": _pair_perm("knee", "ankle"),
+}
+_LIMB_PERMS = np.stack(list(LIMB_SWAP_GROUPS.values()))  # (G, 17)
+
+
+@dataclass(frozen=True)
+class DetectorNoise:
+    """Parameters of the simulated detector.
+
+    Fractions are of the subject's 2D body size in that view and frame: the diagonal of the
+    axis-aligned extent of its projected joints, in px (:func:`body_size_px`; ~1.05 x the
+    subject's pixel height when standing). Jitters are per-coordinate standard deviations
+    (the median 2D error is 1.18 x that). Probabilities are in [0, 1]; confidence ranges
+    are (low, high) of a uniform distribution, 0 <= low <= high <= 1.
+    """
+
+    #: std (per coordinate) of the error of a visible joint, fraction of body size
+    jitter_visible: float = 0.012
+    #: ... of a self-occluded joint (the detector guesses from the body's context)
+    jitter_self: float = 0.035
+    #: ... of a joint occluded by another person (not snapped)
+    jitter_other: float = 0.06
+    #: ... of a snapped joint around the occluder's joint it snapped to
+    jitter_snap: float = 0.02
+    #: std, in frames, of the Gaussian that smooths the errors over time (0: white noise)
+    temporal_sigma_frames: float = 2.0
+    #: P(a run of frames in which a joint is other-occluded snaps to the occluder's nearest joint)
+    p_snap_other: float = 0.25
+    #: P(a (subject, view, frame) detection lies in a whole-body left/right swap run)
+    p_swap_lr: float = 0.02
+    #: P(a (subject, view, frame) detection lies in a run where one limb pair is swapped)
+    p_swap_limb: float = 0.02
+    #: (min, max) length in frames of a swap run (uniform integer, inclusive)
+    swap_frames: tuple = (3, 15)
+    #: P(a joint detection is missed: confidence 0, NaN), independently per joint and frame
+    p_drop: float = 0.03
+    #: confidence ranges (uniform) per case
+    conf_visible: tuple = (0.75, 1.0)
+    conf_self: tuple = (0.35, 0.75)
+    conf_other: tuple = (0.15, 0.55)
+    conf_snap: tuple = (0.35, 0.7)
+    #: rank correlation in [0, 1] between low confidence and a large error of the joint
+    conf_error_corr: float = 0.5
+
+    def __post_init__(self):
+        for f in ("jitter_visible", "jitter_self", "jitter_other", "jitter_snap", "temporal_sigma_frames"):
+            v = getattr(self, f)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"DetectorNoise.{f}: expected a finite value >= 0, got {v}")
+        for f in ("p_snap_other", "p_swap_lr", "p_swap_limb", "p_drop", "conf_error_corr"):
+            v = getattr(self, f)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"DetectorNoise.{f}: expected a value in [0, 1], got {v}")
+        for f in ("conf_visible", "conf_self", "conf_other", "conf_snap"):
+            v = getattr(self, f)
+            if len(v) != 2 or not 0.0 <= v[0] <= v[1] <= 1.0:
+                raise ValueError(f"DetectorNoise.{f}: expected (low, high) with 0 <= low <= high <= 1, got {v}")
+        a, b = self.swap_frames
+        if not (int(a) == a and int(b) == b and 1 <= a <= b):
+            raise ValueError(f"DetectorNoise.swap_frames: expected integers 1 <= min <= max, got {self.swap_frames}")
+
+    def scaled(self, k: float) -> "DetectorNoise":
+        """All error magnitudes and probabilities times ``k`` (probabilities clipped to 1);
+        confidence ranges move towards 1 by the same factor (``1 - k (1 - c)``, clipped to
+        [0, 1]). ``k = 0`` gives exact 2D with confidence 1 for codes 0, 1, 2; the temporal
+        smoothing, run lengths and ``conf_error_corr`` are unchanged."""
+        k = float(k)
+        if not (np.isfinite(k) and k >= 0):
+            raise ValueError(f"DetectorNoise.scaled: expected k >= 0, got {k}")
+        kw = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name.startswith("jitter_"):
+                kw[f.name] = v * k
+            elif f.name.startswith("p_"):
+                kw[f.name] = min(1.0, v * k)
+            elif f.name.startswith("conf_") and f.name != "conf_error_corr":
+                kw[f.name] = v if k == 1 else tuple(float(np.clip(1.0 - k * (1.0 - c), 0.0, 1.0)) for c in v)
+        return replace(self, **kw)
+
+
+# --- helpers --------------------------------------------------------------------------------
+def _validate(joints2d, visibility):
+    j2d = np.asarray(joints2d, dtype=float)
+    if j2d.ndim != 5 or j2d.shape[-2:] != (N_JOINTS, 2):
+        raise ValueError(f"joints2d: expected (S, C, T, {N_JOINTS}, 2), got {j2d.shape}")
+    vis = np.asarray(visibility)
+    if vis.shape != j2d.shape[:-1]:
+        raise ValueError(f"visibility: expected {j2d.shape[:-1]} (joints2d's S, C, T, 17), got {vis.shape}")
+    if not (np.issubdtype(vis.dtype, np.integer) or np.issubdtype(vis.dtype, np.bool_)):
+        raise ValueError(f"visibility: expected integer codes 0..3, got dtype {vis.dtype}")
+    if vis.size and (vis.min() < 0 or vis.max() > OUT_OF_FRAME):
+        raise ValueError(f"visibility: codes must be 0..3, got range [{vis.min()}, {vis.max()}]")
+    return j2d, vis.astype(np.intp)
+
+
+def _missing(shape) -> np.ndarray:
+    kp = np.empty(shape[:-1] + (3,))
+    kp[..., :2] = np.nan
+    kp[..., 2] = 0.0
+    return kp
+
+
+def body_size_px(joints2d) -> np.ndarray:
+    """(S, C, T, 17, 2) px -> (S, C, T) body size px: the diagonal of the axis-aligned extent
+    of the subject's finite projected joints (in frame or not) in that view and frame.
+
+    Where fewer than two joints are finite (or the extent is under 1 px) the median size of
+    that subject in that view over time is used, then the median over everything, then 1.
+    """
+    j2d = np.asarray(joints2d, dtype=float)
+    fin = np.isfinite(j2d).all(-1)
+    lo = np.where(fin[..., None], j2d, np.inf).min(axis=-2)
+    hi = np.where(fin[..., None], j2d, -np.inf).max(axis=-2)
+    with np.errstate(invalid="ignore"):
+        size = np.hypot(*np.moveaxis(hi - lo, -1, 0))
+    ok = (fin.sum(-1) >= 2) & np.isfinite(size) & (size >= 1.0)
+    if ok.all():
+        return size
+    masked = np.where(ok, size, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN views
+        per_view = np.nanmedian(masked, axis=-1, keepdims=True)
+    size = np.where(ok, size, np.broadcast_to(per_view, size.shape))
+    good = np.isfinite(size)
+    fallback = float(np.median(size[good])) if good.any() else 1.0
+    return np.where(good, size, fallback)
+
+
+def _smooth_normal(rng, shape, sigma: float) -> np.ndarray:
+    """Unit-variance Gaussian noise of ``shape`` (time on axis 2), smoothed over time by a
+    Gaussian of std ``sigma`` frames (stationary: drawn with margins, valid part kept)."""
+    if sigma <= 0:
+        return rng.standard_normal(shape)
+    r = int(np.ceil(4.0 * sigma))
+    x = np.arange(-r, r + 1, dtype=float)
+    w = np.exp(-0.5 * (x / sigma) ** 2)
+    w /= np.sqrt(np.sum(w ** 2))
+    T = shape[2]
+    z = rng.standard_normal(shape[:2] + (T + 2 * r,) + shape[3:])
+    return convolve1d(z, w, axis=2, mode="constant")[:, :, r:r + T]
+
+
+def _swap_runs(rng, lead: tuple, T: int, p: float, run_len: tuple) -> np.ndarray:
+    """Boolean (*lead, T): frames inside swap runs. Runs start independently at each frame
+    (including the run_len[1] - 1 frames before 0, so frame 0 is like any other) with a
+    rate chosen so that a frame is covered with probability ~p; lengths uniform in run_len."""
+    a, b = int(run_len[0]), int(run_len[1])
+    n = T + b - 1
+    u = rng.random(lead + (n,))
+    L = rng.integers(a, b + 1, size=lead + (n,))
+    if p <= 0 or T == 0:
+        return np.zeros(lead + (T,), bool)
+    rate = 1.0 if p >= 1 else min(1.0, -np.log1p(-p) / (0.5 * (a + b)))
+    st = u < rate
+    m = int(np.prod(lead, dtype=int))
+    st2, L2 = st.reshape(m, n), L.reshape(m, n)
+    diff = np.zeros((m, n + b + 1), np.int32)
+    diff[:, :n] += st2
+    rows, cols = np.nonzero(st2)
+    np.add.at(diff, (rows, cols + L2[rows, cols]), -1)
+    cover = np.cumsum(diff, axis=1)[:, b - 1:b - 1 + T] > 0
+    return cover.reshape(lead + (T,))
+
+
+def _range_lookup(ranges, case):
+    lo = np.array([r[0] for r in ranges])[case]
+    hi = np.array([r[1] for r in ranges])[case]
+    return lo, hi
+
+
+# --- public API -----------------------------------------------------------------------------
+def oracle_detections(joints2d, visibility) -> np.ndarray:
+    """A perfect detector, same format as :func:`simulate_detections`: exact 2D with
+    confidence 1 for codes 0, 1, 2; confidence 0 and NaN for code 3 (and non-finite input)."""
+    j2d, vis = _validate(joints2d, visibility)
+    kp = _missing(j2d.shape)
+    ok = (vis != OUT_OF_FRAME) & np.isfinite(j2d).all(-1)
+    kp[ok, :2] = j2d[ok]
+    kp[ok, 2] = 1.0
+    return kp
+
+
+def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = DetectorNoise(),
+                        image_size=None) -> np.ndarray:
+    """Corrupt ground-truth 2D joints like a real 2D pose detector (see the module docstring).
+
+    Args:
+        joints2d: (S, C, T, 17, 2) px, NaN allowed (behind the camera).
+        visibility: (S, C, T, 17) integer codes 0 visible, 1 self-occluded, 2 occluded by
+            another subject, 3 out of frame.
+        rng: ``np.random.Generator`` (an int seed is accepted too); the output is a
+            deterministic function of its state and the inputs.
+        noise: :class:`DetectorNoise`.
+        image_size: optional (width, height) px; detections outside ``[0, w) x [0, h)`` are
+            missed.
+
+    Returns:
+        (S, C, T, 17, 3) float64: x px, y px, confidence in [0, 1]; missed joints
+        (out of frame, dropped, outside the image) have confidence 0 and x = y = NaN.
+        Index ``s`` is still the true subject ``s``.
+    """
+    j2d, vis = _validate(joints2d, visibility)
+    if not isinstance(noise, DetectorNoise):
+        raise ValueError(f"noise: expected a DetectorNoise, got {type(noise).__name__}")
+    if image_size is not None:
+        if len(image_size) != 2 or not all(np.isfinite(float(v)) and float(v) > 0 for v in image_size):
+            raise ValueError(f"image_size: expected (width, height) > 0, got {image_size}")
+    if not isinstance(rng, np.random.Generator):
+        rng = np.random.default_rng(rng)
+    S, C, T, J, _ = j2d.shape
+    if j2d.size == 0:
+        return _missing(j2d.shape)
+    n = noise
+    sigma = float(n.temporal_sigma_frames)
+
+    # --- all random draws, fixed order and data-independent shapes ---
+    z_err = _smooth_normal(rng, (S, C, T, J, 2), sigma)
+    z_conf = _smooth_normal(rng, (S, C, T, J), sigma)
+    u_snap = rng.random((S, C, T, J))
+    u_drop = rng.random((S, C, T, J))
+    G = len(_LIMB_PERMS)
+    limb_runs = _swap_runs(rng, (G, S, C), T, 1.0 - (1.0 - n.p_swap_limb) ** (1.0 / G), n.swap_frames)
+    lr_runs = _swap_runs(rng, (S, C), T, n.p_swap_lr, n.swap_frames)
+
+    finite = np.isfinite(j2d).all(-1)
+    valid = finite & (vis != OUT_OF_FRAME)
+    size = body_size_px(j2d)[..., None]  # (S, C, T, 1)
+
+    # 1. jitter: case std, smoothed over time so it ramps up as a joint becomes occluded
+    std = np.array([n.jitter_visible, n.jitter_self, n.jitter_other, n.jitter_other])[vis]
+    if sigma > 0 and T > 1:
+        std = gaussian_filter1d(std, sigma, axis=2, mode="nearest")
+    pos = j2d + z_err * (std * size)[..., None]
+
+    # 2. confidence: uniform per case, via a Gaussian copula mixing the error's own rank
+    #    (exp(-|z|^2 / 2) is U(0, 1) for a 2D standard normal z; high when the error is small)
+    u_err = np.exp(-0.5 * np.sum(z_err ** 2, axis=-1))
+    rho = n.conf_error_corr
+    zc = rho * ndtri(np.clip(u_err, 1e-12, 1 - 1e-12)) + np.sqrt(1.0 - rho ** 2) * z_conf
+    u_c = ndtr(zc)
+    lo, hi = _range_lookup((n.conf_visible, n.conf_self, n.conf_other, n.conf_other), vis)
+    conf = lo + (hi - lo) * u_c
+
+    # 3. snapping to the nearest joint of another subject, decided once per code-2 run
+    if S > 1 and n.p_snap_other > 0:
+        occ = valid & (vis == OTHER_OCCLUDED)
+        prev = np.concatenate([np.zeros_like(occ[:, :, :1]), occ[:, :, :-1]], axis=2)
+        t_idx = np.arange(T)[None, None, :, None]
+        run_start = np.maximum.accumulate(np.where(occ & ~prev, t_idx, 0), axis=2)
+        snap = occ & (np.take_along_axis(u_snap, run_start, axis=2) < n.p_snap_other)
+        if snap.any():
+            # only the joints that snap: distances to every joint of the other subjects
+            si, ci, ti, ji = np.nonzero(snap)
+            cand = finite & ((vis == VISIBLE) | (vis == SELF_OCCLUDED))  # what the image shows
+            other = np.arange(S)[None, :] != si[:, None]  # (N, S)
+            pts = j2d[:, ci, ti]  # (S, N, J, 2)
+            d2 = np.sum((pts - j2d[si, ci, ti, ji][None, :, None]) ** 2, axis=-1)  # (S, N, J)
+            d2 = np.where(cand[:, ci, ti] & other.T[:, :, None], d2, np.inf)
+            d2 = np.moveaxis(d2, 0, 1).reshape(len(si), S * J)
+            k = np.argmin(d2, axis=-1)
+            has = np.isfinite(d2[np.arange(len(si)), k])
+            si, ci, ti, ji, k = si[has], ci[has], ti[has], ji[has], k[has]
+            target = j2d[k // J, ci, ti, k % J]  # (N, 2)
+            pos[si, ci, ti, ji] = target + z_err[si, ci, ti, ji] * (n.jitter_snap * size[si, ci, ti])
+            slo, shi = n.conf_snap
+            conf[si, ci, ti, ji] = slo + (shi - slo) * u_c[si, ci, ti, ji]
+
+    # 4. drops and missing joints
+    miss = ~valid | (u_drop < n.p_drop)
+    kp = np.concatenate([pos, conf[..., None]], axis=-1)
+    kp[miss] = (np.nan, np.nan, 0.0)
+
+    # 5. swaps: compose limb-pair swaps, then the whole-body mirror, as one slot permutation
+    perm = np.broadcast_to(np.arange(J), (S, C, T, J))
+    for g in range(G):
+        perm = np.where(limb_runs[g][..., None], perm[..., _LIMB_PERMS[g]], perm)
+    perm = np.where(lr_runs[..., None], perm[..., H36M_FLIP], perm)
+    kp = np.take_along_axis(kp, perm[..., None], axis=3)
+
+    # 6. image bounds
+    if image_size is not None:
+        w, h = float(image_size[0]), float(image_size[1])
+        x, y = kp[..., 0], kp[..., 1]
+        with np.errstate(invalid="ignore"):
+            out = ~((x >= 0) & (x < w) & (y >= 0) & (y < h))
+        kp[out] = (np.nan, np.nan, 0.0)
+    kp[..., 2] = np.clip(kp[..., 2], 0.0, 1.0)
+    return kp

@@ -1,0 +1,122 @@
+"""The FLEX network: FK layer, view-order invariance, gradients, training, inference API."""
+import numpy as np
+import pytest
+import torch
+
+from flex.api import RECEPTIVE_FIELD, FlexReconstructor, load
+from flex.losses import LossWeights, discriminator_loss, generator_losses
+from flex.model import PRED_JOINTS, Flex, FlexConfig, JointDiscriminators
+from geometry.rotations import quat_identity
+from geometry.skeleton import MEAN_BONES_1P75, N_RIG
+
+torch.manual_seed(0)
+B, K, T = 2, 3, 24
+
+
+def _inputs(b=B, k=K, t=T):
+    g = torch.Generator().manual_seed(1)
+    x = torch.randn(b, k, t, 17, 3, generator=g)
+    return x, torch.zeros(b, k, t), torch.ones(b, k, t, dtype=torch.bool)
+
+
+def test_fk_layer_identity_gives_rest_pose_in_camera_frame():
+    """Identity rotations and mean bones: the H36M rest pose (legs 0.896 m below the pelvis
+    along the body's -Z, which the root rotation maps into the camera frame)."""
+    bones = torch.tensor(MEAN_BONES_1P75, dtype=torch.float32)[None]
+    local = torch.tensor(quat_identity((1, 1, N_RIG)), dtype=torch.float32)
+    root = torch.tensor([[[[1.0, 0, 0, 0]]]])
+    j = Flex.fk(local, root, bones)[0, 0, 0]
+    assert torch.allclose(j[3], torch.tensor([0.132, 0.0, -0.896]), atol=1e-6)  # r_ankle
+    # +90 deg about x takes the body's up (+Z) to the camera's -y: the head is up in the image
+    root = torch.tensor([[[[np.sqrt(0.5), np.sqrt(0.5), 0, 0]]]], dtype=torch.float32)
+    j = Flex.fk(local, root, bones)[0, 0, 0]
+    assert j[10, 1] == pytest.approx(-(0.233 + 0.257 + 0.121 + 0.115), abs=1e-6)
+
+
+def test_output_does_not_depend_on_view_order():
+    m = Flex(FlexConfig(width=32, heads=4)).eval()
+    x, ls, vm = _inputs()
+    vm[0, 1, 5:9] = False  # a view missing for some frames
+    perm = torch.tensor([2, 0, 1])
+    with torch.no_grad():
+        a, b = m(x, ls, vm), m(x[:, perm], ls[:, perm], vm[:, perm])
+    assert (a.local_quats - b.local_quats).abs().max() < 1e-5
+    assert (a.bones - b.bones).abs().max() < 1e-5
+    assert (a.joints3d[:, perm] - b.joints3d).abs().max() < 1e-5  # per-view outputs follow their view
+
+
+def test_any_number_of_views_and_length():
+    m = Flex(FlexConfig(width=32, heads=4)).eval()
+    for k, t in ((1, 13), (8, 40)):
+        x, ls, vm = _inputs(1, k, t)
+        with torch.no_grad():
+            out = m(x, ls, vm)
+        assert out.joints3d.shape == (1, k, t, 17, 3) and out.bones.shape == (1, 10)
+
+
+def _fake_batch(b=B, k=K, t=T):
+    g = torch.Generator().manual_seed(2)
+    rot = torch.tensor(quat_identity((b, t, N_RIG)), dtype=torch.float32)
+    rot[:, :, list(PRED_JOINTS)] += 0.1 * torch.randn(b, t, len(PRED_JOINTS), 4, generator=g)
+    rot = rot / rot.norm(dim=-1, keepdim=True)
+    return {"joints_cam": 0.3 * torch.randn(b, k, t, 17, 3, generator=g), "bones": torch.full((b, 10), 0.25),
+            "log_zf": torch.full((b, k, t), -5.0), "contact": (torch.rand(b, t, 2, generator=g) > 0.5).float(),
+            "root_cam": torch.randn(b, k, t, 3, generator=g), "rotations": rot}
+
+
+def test_gradients_reach_every_head_including_through_the_gan_term():
+    m, d = Flex(FlexConfig(width=32, heads=4)), JointDiscriminators(FlexConfig(width=32))
+    x, ls, vm = _inputs()
+    out = m(x, ls, vm)
+    terms = generator_losses(out, _fake_batch(), vm, torch.zeros(B, K), d, LossWeights())
+    terms["total"].backward()
+    for name in ("F_Q.expand.weight", "E_Q.out.weight", "E_root.out.weight", "F_S.expand.weight",
+                 "E_S_out.weight", "F_Q.fusion_token"):
+        g = dict(m.named_parameters())[name].grad
+        assert g is not None and g.abs().sum() > 0, name
+    # the adversarial term alone trains the rotation head (the release detached it: zero)
+    m.zero_grad()
+    out = m(x, ls, vm)
+    ((d(out.local_quats) - 1) ** 2).mean().backward()
+    assert m.E_Q.out.weight.grad.abs().sum() > 0
+    # and the discriminator gets gradients from its own loss
+    d.zero_grad()
+    discriminator_loss(d, _fake_batch()["rotations"], out.local_quats).backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in d.parameters())
+
+
+def test_short_training_run_lowers_the_loss():
+    """40 Adam steps on one fixed batch of real generator data: L_P (dm) must fall by >= 30%."""
+    from flex.train import forward_batch, to_torch
+    from synth.training import generate, sample_window
+    ps = generate("boxing", 3, 64, 3)
+    rng = np.random.default_rng(0)
+    batch = to_torch({k: np.stack([sample_window(ps, rng, 32, 3, detector="gt")[k] for _ in range(4)]) for k in
+                      sample_window(ps, rng, 32, 3, detector="gt")})
+    m, d = Flex(FlexConfig(width=48, heads=4)), JointDiscriminators(FlexConfig(width=48))
+    opt = torch.optim.Adam(m.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(40):
+        out, nv = forward_batch(m, batch)
+        terms = generator_losses(out, batch, nv["view_mask"], nv["log_scale"], d, LossWeights())
+        opt.zero_grad()
+        terms["total"].backward()
+        opt.step()
+        losses.append(float(terms["P"]))
+    assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
+
+
+def test_reconstruct_validates_input():
+    r = FlexReconstructor(Flex(FlexConfig(width=32, heads=4)))
+    good = np.random.default_rng(0).uniform(100, 300, size=(2, 20, 17, 3)).astype(np.float32)
+    good[..., 2] = 1.0
+    with pytest.raises(ValueError, match=r"\(K, T, 17, 3\)"):
+        r.reconstruct(good[..., :2])
+    with pytest.raises(ValueError, match="1 to 8 views, got K = 0"):
+        r.reconstruct(good[:0])
+    with pytest.raises(ValueError, match=f"at least {RECEPTIVE_FIELD}"):
+        r.reconstruct(good[:, :5])
+    nan = good.copy()
+    nan[0, 3, 7, :2] = np.nan  # a missing joint: treated as confidence 0, no NaN in the output
+    out = r.reconstruct(nan)
+    assert np.isfinite(out.joints3d).all() and out.joints3d.shape == (2, 20, 17, 3)

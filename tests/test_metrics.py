@@ -1,0 +1,83 @@
+"""Metrics on cases with a known answer."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from eval import metrics as M
+from geometry.kinematics import forward_kinematics
+from geometry.rotations import quat_identity
+from geometry.skeleton import MEAN_BONES_1P75, N_RIG, rig_to_h36m
+
+
+def _pose(T=10, seed=0):
+    rng = np.random.default_rng(seed)
+    q = quat_identity((T, N_RIG))
+    q[:, :, 1:] += rng.normal(scale=0.2, size=(T, N_RIG, 3))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    j = rig_to_h36m(forward_kinematics(q, MEAN_BONES_1P75))
+    return j - j[:, :1]
+
+
+def test_identical_is_zero():
+    g = _pose()
+    for f in (M.mpjpe, M.mpjpe_metric, M.n_mpjpe, M.pa_mpjpe, M.bone_length_error):
+        assert f(g, g) == pytest.approx(0.0, abs=1e-9)
+    assert M.accel_error(g, g) == pytest.approx(0.0, abs=1e-9)
+    assert M.pck3d(g, g) == 1.0 and M.auc(g, g) == pytest.approx(1.0)
+
+
+def test_constant_offset_known_mpjpe():
+    g = _pose()
+    p = g + np.array([0.03, 0.0, 0.04])  # every joint 50 mm off; bone lengths unchanged
+    assert M.mpjpe(p, g) == pytest.approx(50.0)
+    assert M.mpjpe_metric(p, g) == pytest.approx(50.0)
+    assert M.pa_mpjpe(p, g) == pytest.approx(0.0, abs=1e-6)  # translation removed
+
+
+def test_scaled_pose_zero_after_bone_rescale_but_not_metric():
+    g = _pose()
+    p = 1.2 * g
+    assert M.mpjpe(p, g) == pytest.approx(0.0, abs=1e-9)
+    assert M.n_mpjpe(p, g) == pytest.approx(0.0, abs=1e-9)
+    assert M.mpjpe_metric(p, g) > 20.0
+    assert M.bone_length_error(p, g) == pytest.approx(1000 * 0.2 * M.bone_lengths(g).mean(), rel=1e-9)
+
+
+def test_rotated_and_scaled_pose_pa_mpjpe_zero_mpjpe_positive():
+    g = _pose()
+    R = Rotation.from_euler("xyz", [20, -35, 60], degrees=True).as_matrix()
+    p = 0.8 * g @ R.T
+    assert M.pa_mpjpe(p, g) == pytest.approx(0.0, abs=1e-6)
+    assert M.mpjpe(p, g) > 50.0
+
+
+def test_reflection_is_not_undone_by_procrustes():
+    g = _pose()
+    p = g * np.array([-1.0, 1.0, 1.0])  # a mirror image is a different pose
+    assert M.pa_mpjpe(p, g) > 10.0
+
+
+def test_accel_error_units():
+    T = 20
+    g = np.zeros((T, 17, 3))
+    p = g.copy()
+    t = np.arange(T)
+    p[..., 0] = (0.5 * 0.002 * t ** 2)[:, None]  # constant acceleration 2 mm/frame^2
+    a, a_s = M.accel_error(p, g, fps=50.0)
+    assert a == pytest.approx(2.0) and a_s == pytest.approx(2.0 * 2500)
+
+
+def test_valid_mask_excludes_frames():
+    g = _pose()
+    p = g.copy()
+    p[3] += 1.0  # a wildly wrong frame, masked out
+    valid = np.ones(len(g), bool)
+    valid[3] = False
+    assert M.mpjpe_metric(p, g, valid) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_bone_std_zero_for_rigid_skeleton_and_pck_threshold():
+    g = _pose()
+    assert M.bone_length_std(g) == pytest.approx(0.0, abs=1e-9)
+    p = g + np.array([0.1, 0, 0])
+    assert M.pck3d(p, g, 150) == 1.0 and M.pck3d(p, g, 50) == 0.0
