@@ -42,19 +42,15 @@ class FlexOutput:
     def to_bvh(self, path, fps: float = 25.0, view: int = 0):
         """Export the motion as BVH (our rig; root path at the origin, the root rotation of
         ``view`` turned from OpenCV camera axes to an upright Z-up world)."""
-        from synth.motion.bvh import write_bvh  # the BVH writer lives with the motion library
-        from synth.motion.clip import MotionClip
+        from geometry.bvh_writer import write_rig_bvh
         from geometry.rotations import matrix_to_quat, quat_to_matrix
         q = self.rotations.copy()
-        # camera frame (y down, z forward) -> a world frame with z up: x_w = x_c, y_w = z_c, z_w = -y_c
+        # camera frame (y down, z forward) -> an upright world (z up): x_w = x_c, y_w = z_c, z_w = -y_c
         cam_to_world = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
         q[:, 0] = matrix_to_quat(cam_to_world @ quat_to_matrix(self.root_rotations[view]))
-        T = q.shape[0]
-        root = np.zeros((T, 3))
-        root[:, 2] = self.bones[1] + self.bones[2] + 0.08
-        clip = MotionClip(rotations=q, root_pos=root, bone_lengths=self.bones.astype(float),
-                          foot_contact=self.contacts > 0.5, fps=fps, name="flex")
-        write_bvh(path, clip)
+        root = np.zeros((q.shape[0], 3))
+        root[:, 2] = self.bones[1] + self.bones[2] + 0.08  # pelvis at standing height
+        write_rig_bvh(path, q, root, self.bones, fps)
 
 
 class FlexReconstructor:

@@ -59,3 +59,12 @@ def forward_kinematics_global(local_quats, bone_lengths, root_pos=None):
 def forward_kinematics(local_quats, bone_lengths, root_pos=None):
     """Like :func:`forward_kinematics_global` but returns only positions (..., R, 3) m."""
     return forward_kinematics_global(local_quats, bone_lengths, root_pos)[0]
+
+
+def rigid_matrix(R, p):
+    """4x4 homogeneous transforms (..., 4, 4) from rotations (..., 3, 3) and translations (..., 3). numpy."""
+    M = np.zeros(R.shape[:-2] + (4, 4))
+    M[..., :3, :3] = R
+    M[..., :3, 3] = p
+    M[..., 3, 3] = 1.0
+    return M

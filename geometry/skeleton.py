@@ -101,6 +101,11 @@ def rig_rest_offsets(bone_lengths):
     return padded[..., idx][..., None] * RIG_REST_DIR
 
 
+def leg_reach(bone_lengths) -> float:
+    """Maximum hip-to-ankle distance (metres) of a subject: thigh + shin."""
+    return float(bone_lengths[BONE_INDEX["thigh"]] + bone_lengths[BONE_INDEX["shin"]])
+
+
 def rig_to_h36m(rig_joints):
     """Rig joint array (..., R, D) -> the 17 H36M joints (..., 17, D). Generic."""
     if rig_joints.shape[-2] != N_RIG:

@@ -97,3 +97,25 @@ def test_visible_joints_fall_inside_their_own_mask(rendered):
 def test_distortion_cannot_be_rendered(tmp_path):
     assert main(["--distortion", "--frames", "3", "--out", str(tmp_path)]) == 2
     assert list(tmp_path.iterdir()) == []
+
+
+def test_flex_bvh_export_loads_in_blenders_importer(tmp_path):
+    """A FLEX reconstruction exported as BVH imports with Blender's own importer: 20 rig
+    bones, one key per frame, no NaN (the release wrote zero quaternions as NaN)."""
+    import addon_utils
+
+    from flex.api import FlexReconstructor
+    from flex.model import Flex, FlexConfig
+    kp = np.random.default_rng(0).uniform(100, 300, size=(2, 20, 17, 3)).astype(np.float32)
+    kp[..., 2] = 1.0
+    out = FlexReconstructor(Flex(FlexConfig(width=32, heads=4))).reconstruct(kp)
+    path = tmp_path / "flex.bvh"
+    out.to_bvh(path, fps=25.0)
+    assert "nan" not in path.read_text().lower()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    addon_utils.enable("io_anim_bvh")
+    assert bpy.ops.import_anim.bvh(filepath=str(path)) == {"FINISHED"}
+    arm = [o for o in bpy.data.objects if o.type == "ARMATURE"][0]
+    assert len(arm.data.bones) == 20
+    start, end = arm.animation_data.action.frame_range
+    assert end - start + 1 == 20

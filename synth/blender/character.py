@@ -27,6 +27,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from geometry.kinematics import rigid_matrix
 from geometry.skeleton import H36M_JOINTS, N_RIG, RIG_INDEX, RIG_JOINTS, RIG_TO_H36M
 
 from ..motion import bvh as _bvh
@@ -185,14 +186,6 @@ def _swing(a, b):
     return R
 
 
-def _mat4(R, p):
-    M = np.zeros(R.shape[:-2] + (4, 4))
-    M[..., :3, :3] = R
-    M[..., :3, 3] = p
-    M[..., 3, 3] = 1.0
-    return M
-
-
 def solve_pose(bone_names, parents, ML, A, mapped: dict, J17, G, rest_rig):
     """Targets and pose-bone basis for one character over T frames.
 
@@ -248,7 +241,7 @@ def solve_pose(bone_names, parents, ML, A, mapped: dict, J17, G, rest_rig):
             R = G[:, g] @ (Q @ C @ Rn)
             k = 1.0
         scale_y[h] = k
-        W = _mat4(sigma * R @ np.diag([1.0, k, 1.0]), J17[:, H[h]])  # world target
+        W = rigid_matrix(sigma * R @ np.diag([1.0, k, 1.0]), J17[:, H[h]])  # world target
         targets[b] = Ainv @ W                                          # armature space
 
     # hierarchy: Blender composes (inherit_scale NONE, not connected, local location)
@@ -336,7 +329,7 @@ def build_user_character(k: int, spec: CharacterSpec, body, clip, collection) ->
     import bpy
     from mathutils import Matrix
 
-    from geometry.kinematics import forward_kinematics, forward_kinematics_global
+    from geometry.kinematics import forward_kinematics, forward_kinematics_global, rigid_matrix
     from geometry.rotations import quat_identity
 
     from ..body import SEGMENT_NAMES

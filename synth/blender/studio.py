@@ -20,7 +20,7 @@ import numpy as np
 
 import bpy  # noqa: E402  (this package is the only place that imports bpy)
 
-from geometry.kinematics import forward_kinematics, forward_kinematics_global
+from geometry.kinematics import forward_kinematics, forward_kinematics_global, rigid_matrix
 from geometry.rotations import matrix_to_quat, quat_identity
 from geometry.skeleton import N_RIG, RIG_JOINTS, RIG_PARENTS
 
@@ -75,14 +75,6 @@ def _key(channelbag, data_path: str, values: np.ndarray, group: str = ""):
         fc.keyframe_points.foreach_set("co", np.stack([frames, values[:, i]], 1).ravel())
         fc.keyframe_points.foreach_set("interpolation", np.zeros(T, dtype=np.int32))  # CONSTANT
         fc.update()
-
-
-def _mat4(R, p):
-    M = np.zeros(R.shape[:-2] + (4, 4))
-    M[..., :3, :3] = R
-    M[..., :3, 3] = p
-    M[..., 3, 3] = 1.0
-    return M
 
 
 # ----------------------------------------------------------------------------------------
@@ -145,7 +137,7 @@ def _build_character(k: int, body, clip, collection):
     # pose: armature-space target of bone j = [G_j @ R_rest_j | p_j]; Blender composes
     # pose_j = pose_parent @ (ML_parent^-1 @ ML_j) @ basis_j, so solve for basis_j
     pos, G = forward_kinematics_global(clip.rotations, clip.bone_lengths, clip.root_pos)
-    M = _mat4(G @ ML[None, :, :3, :3], pos)  # (T, R, 4, 4)
+    M = rigid_matrix(G @ ML[None, :, :3, :3], pos)  # (T, R, 4, 4)
     inv = np.linalg.inv
     basis = np.empty_like(M)
     for j, p in enumerate(RIG_PARENTS):

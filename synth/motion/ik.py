@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from geometry.rotations import matrix_to_quat
-from geometry.skeleton import BONE_INDEX, H36M_JOINTS, N_RIG, RIG_INDEX, RIG_PARENTS
+from geometry.skeleton import H36M_JOINTS, N_RIG, RIG_INDEX, RIG_PARENTS, leg_reach  # noqa: F401 (re-exported)
 
 H = {n: i for i, n in enumerate(H36M_JOINTS)}
 _UP = np.array([0.0, 0.0, 1.0])
@@ -159,8 +159,3 @@ def hinge_angle_deg(q_local) -> np.ndarray:
     knee flexion is negative, elbow flexion positive (rest = 0)."""
     q = np.asarray(q_local, float)
     return np.degrees(2.0 * np.arctan2(q[..., 1], q[..., 0]))
-
-
-def leg_reach(bone_lengths) -> float:
-    """Maximum hip-to-ankle distance (metres) of a subject."""
-    return float(bone_lengths[BONE_INDEX["thigh"]] + bone_lengths[BONE_INDEX["shin"]])
