@@ -18,7 +18,7 @@ import json
 import numpy as np
 
 from eval import metrics as M
-from geometry.rotations import quat_normalize
+from eval.baselines import averaged_monocular
 
 SEEDS = range(20000, 20004)
 
@@ -33,23 +33,6 @@ def held_out(frames: int):
                 for det in ("gt", "sim"):
                     rng = np.random.default_rng(seed * 10 + s)
                     yield scene, det, sample_window(ps, rng, frames, 4, detector=det, subject=s, start=0, views=[0, 1, 2, 3])
-
-
-def averaged_monocular(model, kp):
-    """K single-view runs; average their shared rotations (sign-aligned) and bones, FK
-    with each run's own root rotation -> (K, T, 17, 3)."""
-    import torch
-    from flex.model import Flex
-    runs = [model.reconstruct(kp[k:k + 1]) for k in range(kp.shape[0])]
-    q = np.stack([r.rotations for r in runs])  # (K, T, 20, 4)
-    q = np.where(np.sum(q * q[:1], -1, keepdims=True) < 0, -q, q)
-    q = quat_normalize(q.mean(0))
-    bones = np.mean([r.bones for r in runs], axis=0)
-    roots = np.stack([r.root_rotations[0] for r in runs])  # (K, T, 4)
-    with torch.no_grad():
-        j = Flex.fk(torch.tensor(q[None], dtype=torch.float32), torch.tensor(roots[None], dtype=torch.float32),
-                    torch.tensor(bones[None], dtype=torch.float32))
-    return j[0].numpy().astype(float)
 
 
 def main():

@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from geometry.rotations import matrix_to_quat
+
 from .model import Flex, FlexConfig
 from .normalize import normalize_views
 
@@ -43,7 +45,7 @@ class FlexOutput:
         """Export the motion as BVH (our rig; root path at the origin, the root rotation of
         ``view`` turned from OpenCV camera axes to an upright Z-up world)."""
         from geometry.bvh_writer import write_rig_bvh
-        from geometry.rotations import matrix_to_quat, quat_to_matrix
+        from geometry.rotations import quat_to_matrix
         q = self.rotations.copy()
         # camera frame (y down, z forward) -> an upright world (z up): x_w = x_c, y_w = z_c, z_w = -y_c
         cam_to_world = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
@@ -82,12 +84,13 @@ class FlexReconstructor:
         nv = normalize_views(kp)
         out = self.model(nv["x"], nv["log_size"], nv["view_mask"])
         log_zf = (out.log_depth - nv["log_scale"][..., None])[0]
-        rot = out.local_quats[0].clone()
-        rot[:, 0] = out.root_quats[0, 0]
+        root_q = matrix_to_quat(out.root_rot[0].numpy().astype(np.float64))  # (K, T, 4)
+        rot = out.local_quats[0].numpy().astype(np.float64)
+        rot[:, 0] = root_q[0]
         return FlexOutput(joints3d=out.joints3d[0].numpy().astype(np.float64),
                           bones=out.bones[0].numpy().astype(np.float64),
-                          rotations=rot.numpy().astype(np.float64),
-                          root_rotations=out.root_quats[0].numpy().astype(np.float64),
+                          rotations=rot,
+                          root_rotations=root_q,
                           root_depth_over_focal=np.exp(log_zf.numpy()).astype(np.float64),
                           contacts=torch.sigmoid(out.contact_logits[0]).numpy().astype(np.float64))
 

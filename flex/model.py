@@ -25,8 +25,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from geometry.kinematics import forward_kinematics
-from geometry.rotations import quat_normalize
+from geometry.kinematics import forward_kinematics_matrices
+from geometry.rotations import matrix_to_rot6d, quat_normalize, quat_to_matrix, rot6d_to_matrix
 from geometry.skeleton import MEAN_BONES_1P75, N_BONES, N_JOINTS, N_RIG, RIG_ROTATING, RIG_TO_H36M
 
 #: rig joints whose local rotation is predicted (all rotating joints except the root)
@@ -107,14 +107,14 @@ class FlexRaw:
     """Network outputs of a batch (torch tensors).
 
     local_quats (B, T, 20, 4) shared local rig rotations (root entry = identity);
-    root_quats (B, K, T, 4) root rotation in each view's camera frame;
+    root_rot (B, K, T, 3, 3) root rotation matrix in each view's camera frame;
     log_depth (B, K, T) scale-free log root depth (see flex.normalize);
     contact_logits (B, T, 2); bones (B, 10) metres; joints3d (B, K, T, 17, 3) metres,
     root-relative, camera frame of each view.
     """
 
     local_quats: torch.Tensor
-    root_quats: torch.Tensor
+    root_rot: torch.Tensor
     log_depth: torch.Tensor
     contact_logits: torch.Tensor
     bones: torch.Tensor
@@ -130,11 +130,14 @@ class Flex(nn.Module):
         W, c_in = cfg.width, N_JOINTS * 3 + 1
         self.F_Q = MultiViewFusion(c_in, W, cfg.heads, cfg.dropout)
         self.E_Q = Head(W, W, N_PRED * 4 + 2, cfg.dropout)
-        self.E_root = Head(2 * W, W, 4 + 1, cfg.dropout)  # per view: root quaternion + log depth
+        self.E_root = Head(2 * W, W, 6 + 1, cfg.dropout)  # per view: root rotation (6D) + log depth
         self.F_S = MultiViewFusion(c_in, W, cfg.heads, cfg.dropout)
         self.E_S = nn.Sequential(TemporalBlock(W, cfg.dropout), TemporalBlock(W, cfg.dropout))
         self.E_S_out = nn.Linear(W, N_BONES)
         self.register_buffer("mean_bones", torch.tensor(MEAN_BONES_1P75, dtype=torch.float32))
+        # body axes -> camera axes for an upright person facing the camera: X -> -x, Y -> -z, Z -> -y
+        facing = torch.tensor([[-1.0, 0, 0], [0, 0, -1.0], [0, -1.0, 0]])
+        self.register_buffer("root6d_bias", matrix_to_rot6d(facing))
 
     def forward(self, x, log_size, view_mask) -> FlexRaw:
         """x (B, K, T, 17, 3) normalised 2D + confidence; log_size (B, K, T); view_mask (B, K, T) bool."""
@@ -147,11 +150,13 @@ class Flex(nn.Module):
         q_shared = eq[:, : N_PRED * 4].reshape(B, N_PRED, 4, T).permute(0, 3, 1, 2)
         contact_logits = eq[:, N_PRED * 4:].permute(0, 2, 1)
         root_in = torch.cat([views, fq[:, None].expand(B, K, -1, T)], dim=2).reshape(B * K, -1, T)
-        r = self.E_root(root_in).reshape(B, K, 5, T).permute(0, 1, 3, 2)
-        # bias toward identity so training starts from a valid rotation
+        r = self.E_root(root_in).reshape(B, K, 7, T).permute(0, 1, 3, 2)
+        # root rotation in the continuous 6D representation (Zhou et al. 2019): typical
+        # body-to-camera rotations are ~180 deg from identity, where a quaternion offset
+        # from identity is badly conditioned; biased toward "upright, facing the camera"
+        root_rot = rot6d_to_matrix(r[..., :6] + self.root6d_bias)  # (B, K, T, 3, 3)
+        log_depth = r[..., 6]
         ident = torch.tensor([1.0, 0, 0, 0], device=x.device, dtype=x.dtype)
-        root_quats = quat_normalize(r[..., :4] + ident)
-        log_depth = r[..., 4]
         fs, _ = self.F_S(feats, view_mask)
         fs = self.E_S(fs)
         frame_ok = view_mask.any(dim=1)[:, None, :]  # (B, 1, T)
@@ -160,16 +165,18 @@ class Flex(nn.Module):
         local = torch.zeros(B, T, N_RIG, 4, device=x.device, dtype=x.dtype)
         local[..., 0] = 1.0
         local[:, :, list(PRED_JOINTS)] = quat_normalize(q_shared + ident)
-        joints3d = self.fk(local, root_quats, bones)
-        return FlexRaw(local, root_quats, log_depth, contact_logits, bones, joints3d)
+        joints3d = self.fk(local, root_rot, bones)
+        return FlexRaw(local, root_rot, log_depth, contact_logits, bones, joints3d)
 
     @staticmethod
-    def fk(local_quats, root_quats, bones):
-        """Root-relative H36M joints (B, K, T, 17, 3) in each view's camera frame."""
-        B, K, T = root_quats.shape[:3]
-        q = local_quats[:, None].expand(B, K, T, N_RIG, 4).clone()
-        q[..., 0, :] = root_quats
-        pos = forward_kinematics(q, bones[:, None, None, :].expand(B, K, T, N_BONES))
+    def fk(local_quats, root_rot, bones):
+        """Root-relative H36M joints (B, K, T, 17, 3) in each view's camera frame, from the
+        shared local quaternions (B, T, 20, 4), per-view root rotation matrices
+        (B, K, T, 3, 3) and bone lengths (B, 10)."""
+        B, K, T = root_rot.shape[:3]
+        Rl = quat_to_matrix(local_quats)[:, None].expand(B, K, T, N_RIG, 3, 3)
+        Rl = torch.cat([root_rot[..., None, :, :], Rl[..., 1:, :, :]], dim=-3)
+        pos, _ = forward_kinematics_matrices(Rl, bones[:, None, None, :].expand(B, K, T, N_BONES))
         return pos[..., list(RIG_TO_H36M), :]
 
 

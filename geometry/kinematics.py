@@ -29,13 +29,22 @@ def forward_kinematics_global(local_quats, bone_lengths, root_pos=None):
     """
     if local_quats.shape[-2:] != (N_RIG, 4):
         raise ValueError(f"local_quats: expected (..., {N_RIG}, 4), got {tuple(local_quats.shape)}")
-    batch = local_quats.shape[:-2]
+    return forward_kinematics_matrices(quat_to_matrix(quat_normalize(local_quats)), bone_lengths, root_pos)
+
+
+def forward_kinematics_matrices(local_rot, bone_lengths, root_pos=None):
+    """Forward kinematics from local rotation matrices (..., R, 3, 3) (otherwise as
+    :func:`forward_kinematics_global`); lets a network predict rotations in any
+    parameterisation (e.g. 6D) without converting to quaternions. Generic."""
+    if local_rot.shape[-3:] != (N_RIG, 3, 3):
+        raise ValueError(f"local_rot: expected (..., {N_RIG}, 3, 3), got {tuple(local_rot.shape)}")
+    batch = local_rot.shape[:-3]
+    rot = local_rot
     offsets = rig_rest_offsets(bone_lengths)  # (..., R, 3)
-    rot = quat_to_matrix(quat_normalize(local_quats))  # (..., R, 3, 3)
-    torch_mode = _is_torch(local_quats)
+    torch_mode = _is_torch(local_rot)
     if torch_mode:
         import torch
-        offsets = offsets.to(local_quats.dtype).expand(batch + (N_RIG, 3))
+        offsets = offsets.to(local_rot.dtype).expand(batch + (N_RIG, 3))
     else:
         offsets = np.broadcast_to(offsets, batch + (N_RIG, 3))
     g_rot = [None] * N_RIG

@@ -24,11 +24,11 @@ def test_fk_layer_identity_gives_rest_pose_in_camera_frame():
     along the body's -Z, which the root rotation maps into the camera frame)."""
     bones = torch.tensor(MEAN_BONES_1P75, dtype=torch.float32)[None]
     local = torch.tensor(quat_identity((1, 1, N_RIG)), dtype=torch.float32)
-    root = torch.tensor([[[[1.0, 0, 0, 0]]]])
+    root = torch.eye(3)[None, None, None]
     j = Flex.fk(local, root, bones)[0, 0, 0]
     assert torch.allclose(j[3], torch.tensor([0.132, 0.0, -0.896]), atol=1e-6)  # r_ankle
     # +90 deg about x takes the body's up (+Z) to the camera's -y: the head is up in the image
-    root = torch.tensor([[[[np.sqrt(0.5), np.sqrt(0.5), 0, 0]]]], dtype=torch.float32)
+    root = torch.tensor([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])[None, None, None]
     j = Flex.fk(local, root, bones)[0, 0, 0]
     assert j[10, 1] == pytest.approx(-(0.233 + 0.257 + 0.121 + 0.115), abs=1e-6)
 

@@ -1,0 +1,52 @@
+"""Reconstruction methods compared in the report, all on the same tracked detections.
+
+* ``flex``: the bundled FLEX model on all views (no camera parameters).
+* ``triangulation`` with exact cameras, and with extrinsics perturbed by 3% / 4% (the
+  paper's protocol): confidence-weighted DLT (eval.triangulate), not extrinsic-free.
+* ``averaged monocular``: FLEX on each view alone; the K runs' shared rotations and bone
+  lengths averaged, each view keeping its own root rotation (the paper's weaker variant).
+
+Every method returns root-relative joints (C, T, 17, 3) metres in each camera's frame.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from geometry.rotations import quat_normalize, quat_to_matrix
+
+
+def flex_joints(model, kp):
+    """kp (C, T, 17, 3) -> (C, T, 17, 3) and the FlexOutput."""
+    out = model.reconstruct(kp)
+    return out.joints3d, out
+
+
+def averaged_monocular(model, kp):
+    """K single-view FLEX runs fused late: sign-aligned mean of the shared local rotations,
+    mean bone lengths, FK with each run's own root rotation -> (C, T, 17, 3)."""
+    from flex.model import Flex
+    runs = [model.reconstruct(kp[k:k + 1]) for k in range(kp.shape[0])]
+    q = np.stack([r.rotations for r in runs])  # (K, T, 20, 4)
+    q = np.where(np.sum(q * q[:1], -1, keepdims=True) < 0, -q, q)
+    q = quat_normalize(q.mean(0))
+    bones = np.mean([r.bones for r in runs], axis=0)
+    roots = quat_to_matrix(np.stack([r.root_rotations[0] for r in runs]))  # (K, T, 3, 3)
+    with torch.no_grad():
+        j = Flex.fk(torch.tensor(q[None], dtype=torch.float32), torch.tensor(roots[None], dtype=torch.float32),
+                    torch.tensor(bones[None], dtype=torch.float32))
+    return j[0].numpy().astype(float)
+
+
+def world_to_camera_root_relative(X_world, R, t):
+    """World joints (T, 17, 3) -> root-relative joints (C, T, 17, 3) in each camera frame."""
+    Xc = np.einsum("ctij,tnj->ctni", R, X_world) + t[:, :, None, :]
+    return Xc - Xc[:, :, :1]
+
+
+def triangulated_joints(kp, cams, rel_sigma: float, rng):
+    """DLT triangulation with exact (rel_sigma = 0) or perturbed extrinsics, expressed in
+    each (true) camera frame, root-relative. Returns (C, T, 17, 3) and valid (T, 17)."""
+    from .triangulate import triangulation_baseline
+    X, valid = triangulation_baseline(kp, cams, rel_sigma=rel_sigma, rng=rng)
+    return world_to_camera_root_relative(X, cams["R"], cams["t"]), valid

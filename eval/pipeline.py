@@ -1,0 +1,191 @@
+"""The evaluation of one sequence: detect -> track -> associate -> reconstruct -> score.
+
+Identity handling is the same for every method: the per-view tracks and the cross-view
+association chosen once (by FLEX consistency, or the oracle for ablation) feed FLEX, the
+triangulation baselines and the averaged-monocular variant alike. Each reconstructed
+subject is scored against the ground-truth person its tracks mostly belong to.
+"""
+from __future__ import annotations
+
+import itertools
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from synth.detector_sim import DetectorNoise, oracle_detections, simulate_detections
+from synth.io import SequenceData
+
+from . import metrics as M
+from .baselines import averaged_monocular, triangulated_joints, world_to_camera_root_relative
+
+METHODS = ("FLEX", "triangulation (exact cameras)", "triangulation (3% perturbed)",
+           "triangulation (4% perturbed)", "averaged monocular")
+
+
+@dataclass
+class EvalConfig:
+    """What to run. detector: sim | gt; association: flex | oracle."""
+
+    detector: str = "sim"
+    association: str = "flex"
+    seed: int = 0
+    views_ablation: bool = True
+    noise_scale: float = 1.0
+
+
+@dataclass
+class SubjectResult:
+    """Per reconstructed subject: predictions per method (C, T, 17, 3) and the GT."""
+
+    true_subject: int
+    gt: np.ndarray
+    preds: dict
+    present: np.ndarray          # (C, T) the track has a detection in that view and frame
+    n_views_visible: np.ndarray  # (T, 17) in how many views the joint is visible (code 0)
+    root_depth_over_focal: np.ndarray = None  # (C, T) FLEX root depth / focal length
+    centre_px: np.ndarray = None              # (C, T, 2) detected 2D pelvis
+    gt_root_world: np.ndarray = None          # (T, 3) true pelvis trajectory
+
+
+@dataclass
+class SequenceResult:
+    name: str
+    scene: str
+    fps: float
+    n_cams: int
+    subjects: list
+    identity: dict = field(default_factory=dict)
+    views_ablation: dict = field(default_factory=dict)
+    cameras: dict = field(default_factory=dict)
+
+
+def _seq_rng(name: str, seed: int, what: str):
+    return np.random.default_rng(np.random.SeedSequence([zlib.crc32(name.encode()), seed, zlib.crc32(what.encode())]))
+
+
+def detect(d: SequenceData, cfg: EvalConfig) -> np.ndarray:
+    """2D detections (S, C, T, 17, 3) with the true identities still attached."""
+    j2, vis = d.gt["joints2d"], d.gt["visibility"]
+    if cfg.detector == "gt":
+        return oracle_detections(j2, vis)
+    if cfg.detector == "sim":
+        return simulate_detections(j2, vis, _seq_rng(d.path.name, cfg.seed, "detector"),
+                                   DetectorNoise().scaled(cfg.noise_scale), image_size=tuple(d.meta["image_size"]))
+    raise ValueError(f"unknown detector {cfg.detector!r}; choose one of: sim, gt")
+
+
+def consistency_score(model, kp):
+    """How well one FLEX reconstruction explains every view it was built from: each view's
+    3D output projected with a weak-perspective camera fitted to that view's 2D (scale and
+    offset, least squares), the confidence-weighted residual relative to the 2D size.
+    Lower is better; a wrong cross-view association cannot explain all views at once."""
+    out = model.reconstruct(kp)
+    P = out.joints3d[..., :2]  # (C, T, 17, 2) (x, y in the camera frame ~ image axes)
+    xy, w = kp[..., :2], np.nan_to_num(kp[..., 2])
+    xy = np.nan_to_num(xy)
+    num, den = 0.0, 0.0
+    for c in range(kp.shape[0]):
+        wc = w[c]
+        if wc.sum() <= 0:
+            continue
+        mp = (P[c] * wc[..., None]).sum(1) / np.maximum(wc.sum(1), 1e-9)[:, None]
+        mx = (xy[c] * wc[..., None]).sum(1) / np.maximum(wc.sum(1), 1e-9)[:, None]
+        p0, x0 = P[c] - mp[:, None], xy[c] - mx[:, None]
+        s = (wc[..., None] * p0 * x0).sum((1, 2)) / np.maximum((wc[..., None] * p0 * p0).sum((1, 2)), 1e-12)
+        r = np.linalg.norm(s[:, None, None] * p0 - x0, axis=-1)
+        size = np.sqrt((wc * (x0 ** 2).sum(-1)).sum(1) / np.maximum(wc.sum(1), 1e-9))
+        num += float((wc * r / np.maximum(size, 1e-6)[:, None]).sum())
+        den += float(wc.sum())
+    return num / max(den, 1e-9)
+
+
+def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult:
+    from .tracking import associate_views, identity_metrics, shuffle_people, track_view
+    gt, cams = d.gt, d.cameras
+    S, C, T = gt["visibility"].shape[:3]
+    kp_true = detect(d, cfg)
+    dets, true_id = shuffle_people(kp_true, _seq_rng(d.path.name, cfg.seed, "shuffle"))
+    tracks, assigned, ident = [], [], {"per_view": []}
+    for c in range(C):
+        tr, asg = track_view(dets[c], n_tracks=S)
+        tracks.append(tr)
+        assigned.append(asg)
+        ident["per_view"].append(identity_metrics(asg, true_id[c]))
+    # the true identity behind each track: the one-to-one track <-> person matching that
+    # agrees with the most frames (Hungarian on the frame counts)
+    track_truth = np.zeros((C, S), int)
+    for c in range(C):
+        cnt = np.zeros((S, S))
+        for k in range(S):
+            for t in range(T):
+                if assigned[c][k, t] >= 0:
+                    cnt[k, true_id[c][t][assigned[c][k, t]]] += 1
+        rows, cols = linear_sum_assignment(-cnt)
+        track_truth[c, rows] = cols
+    oracle = [np.stack([tracks[c][int(np.argmax(track_truth[c] == s))] for c in range(C)]) for s in range(S)]
+    if cfg.association == "oracle" or C == 1:
+        chosen = oracle
+    else:
+        chosen = associate_views(tracks, lambda hyp: sum(consistency_score(model, h) for h in hyp))
+    # association accuracy: share of views whose track -> subject assignment matches the
+    # oracle's, under the best global relabelling of the subjects (their order is arbitrary)
+    best = 0.0
+    for perm in itertools.permutations(range(S)):
+        agree = [all(np.array_equal(chosen[i][c], oracle[perm[i]][c], equal_nan=True) for i in range(S))
+                 for c in range(C)]
+        best = max(best, float(np.mean(agree)))
+    ident["association_accuracy"] = best
+    ident["id_switches"] = int(sum(v["id_switches"] for v in ident["per_view"]))
+    ident["idf1"] = float(np.mean([v["idf1"] for v in ident["per_view"]]))
+
+    rng = _seq_rng(d.path.name, cfg.seed, "perturb")
+    subjects = []
+    vis = gt["visibility"]
+    for i in range(S):
+        kp = chosen[i]  # (C, T, 17, 3)
+        present = (np.nan_to_num(kp[..., 2]) > 0).sum(-1) >= 4
+        # the ground-truth person behind this reconstructed subject
+        votes = [track_truth[c, next(k for k in range(S) if np.array_equal(tracks[c][k], kp[c], equal_nan=True))]
+                 for c in range(C)]
+        s_true = int(np.bincount(votes, minlength=S).argmax())
+        g = world_to_camera_root_relative(gt["joints3d_world"][s_true], cams["R"], cams["t"])
+        out = model.reconstruct(kp)
+        preds = {"FLEX": out.joints3d}
+        preds["triangulation (exact cameras)"] = triangulated_joints(kp, cams, 0.0, rng)[0]
+        preds["triangulation (3% perturbed)"] = triangulated_joints(kp, cams, 0.03, rng)[0]
+        preds["triangulation (4% perturbed)"] = triangulated_joints(kp, cams, 0.04, rng)[0]
+        preds["averaged monocular"] = averaged_monocular(model, kp)
+        centre = kp[:, :, 0, :2]  # detected 2D pelvis per view (C, T, 2), for the trajectory plot
+        subjects.append(SubjectResult(true_subject=s_true, gt=g, preds=preds, present=present,
+                                      n_views_visible=(vis[s_true] == 0).sum(0),
+                                      root_depth_over_focal=out.root_depth_over_focal, centre_px=centre,
+                                      gt_root_world=gt["joints3d_world"][s_true, :, 0]))
+    res = SequenceResult(name=d.path.name, scene=d.meta["scene"], fps=float(d.meta["fps"]), n_cams=C,
+                         subjects=subjects, identity=ident, cameras=cams)
+    if cfg.views_ablation:
+        for k in range(1, C + 1):
+            errs = []
+            for i, sr in enumerate(subjects):
+                pk = model.reconstruct(chosen[i][:k]).joints3d
+                errs.append(M.mpjpe(pk, sr.gt[:k], valid=sr.present[:k]))
+            res.views_ablation[k] = float(np.nanmean(errs))
+    return res
+
+
+def method_metrics(pred, gt, present, fps) -> dict:
+    """All scalar metrics of one method on one subject (C, T, 17, 3)."""
+    ok = present & np.isfinite(pred).all(axis=(-1, -2))
+    if not ok.any():
+        return {"coverage": 0.0}
+    p = np.where(ok[..., None, None], pred, gt)  # excluded frames are masked out below, never scored
+    a_f, a_s = M.accel_error(p, gt, fps=fps, valid=ok)
+    return {
+        "coverage": float(ok.mean()),
+        "mpjpe_mm": M.mpjpe(p, gt, ok), "mpjpe_metric_mm": M.mpjpe_metric(p, gt, ok),
+        "n_mpjpe_mm": M.n_mpjpe(p, gt, ok), "pa_mpjpe_mm": M.pa_mpjpe(p, gt, ok),
+        "accel_mm_per_frame2": a_f, "accel_mm_per_s2": a_s,
+        "bone_error_mm": M.bone_length_error(p, gt, ok), "bone_std_mm": M.bone_length_std(p, ok),
+        "pck150": M.pck3d(p, gt, 150.0, ok), "auc150": M.auc(p, gt, 150.0, valid=ok),
+    }

@@ -1,0 +1,215 @@
+"""Aggregate per-sequence results into report.json, report.md and plots."""
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from geometry.skeleton import H36M_JOINTS
+
+from . import metrics as M
+from .pipeline import METHODS, method_metrics
+
+
+def aggregate(results, cfg_dict: dict) -> dict:
+    """Every number of the report (JSON-ready)."""
+    per_seq, per_scene = {}, defaultdict(lambda: defaultdict(list))
+    per_joint = defaultdict(lambda: np.zeros((17, 2)))
+    by_nvis = defaultdict(lambda: defaultdict(lambda: [0.0, 0]))
+    for r in results:
+        entry = {"scene": r.scene, "n_cams": r.n_cams, "identity": {k: v for k, v in r.identity.items() if k != "per_view"},
+                 "identity_per_view": r.identity.get("per_view", []), "views_ablation_mpjpe_mm": r.views_ablation,
+                 "methods": {}}
+        for m in METHODS:
+            subj = [method_metrics(sr.preds[m], sr.gt, sr.present, r.fps) for sr in r.subjects]
+            keys = sorted({k for s in subj for k in s})
+            entry["methods"][m] = {k: float(np.nanmean([s.get(k, np.nan) for s in subj])) for k in keys}
+            entry["methods"][m]["per_subject"] = subj
+            per_scene[r.scene][m].append(entry["methods"][m].get("mpjpe_mm", np.nan))
+            for sr in r.subjects:
+                ok = sr.present & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
+                if not ok.any():
+                    continue
+                e = 1000 * M.per_joint_error(M.scale_to_gt_bones(np.where(ok[..., None, None], sr.preds[m], sr.gt), sr.gt), sr.gt)
+                e = np.where(ok[..., None], e, np.nan)  # (C, T, 17)
+                per_joint[m][:, 0] += np.nansum(e, axis=(0, 1))
+                per_joint[m][:, 1] += np.sum(np.isfinite(e), axis=(0, 1))
+                nv = np.broadcast_to(sr.n_views_visible[None], e.shape)
+                for k in range(r.n_cams + 1):
+                    sel = (nv == k) & np.isfinite(e)
+                    by_nvis[m][k][0] += float(e[sel].sum())
+                    by_nvis[m][k][1] += int(sel.sum())
+        per_seq[r.name] = entry
+    scenes = sorted(per_scene)
+    table = {m: {s: float(np.nanmean(per_scene[s][m])) for s in scenes} for m in METHODS}
+    for m in METHODS:
+        table[m]["mean"] = float(np.nanmean([table[m][s] for s in scenes]))
+    ablation = defaultdict(list)
+    for e in per_seq.values():
+        for k, v in e["views_ablation_mpjpe_mm"].items():
+            ablation[int(k)].append(v)
+    ident = {n: e["identity"] for n, e in per_seq.items()}
+    return {
+        "config": cfg_dict,
+        "table1_mpjpe_mm": table,
+        "views_ablation_mpjpe_mm": {k: float(np.nanmean(v)) for k, v in sorted(ablation.items())},
+        "per_joint_mpjpe_mm": {m: dict(zip(H36M_JOINTS, (per_joint[m][:, 0] / np.maximum(per_joint[m][:, 1], 1)).round(2).tolist()))
+                               for m in METHODS},
+        "mpjpe_by_views_visible_mm": {m: {int(k): (v[0] / v[1] if v[1] else None) for k, v in sorted(by_nvis[m].items())}
+                                      for m in METHODS},
+        "joint_counts_by_views_visible": {int(k): v[1] for k, v in sorted(by_nvis["FLEX"].items())},
+        "identity": ident,
+        "sequences": per_seq,
+    }
+
+
+def _md_table(header, rows):
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with open(out_dir / "report.json", "w") as f:
+        json.dump(rep, f, indent=1, default=float)
+    t1 = rep["table1_mpjpe_mm"]
+    scenes = [k for k in next(iter(t1.values())) if k != "mean"]
+    lines = ["# Evaluation report", "",
+             f"Sequences: {len(rep['sequences'])}; detector: `{rep['config']['detector']}`; association: "
+             f"`{rep['config']['association']}`. MPJPE protocol #1 in mm (17 joints, root-relative, each camera's frame), "
+             "prediction rescaled once per sequence to the ground truth's mean bone length, as the paper evaluated it.", "",
+             "## MPJPE by method and scene (cf. the paper's Table 1)", "",
+             _md_table(["method"] + scenes + ["mean"], [[m] + [f"{t1[m][s]:.1f}" for s in scenes + ["mean"]] for m in t1]), ""]
+    # all metrics, mean over sequences
+    keys = ["mpjpe_mm", "mpjpe_metric_mm", "n_mpjpe_mm", "pa_mpjpe_mm", "accel_mm_per_frame2", "accel_mm_per_s2",
+            "bone_error_mm", "bone_std_mm", "pck150", "auc150", "coverage"]
+    rows = []
+    for m in t1:
+        vals = [np.nanmean([e["methods"][m].get(k, np.nan) for e in rep["sequences"].values()]) for k in keys]
+        rows.append([m] + [f"{v:.3f}" if k in ("pck150", "auc150", "coverage") else f"{v:.1f}" for k, v in zip(keys, vals)])
+    fps = sorted({r.fps for r in results})
+    lines += ["## All metrics (mean over sequences)", "", f"Acceleration in mm/frame^2 and mm/s^2 at {fps} fps.", "",
+              _md_table(["method"] + keys, rows), ""]
+    ab = rep["views_ablation_mpjpe_mm"]
+    lines += ["## FLEX with 1..C views (first k cameras)", "",
+              _md_table(["views"] + [str(k) for k in ab], [["MPJPE (mm)"] + [f"{v:.1f}" for v in ab.values()]]), ""]
+    irows = [[n, f"{v['idf1']:.3f}", str(v["id_switches"]), f"{v['association_accuracy']:.2f}"] for n, v in rep["identity"].items()]
+    lines += ["## Identity (naive nearest-pose tracking per view, cross-view association)", "",
+              _md_table(["sequence", "IDF1 (mean over views)", "ID switches (all views)", "association accuracy"], irows), ""]
+    nv = rep["mpjpe_by_views_visible_mm"]["FLEX"]
+    lines += ["## MPJPE by the number of cameras that see the joint", "",
+              _md_table(["views visible"] + [str(k) for k in nv],
+                        [[m] + ["-" if v is None else f"{v:.1f}" for v in rep["mpjpe_by_views_visible_mm"][m].values()] for m in t1]), ""]
+    lines += ["Plots: `mpjpe_vs_views_visible.png`, `per_joint.png`, `trajectory_<seq>.png`, `mpjpe_over_time_<seq>.png`.", ""]
+    (out_dir / "report.md").write_text("\n".join(lines))
+    return [out_dir / "report.json", out_dir / "report.md"] + _plots(rep, out_dir, results)
+
+
+def _plots(rep, out_dir, results):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    files = []
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for m, d in rep["mpjpe_by_views_visible_mm"].items():
+        ks = [k for k, v in d.items() if v is not None]
+        ax.plot(ks, [d[k] for k in ks], marker="o", label=m)
+    ax.set_xlabel("cameras in which the joint is visible")
+    ax.set_ylabel("MPJPE (mm)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_dir / "mpjpe_vs_views_visible.png", dpi=110)
+    files.append(out_dir / "mpjpe_vs_views_visible.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    w = 0.8 / len(METHODS)
+    for i, m in enumerate(METHODS):
+        v = rep["per_joint_mpjpe_mm"][m]
+        ax.bar(np.arange(17) + i * w, [v[j] for j in H36M_JOINTS], width=w, label=m)
+    ax.set_xticks(np.arange(17) + 0.4)
+    ax.set_xticklabels(H36M_JOINTS, rotation=60, fontsize=7)
+    ax.set_ylabel("MPJPE (mm)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "per_joint.png", dpi=110)
+    files.append(out_dir / "per_joint.png")
+    plt.close(fig)
+
+    for r in results:
+        f = _trajectory_plot(plt, r, out_dir)
+        if f is not None:
+            files.append(f)
+        fig, ax = plt.subplots(figsize=(9, 3.2))
+        for sr in r.subjects:
+            e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds["FLEX"], sr.gt), sr.gt).mean(-1)  # (C, T)
+            e = np.where(sr.present, e, np.nan)
+            ax.plot(np.nanmean(e, axis=0), label=f"subject {sr.true_subject}")
+            occl = (sr.n_views_visible < r.n_cams).mean(-1)  # share of joints not seen by every camera
+            ax.fill_between(np.arange(len(occl)), 0, occl * np.nanmax(e), alpha=0.12, step="mid")
+        ax.set_xlabel("frame")
+        ax.set_ylabel("FLEX MPJPE (mm)")
+        ax.set_title(f"{r.name}: error over time; shaded = share of joints occluded in some view")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        f = out_dir / f"mpjpe_over_time_{r.name}.png"
+        fig.savefig(f, dpi=100)
+        files.append(f)
+        plt.close(fig)
+    return files
+
+
+def root_trajectory_world(sr, cams, view: int = 0):
+    """FLEX's root path (T, 3) in world coordinates and its scale, for the global-position
+    figure.
+
+    FLEX gives the root depth in focal-length units and the detector the 2D pelvis; back-
+    projecting them needs the intrinsics and placing them in the world the extrinsics of
+    ``view``; both are used here for this visualisation only (FLEX never sees them). The
+    path is compared to the truth up to one least-squares scale, fitted in the camera's
+    frame (about the camera centre, so a subject standing still is well posed)."""
+    K, R, t = cams["K"][view], cams["R"][view], cams["t"][view]
+    d = sr.root_depth_over_focal[view]
+    uv = sr.centre_px[view]
+    z = d * K[:, 0, 0]
+    Xc = np.stack([(uv[:, 0] - K[:, 0, 2]) / K[:, 0, 0] * z, (uv[:, 1] - K[:, 1, 2]) / K[:, 1, 1] * z, z], -1)
+    Gc = np.einsum("tij,tj->ti", R, sr.gt_root_world) + t
+    ok = sr.present[view] & np.isfinite(Xc).all(-1)
+    k = float((Xc[ok] * Gc[ok]).sum() / max((Xc[ok] ** 2).sum(), 1e-12)) if ok.any() else np.nan
+    return np.einsum("tji,tj->ti", R, k * Xc - t), k, ok
+
+
+def _trajectory_plot(plt, r, out_dir):
+    fig, ax = plt.subplots(figsize=(5, 5))
+    drew = False
+    for sr, col in zip(r.subjects, ("tab:blue", "tab:orange", "tab:green")):
+        if sr.root_depth_over_focal is None:
+            continue
+        P, k, ok = root_trajectory_world(sr, r.cameras)
+        if ok.sum() < 3:
+            continue
+        g = sr.gt_root_world
+        ax.plot(g[:, 0], g[:, 1], color=col, lw=3, alpha=0.4, label=f"subject {sr.true_subject} truth")
+        ax.plot(np.where(ok, P[:, 0], np.nan), np.where(ok, P[:, 1], np.nan), color=col, ls="--", lw=1,
+                label=f"subject {sr.true_subject} FLEX (scale x{k:.2f})")
+        drew = True
+    if not drew:
+        plt.close(fig)
+        return None
+    c = r.cameras["R"][0, 0].T @ -r.cameras["t"][0, 0]
+    ax.plot(*c[:2], "k^", label="camera 0 (start)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{r.name}: root trajectory, top view (from camera 0)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    f = out_dir / f"trajectory_{r.name}.png"
+    fig.savefig(f, dpi=100)
+    plt.close(fig)
+    return f

@@ -1,0 +1,382 @@
+"""Tracking without identities: per-view nearest-pose tracking, identity metrics, and
+cross-view association of the tracks without cameras.
+
+The simulated detector (:func:`synth.detector_sim.simulate_detections`) keeps identities
+(``kp[s]`` is subject ``s``); a real detector does not. This module removes them
+(:func:`shuffle_people`), re-creates them the way the FLEX paper does (a naive
+nearest-pose tracker per view, :func:`track_view`), measures how well that worked against
+the hidden true ids (:func:`identity_metrics`) and decides which track of each view is
+which person (:func:`associate_views`, scored by a caller-supplied consistency function;
+:func:`oracle_association` is the ground-truth ablation).
+
+Data layout (C cameras, T frames, 17 H36M joints, keypoints ``x px, y px, confidence``;
+a missing joint has x = y = NaN and confidence 0, as in the detector's output):
+
+* ``dets[c][t]``: (N, 17, 3) float array, the N people detected in camera ``c`` at frame
+  ``t``, in random order (N may be 0: shape (0, 17, 3)).
+* ``true_id[c][t]``: (N,) int array, the hidden subject index of each of those rows.
+* ``tracks``: (n_tracks, T, 17, 3) per view; ``assigned``: (n_tracks, T) int, the row of
+  ``dets[c][t]`` each track took at frame t, -1 for none.
+* an *assignment* (view-to-subject association): (C, n) int array, ``assignment[c, k]``
+  is the track index of view ``c`` that is taken as subject ``k``.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import warnings
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+N_JOINTS = 17
+PELVIS = 0
+#: a person is kept as a detection only with at least this many confident joints
+MIN_JOINTS = 4
+
+
+# --- helpers --------------------------------------------------------------------------------
+def _ok(kp: np.ndarray) -> np.ndarray:
+    """(..., 17, 3) -> (..., 17) bool: joint detected (confidence > 0, finite x, y)."""
+    return (kp[..., 2] > 0) & np.isfinite(kp[..., :2]).all(-1)
+
+
+def _empty_kp(shape) -> np.ndarray:
+    out = np.full(tuple(shape) + (N_JOINTS, 3), np.nan)
+    out[..., 2] = 0.0
+    return out
+
+
+def _as_frame(d, t) -> np.ndarray:
+    a = np.asarray(d, dtype=float)
+    if a.size == 0:
+        return np.zeros((0, N_JOINTS, 3))
+    if a.ndim != 3 or a.shape[1:] != (N_JOINTS, 3):
+        raise ValueError(f"dets_c[{t}]: expected (N, {N_JOINTS}, 3), got {a.shape}")
+    return a
+
+
+def _pose_x(kp: np.ndarray) -> np.ndarray:
+    """(N, 17, 3) -> (N,) horizontal position: pelvis x, else the mean x of detected joints."""
+    ok = _ok(kp)
+    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean_x = np.nanmean(np.where(ok, kp[..., 0], np.nan), axis=-1)
+    return np.where(ok[:, PELVIS], kp[:, PELVIS, 0], mean_x)
+
+
+def pose_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise pose distance in px: (n, 17, 3) x (m, 17, 3) -> (n, m).
+
+    The mean Euclidean distance over the joints both poses detect (confidence > 0); a pair
+    sharing no joint falls back to the distance between the centroids of their detected
+    joints (inf if either has none).
+    """
+    oa, ob = _ok(a), _ok(b)
+    both = oa[:, None] & ob[None]  # (n, m, 17)
+    with np.errstate(invalid="ignore"):
+        d = np.linalg.norm(a[:, None, :, :2] - b[None, :, :, :2], axis=-1)
+    d = np.where(both, d, 0.0)
+    n = both.sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = d.sum(-1) / n
+        ca = np.where(oa[..., None], a[..., :2], 0.0).sum(1) / oa.sum(1)[:, None]
+        cb = np.where(ob[..., None], b[..., :2], 0.0).sum(1) / ob.sum(1)[:, None]
+    cent = np.linalg.norm(ca[:, None] - cb[None], axis=-1)
+    cent = np.where(np.isfinite(cent), cent, np.inf)
+    return np.where(n > 0, mean, cent)
+
+
+# --- 1. detections without identities ------------------------------------------------------
+def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS) -> tuple[list, list]:
+    """Drop the identities of the detector's output.
+
+    Args:
+        kp: (S, C, T, 17, 3) detections with identities (``simulate_detections``).
+        rng: ``np.random.Generator`` (or a seed).
+        min_joints: a person is dropped from a frame of a view when fewer than this many
+            of its joints have confidence > 0 there (default 4).
+
+    Returns:
+        ``(dets, true_id)``: lists of lists indexed ``[c][t]``; ``dets[c][t]`` is a
+        (N, 17, 3) float array of the detected people in random order, ``true_id[c][t]``
+        the (N,) int array of their hidden subject indices (``dets[c][t][i]`` is
+        ``kp[true_id[c][t][i], c, t]``).
+    """
+    kp = np.asarray(kp, dtype=float)
+    if kp.ndim != 5 or kp.shape[-2:] != (N_JOINTS, 3):
+        raise ValueError(f"kp: expected (S, C, T, {N_JOINTS}, 3), got {kp.shape}")
+    if not isinstance(rng, np.random.Generator):
+        rng = np.random.default_rng(rng)
+    S, C, T = kp.shape[:3]
+    keep = _ok(kp).sum(-1) >= min_joints  # (S, C, T)
+    dets, ids = [], []
+    for c in range(C):
+        dc, ic = [], []
+        for t in range(T):
+            s = np.flatnonzero(keep[:, c, t])
+            s = s[rng.permutation(len(s))]
+            dc.append(kp[s, c, t].copy())
+            ic.append(s.astype(np.int64))
+        dets.append(dc)
+        ids.append(ic)
+    return dets, ids
+
+
+# --- 2. the naive nearest-pose tracker -----------------------------------------------------
+def track_view(dets_c: Sequence, n_tracks: int = 2, max_gap: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's naive nearest-pose tracker for one view.
+
+    Frame by frame, the detections are assigned to the *live* tracks by the Hungarian
+    algorithm (``scipy.optimize.linear_sum_assignment``) on the cost
+    :func:`pose_distance` (px) between each track's last detected pose and each detection.
+    A track that gets no detection keeps its last pose as its reference for up to
+    ``max_gap`` missed frames (a gap of ``max_gap`` frames is bridged); after that it is
+    free again. Detections left over (more detections than live tracks, e.g. at the first
+    frame, where every track is free) start free tracks in order of increasing index,
+    left to right by pelvis x (mean x of the detected joints where the pelvis is missed).
+    Detections with no confident joint are ignored.
+
+    Args:
+        dets_c: length-T sequence of (N_t, 17, 3) arrays (``dets[c]`` of :func:`shuffle_people`).
+        n_tracks: number of tracks (people expected).
+        max_gap: frames a track may miss and still be matched against its last pose.
+
+    Returns:
+        ``(tracks, assigned)``: tracks (n_tracks, T, 17, 3) with the assigned detection
+        per frame (x = y = NaN, confidence 0 where the track has none); assigned
+        (n_tracks, T) int, the row of ``dets_c[t]`` taken by the track, -1 for none.
+    """
+    if n_tracks < 1:
+        raise ValueError(f"n_tracks: expected >= 1, got {n_tracks}")
+    if max_gap < 0:
+        raise ValueError(f"max_gap: expected >= 0, got {max_gap}")
+    T = len(dets_c)
+    tracks = _empty_kp((n_tracks, T))
+    assigned = np.full((n_tracks, T), -1, dtype=np.int64)
+    last_pose = _empty_kp((n_tracks,))
+    last_t = np.full(n_tracks, -1, dtype=np.int64)  # -1: never started
+    for t in range(T):
+        d = _as_frame(dets_c[t], t)
+        usable = np.flatnonzero(_ok(d).any(-1)) if len(d) else np.zeros(0, np.int64)
+        live = np.flatnonzero((last_t >= 0) & (t - last_t - 1 <= max_gap))
+        taken: dict[int, int] = {}
+        if len(live) and len(usable):
+            cost = pose_distance(last_pose[live], d[usable])
+            cost = np.where(np.isfinite(cost), cost, 1e12)
+            r, k = linear_sum_assignment(cost)
+            taken.update({int(live[i]): int(usable[j]) for i, j in zip(r, k)})
+        left = np.setdiff1d(usable, list(taken.values()))
+        if len(left):
+            free = np.setdiff1d(np.arange(n_tracks), live)
+            left = left[np.argsort(_pose_x(d[left]), kind="stable")]
+            taken.update({int(f): int(j) for f, j in zip(free, left)})
+        for k, j in taken.items():
+            tracks[k, t] = d[j]
+            assigned[k, t] = j
+            last_pose[k] = d[j]
+            last_t[k] = t
+    return tracks, assigned
+
+
+# --- 3. identity metrics -------------------------------------------------------------------
+#: motmetrics metric name -> key of :func:`identity_metrics`'s dict
+_MM_METRICS = {
+    "num_switches": "id_switches",
+    "idf1": "idf1",
+    "idp": "idp",
+    "idr": "idr",
+    "idtp": "idtp",
+    "idfp": "idfp",
+    "idfn": "idfn",
+    "mota": "mota",
+    "num_objects": "num_objects",
+    "num_predictions": "num_predictions",
+    "num_matches": "num_matches",
+    "num_misses": "num_misses",
+    "num_false_positives": "num_false_positives",
+    "num_fragmentations": "num_fragmentations",
+}
+
+
+def identity_metrics(assigned, true_id) -> dict:
+    """Identity metrics of one view's tracking against the hidden true ids (``motmetrics``).
+
+    The ground-truth objects of frame t are the detected people ``true_id[t]`` (a person
+    :func:`shuffle_people` dropped is not an object: this measures the association of the
+    detections, not detection recall); the hypotheses are the tracks with a detection at
+    t, and a track matches exactly the true identity of the detection it took.
+
+    Args:
+        assigned: (n_tracks, T) int from :func:`track_view` (-1: none).
+        true_id: length-T sequence of (N_t,) int arrays (``true_id[c]`` of :func:`shuffle_people`).
+
+    Returns:
+        dict of floats/ints: ``id_switches`` (CLEAR-MOT: a true identity's matched track
+        differs from the one it was last matched to), ``idf1`` (Ristani et al. 2016:
+        optimal one-to-one track <-> identity matching over the whole sequence,
+        2 IDTP / (2 IDTP + IDFP + IDFN)), ``idp``, ``idr``, ``idtp``, ``idfp``, ``idfn``,
+        ``mota`` (1 - (misses + false positives + switches) / objects),
+        ``num_objects`` (true detections), ``num_predictions`` (track detections),
+        ``num_matches`` (all matched identity-track pairs, switches included:
+        ``num_objects - num_misses``), ``num_misses``, ``num_false_positives``,
+        ``num_fragmentations``.
+    """
+    import motmetrics as mm  # lazy: pulls in pandas
+
+    assigned = np.asarray(assigned)
+    if assigned.ndim != 2:
+        raise ValueError(f"assigned: expected (n_tracks, T), got {assigned.shape}")
+    n_tracks, T = assigned.shape
+    if len(true_id) != T:
+        raise ValueError(f"true_id: expected {T} frames (assigned's T), got {len(true_id)}")
+    acc = mm.MOTAccumulator(auto_id=True)
+    for t in range(T):
+        ids = np.asarray(true_id[t], dtype=np.int64).reshape(-1)
+        hyps = np.flatnonzero(assigned[:, t] >= 0)
+        if np.any(assigned[hyps, t] >= len(ids)):
+            raise ValueError(f"assigned[:, {t}] refers to a detection beyond the {len(ids)} of true_id[{t}]")
+        gts = np.unique(ids)
+        dist = np.full((len(gts), len(hyps)), np.nan)
+        for h, k in enumerate(hyps):
+            dist[np.searchsorted(gts, ids[assigned[k, t]]), h] = 0.0
+        acc.update(gts.tolist(), hyps.tolist(), dist)
+    mh = mm.metrics.create()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pandas deprecation chatter
+        summary = mh.compute(acc, metrics=list(_MM_METRICS), name="view")
+    out = {}
+    for name, key in _MM_METRICS.items():
+        v = summary[name].iloc[0]
+        out[key] = float(v) if name in ("idf1", "idp", "idr", "mota") else int(round(float(v)))
+    # motmetrics counts a matched pair whose track changed as a SWITCH, not a MATCH
+    out["num_matches"] += out["id_switches"]
+    return out
+
+
+# --- 4. cross-view association -------------------------------------------------------------
+def _check_views(tracks_per_view) -> tuple[list[np.ndarray], int]:
+    views = [np.asarray(v, dtype=float) for v in tracks_per_view]
+    if not views:
+        raise ValueError("tracks_per_view: expected at least one view")
+    n = views[0].shape[0]
+    for c, v in enumerate(views):
+        if v.ndim != 4 or v.shape[0] != n or v.shape[2:] != (N_JOINTS, 3) or v.shape[1] != views[0].shape[1]:
+            raise ValueError(f"tracks_per_view[{c}]: expected ({n}, T, {N_JOINTS}, 3) like view 0, got {v.shape}")
+    return views, n
+
+
+def _stack(views: list[np.ndarray], assignment: np.ndarray) -> list[np.ndarray]:
+    """Per subject k: the (C, T, 17, 3) stack of track ``assignment[c, k]`` of each view."""
+    C, n = assignment.shape
+    T = views[0].shape[1]
+    out = []
+    for k in range(n):
+        s = _empty_kp((C, T))
+        for c in range(C):
+            if assignment[c, k] >= 0:
+                s[c] = views[c][assignment[c, k]]
+        out.append(s)
+    return out
+
+
+def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[[list[np.ndarray]], float],
+                    return_assignment: bool = False):
+    """Decide which track of each view is which person, without cameras.
+
+    Every view-to-view assignment is tried with view 0 fixed as the reference: each other
+    view's n tracks are permuted in all n! ways, (n!)^(C-1) hypotheses (for 2 tracks per
+    view: keep or swap, 2^(C-1)). The hypothesis with the lowest ``score_fn`` wins (ties:
+    the first in order, the identity first; non-finite scores never win).
+
+    Args:
+        tracks_per_view: C arrays (n, T, 17, 3), the tracks of each view (:func:`track_view`).
+        score_fn: ``score_fn(subjects) -> float``, lower is better; ``subjects`` is a list
+            of n arrays (C, T, 17, 3), subject k's keypoints in every view under the
+            hypothesis (e.g. the FLEX reconstruction's reprojection / multi-view
+            consistency error). It must not modify its input.
+        return_assignment: also return the chosen (C, n) assignment.
+
+    Returns:
+        list of n arrays (C, T, 17, 3), one per subject (subject k is view 0's track k);
+        with ``return_assignment``, ``(subjects, assignment)``.
+    """
+    views, n = _check_views(tracks_per_view)
+    C = len(views)
+    n_hyp = math.factorial(n) ** (C - 1)
+    if n_hyp > 100_000:
+        raise ValueError(f"associate_views: {n_hyp} hypotheses ({n} tracks, {C} views) is too many")
+    best, best_score = None, np.inf
+    for perms in itertools.product(itertools.permutations(range(n)), repeat=C - 1):
+        assignment = np.array([tuple(range(n))] + list(perms), dtype=np.int64).reshape(C, n)
+        score = float(score_fn(_stack(views, assignment)))
+        if np.isfinite(score) and (best is None or score < best_score):
+            best, best_score = assignment, score
+    if best is None:
+        raise ValueError("associate_views: score_fn gave no finite score for any hypothesis")
+    subjects = _stack(views, best)
+    return (subjects, best) if return_assignment else subjects
+
+
+def oracle_association(tracks_per_view: list[np.ndarray], assigned_per_view: Sequence,
+                       true_id_per_view: Sequence, n_subjects: int | None = None,
+                       return_assignment: bool = False):
+    """Ground-truth association, for ablation: each view's tracks are matched one-to-one
+    to the true subjects maximising the number of frames in which the track's detection
+    has that subject's true id (Hungarian on the track x subject count matrix: the
+    per-track majority of assigned true ids whenever that is one-to-one).
+
+    Args:
+        tracks_per_view: C arrays (n, T, 17, 3).
+        assigned_per_view: C arrays (n, T) int (:func:`track_view`).
+        true_id_per_view: C sequences of T (N_t,) int arrays (``true_id`` of
+            :func:`shuffle_people`).
+        n_subjects: number of subjects (default n, the tracks per view); true ids are
+            0..n_subjects-1.
+        return_assignment: also return the (C, n_subjects) assignment (-1: no track).
+
+    Returns:
+        list of n_subjects arrays (C, T, 17, 3), subject k = true subject k (missing
+        where a view has no track for it); with ``return_assignment``,
+        ``(subjects, assignment)``.
+    """
+    views, n = _check_views(tracks_per_view)
+    C = len(views)
+    S = n if n_subjects is None else int(n_subjects)
+    if len(assigned_per_view) != C or len(true_id_per_view) != C:
+        raise ValueError(f"oracle_association: expected {C} views of assigned and true ids")
+    assignment = np.full((C, S), -1, dtype=np.int64)
+    for c in range(C):
+        a = np.asarray(assigned_per_view[c])
+        counts = np.zeros((n, S), dtype=np.int64)
+        for k, t in zip(*np.nonzero(a >= 0)):
+            s = int(np.asarray(true_id_per_view[c][t]).reshape(-1)[a[k, t]])
+            if 0 <= s < S:
+                counts[k, s] += 1
+        r, s = linear_sum_assignment(-counts)
+        assignment[c, s] = r
+    subjects = _stack(views, assignment)
+    return (subjects, assignment) if return_assignment else subjects
+
+
+def association_accuracy(chosen, oracle) -> float:
+    """Share of views whose track-to-subject assignment equals the oracle's.
+
+    ``chosen`` and ``oracle`` are (C, n) assignments (``return_assignment=True`` of
+    :func:`associate_views` / :func:`oracle_association`). The subject labels of
+    ``chosen`` are arbitrary (view 0's track k is subject k), so the global relabelling
+    of its subjects that agrees best with the oracle is used; a view counts when all its
+    n entries agree. (View 0 then agrees by construction whenever the oracle's view 0 is
+    a permutation, so with 2 views the result is 1 or 0.5.)
+    """
+    a, b = np.asarray(chosen), np.asarray(oracle)
+    if a.shape != b.shape or a.ndim != 2:
+        raise ValueError(f"association_accuracy: expected two (C, n) assignments, got {a.shape} and {b.shape}")
+    C, n = a.shape
+    if C == 0:
+        return float("nan")
+    best = 0
+    for p in itertools.permutations(range(n)):
+        best = max(best, int(np.all(a[:, list(p)] == b, axis=1).sum()))
+    return best / C

@@ -1,0 +1,69 @@
+"""End-to-end evaluator on a short labels-only sequence."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from eval.run import main
+from flex.model import Flex, FlexConfig
+from flex.train import export_weights
+from synth.render import main as render
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    root = tmp_path_factory.mktemp("seqs")
+    assert render(["--scene", "boxing", "--cams", "3", "--frames", "40", "--labels-only", "--out", str(root)]) == 0
+    w = root.parent / "tiny.pt"
+    torch.manual_seed(0)
+    export_weights(w, Flex(FlexConfig(width=32, heads=4)), FlexConfig(width=32, heads=4), {"note": "untrained, for tests"})
+    return root, w
+
+
+def test_exact_2d_exact_cameras_triangulation_is_exact(setup, tmp_path):
+    """With the oracle detector and the oracle association, DLT with the exact cameras
+    recovers the ground truth: MPJPE < 1 mm (a known answer for the whole pipeline:
+    tracking, identity mapping, camera frames and metrics)."""
+    root, w = setup
+    out = tmp_path / "rep"
+    assert main([str(root), "--out", str(out), "--detector", "gt", "--association", "oracle", "--weights", str(w),
+                 "--no-views-ablation"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    t1 = rep["table1_mpjpe_mm"]
+    assert t1["triangulation (exact cameras)"]["mean"] < 1.0
+    assert t1["triangulation (4% perturbed)"]["mean"] > t1["triangulation (exact cameras)"]["mean"]
+    ident = rep["identity"]["boxing_s0"]
+    assert ident["idf1"] > 0.9 and ident["association_accuracy"] == 1.0
+    for f in ("report.md", "per_joint.png", "mpjpe_vs_views_visible.png", "mpjpe_over_time_boxing_s0.png"):
+        assert (out / f).is_file()
+    md = (out / "report.md").read_text()
+    assert "| FLEX |" in md and "triangulation (3% perturbed)" in md
+
+
+def test_sim_detector_with_flex_association_runs(setup, tmp_path):
+    root, w = setup
+    out = tmp_path / "rep2"
+    assert main([str(root), "--out", str(out), "--weights", str(w)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert set(rep["views_ablation_mpjpe_mm"]) == {"1", "2", "3"}
+    m = rep["sequences"]["boxing_s0"]["methods"]["FLEX"]
+    assert 0 < m["coverage"] <= 1 and m["bone_std_mm"] < 1e-3  # one skeleton: constant bones
+
+
+@pytest.mark.parametrize("args, message", [
+    (["/nonexistent/dir"], "does not exist"),
+    (["--detector", "alphapose", "synth"], "unknown --detector 'alphapose'"),
+    (["--association", "magic", "synth"], "unknown --association 'magic'"),
+])
+def test_bad_input_one_line(args, message, tmp_path):
+    p = subprocess.run([sys.executable, "-m", "eval.run", *args], cwd=REPO, capture_output=True, text=True)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and message in p.stderr, p.stderr
+
+
+def test_empty_folder_is_refused(tmp_path):
+    assert main([str(tmp_path)]) == 2

@@ -1,0 +1,202 @@
+"""Tests of eval.tracking: identity removal, the nearest-pose tracker, identity metrics
+(motmetrics, cross-checked on a case computed by hand) and cross-view association.
+
+All inputs are small constructed arrays whose expected answers are known exactly.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eval.tracking import (association_accuracy, associate_views, identity_metrics, oracle_association,
+                           pose_distance, shuffle_people, track_view)
+from synth.detector_sim import simulate_detections
+
+# a standing pose in px around its pelvis (x right, y down), 17 H36M joints
+_TEMPLATE = np.array([
+    [0, 0], [-10, 0], [-10, 40], [-10, 80], [10, 0], [10, 40], [10, 80],
+    [0, -25], [0, -50], [0, -60], [0, -75], [15, -50], [20, -25], [22, 0],
+    [-15, -50], [-20, -25], [-22, 0]], dtype=float)
+
+
+def _people(xs, ys=None):
+    """xs (S, C, T) pelvis x -> kp (S, C, T, 17, 3), exact template poses, confidence 1."""
+    xs = np.asarray(xs, dtype=float)
+    ys = np.full_like(xs, 200.0) if ys is None else np.broadcast_to(ys, xs.shape)
+    kp = np.ones(xs.shape + (17, 3))
+    kp[..., 0] = xs[..., None] + _TEMPLATE[:, 0]
+    kp[..., 1] = ys[..., None] + _TEMPLATE[:, 1]
+    return kp
+
+
+def _crossing(T=12):
+    # A moves right, B left; between t = 4 (A 180, B 210) and t = 5 (A 200, B 190) they
+    # cross, and each last pose is nearer the other person: the tracker swaps them
+    t = np.arange(T)
+    return _people(np.stack([100 + 20 * t, 290 - 20 * t])[:, None])  # (2, 1, T, 17, 3)
+
+
+def test_shuffle_people_drops_and_hides_ids():
+    kp = _people(np.array([[[100.0] * 5], [[400.0] * 5]]))  # (2, 1, 5, 17, 3)
+    kp[1, 0, 2, 3:] = (np.nan, np.nan, 0.0)  # subject 1 keeps 3 joints at t = 2: dropped
+    kp[0, 0, 3, 4:] = (np.nan, np.nan, 0.0)  # subject 0 keeps 4 joints at t = 3: kept
+    dets, ids = shuffle_people(kp, np.random.default_rng(0))
+    assert len(dets) == 1 and len(dets[0]) == 5
+    assert [len(i) for i in ids[0]] == [2, 2, 1, 2, 2]
+    orders = set()
+    for t in range(5):
+        assert dets[0][t].shape == (len(ids[0][t]), 17, 3)
+        np.testing.assert_array_equal(dets[0][t], kp[ids[0][t], 0, t])
+        orders.add(tuple(ids[0][t]))
+    assert orders >= {(0, 1)} or orders >= {(1, 0)}
+
+
+def test_pose_distance_shared_joints_and_fallback():
+    a = _people([[[100.0]]])[0, 0]  # (1, 17, 3)
+    b = _people([[[130.0]]], [[[240.0]]])[0, 0]
+    assert pose_distance(a, b)[0, 0] == pytest.approx(50.0)
+    a2, b2 = a.copy(), b.copy()
+    a2[0, 8:] = (np.nan, np.nan, 0.0)
+    b2[0, :8] = (np.nan, np.nan, 0.0)  # no shared joint: centroid distance
+    ca = np.mean(a2[0, :8, :2], axis=0)
+    cb = np.mean(b2[0, 8:, :2], axis=0)
+    assert pose_distance(a2, b2)[0, 0] == pytest.approx(np.linalg.norm(ca - cb))
+
+
+def test_separated_people_no_switches():
+    rng = np.random.default_rng(1)
+    T = 40
+    t = np.arange(T)
+    xs = np.stack([np.stack([150 + 30 * np.sin(t / 7)] * 2), np.stack([450 - 30 * np.cos(t / 5)] * 2)])
+    gt = _people(xs)[..., :2]  # (2, 2, T, 17, 2)
+    kp = simulate_detections(gt, np.zeros(gt.shape[:-1], np.uint8), rng)
+    dets, ids = shuffle_people(kp, rng)
+    for c in range(2):
+        tracks, assigned = track_view(dets[c])
+        assert tracks.shape == (2, T, 17, 3) and assigned.shape == (2, T)
+        m = identity_metrics(assigned, ids[c])
+        assert m["id_switches"] == 0 and m["idf1"] == 1.0 and m["mota"] == 1.0
+        # left to right at frame 0: track 0 is the left person, subject 0
+        truth = np.array([[ids[c][tt][assigned[k, tt]] for tt in range(T)] for k in range(2)])
+        np.testing.assert_array_equal(truth, [[0] * T, [1] * T])
+        np.testing.assert_array_equal(tracks[0], kp[0, c])
+
+
+def test_crossing_gives_the_constructed_swap():
+    kp = _crossing()
+    dets, ids = shuffle_people(kp, np.random.default_rng(2))
+    tracks, assigned = track_view(dets[0])
+    truth = np.array([[ids[0][t][assigned[k, t]] for t in range(12)] for k in range(2)])
+    np.testing.assert_array_equal(truth[0], [0] * 5 + [1] * 7)
+    np.testing.assert_array_equal(truth[1], [1] * 5 + [0] * 7)
+    m = identity_metrics(assigned, ids[0])
+    assert m["id_switches"] == 2  # each identity changes track once
+    # best matching keeps the 7 swapped frames: IDTP 14, IDFP = IDFN = 10 -> 28 / 48
+    assert (m["idtp"], m["idfp"], m["idfn"]) == (14, 10, 10)
+    assert m["idf1"] == pytest.approx(28 / 48)
+    assert m["mota"] == pytest.approx(1 - 2 / 24)
+
+
+def test_gap_is_bridged_within_max_gap():
+    T = 12
+    kp = _people(np.array([[[100.0 + 2 * t for t in range(T)]], [[400.0 - 2 * t for t in range(T)]]]))
+    kp[0, 0, 4:7] = (np.nan, np.nan, 0.0)  # subject 0 missed for 3 frames
+    dets, ids = shuffle_people(kp, np.random.default_rng(3))
+    tracks, assigned = track_view(dets[0], max_gap=3)
+    assert (assigned[0, 4:7] == -1).all() and np.isnan(tracks[0, 4:7, :, :2]).all()
+    assert (tracks[0, 4:7, :, 2] == 0).all()
+    np.testing.assert_array_equal(tracks[0, 7:], kp[0, 0, 7:])
+    np.testing.assert_array_equal(tracks[1], kp[1, 0])
+    m = identity_metrics(assigned, ids[0])
+    assert m["id_switches"] == 0 and m["idf1"] == 1.0
+
+
+def test_max_gap_expiry_changes_the_answer():
+    # subject 0 (left, track 0) is missed for 3 frames while subject 1 walks over to where
+    # it was; when 0 reappears on the right, a bridged track 0 (last pose at x = 100)
+    # grabs subject 1 (x = 120): a swap. With max_gap = 2 track 0 has expired and is free,
+    # so subject 1 stays on its own live track and subject 0 restarts track 0.
+    xs1 = [500, 500, 500, 500, 500, 420, 340, 260, 120]
+    xs0 = [100, 100, 100, 100, 100, 0, 0, 0, 480]
+    kp = _people(np.array([[xs0], [xs1]], dtype=float))
+    kp[0, 0, 5:8] = (np.nan, np.nan, 0.0)
+    dets, ids = shuffle_people(kp, np.random.default_rng(4))
+    for max_gap, switches in ((3, 2), (2, 0)):
+        _, assigned = track_view(dets[0], max_gap=max_gap)
+        assert identity_metrics(assigned, ids[0])["id_switches"] == switches
+
+
+def test_identity_metrics_hand_made_case():
+    # frame: rows of true ids, track 0's row, track 1's row
+    true_id = [np.array(r) for r in ([0, 1], [0, 1], [1, 0], [0, 1], [0, 1], [0])]
+    assigned = np.array([[0, 0, 1, 1, -1, 0],
+                         [1, 1, 0, 0, 0, -1]])
+    # matched ids: track 0 -> 0 0 0 1 - 0 ; track 1 -> 1 1 1 0 0 -
+    # objects 11, matched 10 (7 plain matches + 3 switches), misses 1 (id 1 at t = 4), no FP
+    # switches: id 0 t0-2 trk0, t3 trk1 (1), t4 trk1, t5 trk0 (2); id 1 t3 trk0 (3) -> 3
+    # IDF1: counts trk0: id0 4, id1 1; trk1: id1 3, id0 2 -> IDTP 7, IDFN 11 - 7 = 4,
+    #       IDFP 10 - 7 = 3, IDF1 = 14 / 21
+    m = identity_metrics(assigned, true_id)
+    assert (m["num_objects"], m["num_matches"], m["num_misses"], m["num_false_positives"]) == (11, 10, 1, 0)
+    assert m["id_switches"] == 3
+    assert (m["idtp"], m["idfn"], m["idfp"]) == (7, 4, 3)
+    assert m["idf1"] == pytest.approx(2 / 3)
+    assert m["mota"] == pytest.approx(1 - (1 + 0 + 3) / 11)
+
+
+def _views_with_offsets(C, T=6):
+    """Per-subject true tracks: subject s sits at y = 100 + 150 s in every view."""
+    x = np.arange(C * 2 * T, dtype=float).reshape(2, C, T) % 50 + 100
+    kp = _people(x, np.array([100.0, 250.0])[:, None, None])  # (2, C, T, 17, 3)
+    return kp
+
+
+def _consistency(subjects):
+    """Spread across views of each subject's mean y: 0 when every view agrees."""
+    return float(sum(np.var(np.nanmean(s[..., 1], axis=(1, 2))) for s in subjects))
+
+
+def test_associate_views_finds_the_minimal_hypothesis():
+    C = 4
+    kp = _views_with_offsets(C)
+    swap = [False, True, False, True]
+    views = [kp[::-1, c] if sw else kp[:, c] for c, sw in enumerate(swap)]
+    calls = []
+
+    def score(subjects):
+        calls.append(1)
+        assert len(subjects) == 2 and subjects[0].shape == (C, 6, 17, 3)
+        return _consistency(subjects)
+
+    subjects, assignment = associate_views(views, score, return_assignment=True)
+    assert len(calls) == 2 ** (C - 1)
+    np.testing.assert_array_equal(assignment, [[0, 1], [1, 0], [0, 1], [1, 0]])
+    np.testing.assert_array_equal(subjects[0], kp[0])
+    np.testing.assert_array_equal(subjects[1], kp[1])
+    # view 0 swapped as well: same partition, subjects labelled by view 0's tracks
+    views2 = [kp[::-1, c] if not sw else kp[:, c] for c, sw in enumerate(swap)]
+    subjects2 = associate_views(views2, score)
+    np.testing.assert_array_equal(subjects2[0], kp[1])
+
+
+def test_oracle_association_and_accuracy():
+    C, T = 3, 8
+    t = np.arange(T)
+    xs = np.stack([np.stack([150 + 3 * t] * C), np.stack([450 - 3 * t] * C)])
+    kp = _people(xs, np.array([100.0, 250.0])[:, None, None])
+    dets, ids = shuffle_people(kp, np.random.default_rng(5))
+    tracked = [track_view(dets[c]) for c in range(C)]
+    # scramble the track order of view 1 so the oracle has something to undo
+    views = [tr for tr, _ in tracked]
+    assigned = [a for _, a in tracked]
+    views[1], assigned[1] = views[1][::-1], assigned[1][::-1]
+    subjects, oracle = oracle_association(views, assigned, ids, return_assignment=True)
+    np.testing.assert_array_equal(oracle, [[0, 1], [1, 0], [0, 1]])
+    for s in range(2):
+        np.testing.assert_array_equal(subjects[s], kp[s])
+    chosen = associate_views(views, _consistency, return_assignment=True)[1]
+    assert association_accuracy(chosen, oracle) == 1.0
+    assert association_accuracy(oracle[:, ::-1], oracle) == 1.0  # global relabelling
+    wrong = oracle.copy()
+    wrong[2] = wrong[2, ::-1]
+    assert association_accuracy(wrong, oracle) == pytest.approx(2 / 3)
