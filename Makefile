@@ -18,6 +18,7 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/python -m synth.render --scene boxing --cams 4 --overlay
+	$(BIN)/python -m eval.run synth_out/
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -20,8 +20,14 @@ from synth.io import SequenceData
 from . import metrics as M
 from .baselines import averaged_monocular, triangulated_joints, world_to_camera_root_relative
 
-METHODS = ("FLEX", "triangulation (exact cameras)", "triangulation (3% perturbed)",
-           "triangulation (4% perturbed)", "averaged monocular")
+#: report.json method keys -> the labels report.md shows
+METHODS = {
+    "flex": "FLEX",
+    "triangulation_exact": "triangulation (exact cameras)",
+    "triangulation_perturbed_3pct": "triangulation (3% perturbed)",
+    "triangulation_perturbed_4pct": "triangulation (4% perturbed)",
+    "flex_mono_avg": "averaged monocular",
+}
 
 
 @dataclass
@@ -44,6 +50,8 @@ class SubjectResult:
     preds: dict
     present: np.ndarray          # (C, T) the track has a detection in that view and frame
     n_views_visible: np.ndarray  # (T, 17) in how many views the joint is visible (code 0)
+    kp: np.ndarray = None                     # (C, T, 17, 3) the tracked, associated detections
+    flex_output: object = None                # the FlexOutput (rotations, bones, BVH export)
     root_depth_over_focal: np.ndarray = None  # (C, T) FLEX root depth / focal length
     centre_px: np.ndarray = None              # (C, T, 2) detected 2D pelvis
     gt_root_world: np.ndarray = None          # (T, 3) true pelvis trajectory
@@ -59,6 +67,7 @@ class SequenceResult:
     identity: dict = field(default_factory=dict)
     views_ablation: dict = field(default_factory=dict)
     cameras: dict = field(default_factory=dict)
+    seq_dir: object = None
 
 
 def _seq_rng(name: str, seed: int, what: str):
@@ -136,8 +145,8 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         agree = [all(np.array_equal(chosen[i][c], oracle[perm[i]][c], equal_nan=True) for i in range(S))
                  for c in range(C)]
         best = max(best, float(np.mean(agree)))
-    ident["association_accuracy"] = best
-    ident["id_switches"] = int(sum(v["id_switches"] for v in ident["per_view"]))
+    ident["cross_view_accuracy"] = best
+    ident["idsw"] = int(sum(v["id_switches"] for v in ident["per_view"]))
     ident["idf1"] = float(np.mean([v["idf1"] for v in ident["per_view"]]))
 
     rng = _seq_rng(d.path.name, cfg.seed, "perturb")
@@ -152,18 +161,18 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         s_true = int(np.bincount(votes, minlength=S).argmax())
         g = world_to_camera_root_relative(gt["joints3d_world"][s_true], cams["R"], cams["t"])
         out = model.reconstruct(kp)
-        preds = {"FLEX": out.joints3d}
-        preds["triangulation (exact cameras)"] = triangulated_joints(kp, cams, 0.0, rng)[0]
-        preds["triangulation (3% perturbed)"] = triangulated_joints(kp, cams, 0.03, rng)[0]
-        preds["triangulation (4% perturbed)"] = triangulated_joints(kp, cams, 0.04, rng)[0]
-        preds["averaged monocular"] = averaged_monocular(model, kp)
+        preds = {"flex": out.joints3d}
+        preds["triangulation_exact"] = triangulated_joints(kp, cams, 0.0, rng)[0]
+        preds["triangulation_perturbed_3pct"] = triangulated_joints(kp, cams, 0.03, rng)[0]
+        preds["triangulation_perturbed_4pct"] = triangulated_joints(kp, cams, 0.04, rng)[0]
+        preds["flex_mono_avg"] = averaged_monocular(model, kp)
         centre = kp[:, :, 0, :2]  # detected 2D pelvis per view (C, T, 2), for the trajectory plot
         subjects.append(SubjectResult(true_subject=s_true, gt=g, preds=preds, present=present,
-                                      n_views_visible=(vis[s_true] == 0).sum(0),
+                                      n_views_visible=(vis[s_true] == 0).sum(0), kp=kp, flex_output=out,
                                       root_depth_over_focal=out.root_depth_over_focal, centre_px=centre,
                                       gt_root_world=gt["joints3d_world"][s_true, :, 0]))
     res = SequenceResult(name=d.path.name, scene=d.meta["scene"], fps=float(d.meta["fps"]), n_cams=C,
-                         subjects=subjects, identity=ident, cameras=cams)
+                         subjects=subjects, identity=ident, cameras=cams, seq_dir=d.path)
     if cfg.views_ablation:
         for k in range(1, C + 1):
             errs = []

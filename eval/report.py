@@ -51,15 +51,20 @@ def aggregate(results, cfg_dict: dict) -> dict:
         for k, v in e["views_ablation_mpjpe_mm"].items():
             ablation[int(k)].append(v)
     ident = {n: e["identity"] for n, e in per_seq.items()}
+    metric_keys = sorted({k for e in per_seq.values() for m in METHODS for k in e["methods"][m] if k != "per_subject"})
+    summary = {m: {k: float(np.nanmean([e["methods"][m].get(k, np.nan) for e in per_seq.values()])) for k in metric_keys}
+               for m in METHODS}
     return {
         "config": cfg_dict,
+        "summary": {"methods": summary, "method_labels": METHODS,
+                    "identity": {k: float(np.nanmean([v[k] for v in ident.values()])) for k in ("idsw", "idf1", "cross_view_accuracy")}},
         "table1_mpjpe_mm": table,
         "views_ablation_mpjpe_mm": {k: float(np.nanmean(v)) for k, v in sorted(ablation.items())},
         "per_joint_mpjpe_mm": {m: dict(zip(H36M_JOINTS, (per_joint[m][:, 0] / np.maximum(per_joint[m][:, 1], 1)).round(2).tolist()))
                                for m in METHODS},
         "mpjpe_by_views_visible_mm": {m: {int(k): (v[0] / v[1] if v[1] else None) for k, v in sorted(by_nvis[m].items())}
                                       for m in METHODS},
-        "joint_counts_by_views_visible": {int(k): v[1] for k, v in sorted(by_nvis["FLEX"].items())},
+        "joint_counts_by_views_visible": {int(k): v[1] for k, v in sorted(by_nvis["flex"].items())},
         "identity": ident,
         "sequences": per_seq,
     }
@@ -83,30 +88,97 @@ def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
              f"`{rep['config']['association']}`. MPJPE protocol #1 in mm (17 joints, root-relative, each camera's frame), "
              "prediction rescaled once per sequence to the ground truth's mean bone length, as the paper evaluated it.", "",
              "## MPJPE by method and scene (cf. the paper's Table 1)", "",
-             _md_table(["method"] + scenes + ["mean"], [[m] + [f"{t1[m][s]:.1f}" for s in scenes + ["mean"]] for m in t1]), ""]
+             _md_table(["method"] + scenes + ["mean"], [[METHODS[m]] + [f"{t1[m][s]:.1f}" for s in scenes + ["mean"]] for m in t1]), ""]
     # all metrics, mean over sequences
     keys = ["mpjpe_mm", "mpjpe_metric_mm", "n_mpjpe_mm", "pa_mpjpe_mm", "accel_mm_per_frame2", "accel_mm_per_s2",
             "bone_error_mm", "bone_std_mm", "pck150", "auc150", "coverage"]
     rows = []
     for m in t1:
         vals = [np.nanmean([e["methods"][m].get(k, np.nan) for e in rep["sequences"].values()]) for k in keys]
-        rows.append([m] + [f"{v:.3f}" if k in ("pck150", "auc150", "coverage") else f"{v:.1f}" for k, v in zip(keys, vals)])
+        rows.append([METHODS[m]] + [f"{v:.3f}" if k in ("pck150", "auc150", "coverage") else f"{v:.1f}" for k, v in zip(keys, vals)])
     fps = sorted({r.fps for r in results})
     lines += ["## All metrics (mean over sequences)", "", f"Acceleration in mm/frame^2 and mm/s^2 at {fps} fps.", "",
               _md_table(["method"] + keys, rows), ""]
     ab = rep["views_ablation_mpjpe_mm"]
     lines += ["## FLEX with 1..C views (first k cameras)", "",
               _md_table(["views"] + [str(k) for k in ab], [["MPJPE (mm)"] + [f"{v:.1f}" for v in ab.values()]]), ""]
-    irows = [[n, f"{v['idf1']:.3f}", str(v["id_switches"]), f"{v['association_accuracy']:.2f}"] for n, v in rep["identity"].items()]
+    irows = [[n, f"{v['idf1']:.3f}", str(v["idsw"]), f"{v['cross_view_accuracy']:.2f}"] for n, v in rep["identity"].items()]
     lines += ["## Identity (naive nearest-pose tracking per view, cross-view association)", "",
               _md_table(["sequence", "IDF1 (mean over views)", "ID switches (all views)", "association accuracy"], irows), ""]
-    nv = rep["mpjpe_by_views_visible_mm"]["FLEX"]
+    nv = rep["mpjpe_by_views_visible_mm"]["flex"]
     lines += ["## MPJPE by the number of cameras that see the joint", "",
               _md_table(["views visible"] + [str(k) for k in nv],
-                        [[m] + ["-" if v is None else f"{v:.1f}" for v in rep["mpjpe_by_views_visible_mm"][m].values()] for m in t1]), ""]
-    lines += ["Plots: `mpjpe_vs_views_visible.png`, `per_joint.png`, `trajectory_<seq>.png`, `mpjpe_over_time_<seq>.png`.", ""]
+                        [[METHODS[m]] + ["-" if v is None else f"{v:.1f}" for v in rep["mpjpe_by_views_visible_mm"][m].values()] for m in t1]), ""]
+    lines += ["Plots: `mpjpe_vs_views_visible.png`, `per_joint.png`, `trajectory_<seq>.png`, `mpjpe_over_time_<seq>.png`. "
+              "Per sequence: `<seq>/<method>/subject<s>.npz` (`joints3d_cam` (C, T, 17, 3) m, root-relative, camera "
+              "frames, NaN where missing), `<seq>/flex/subject<s>.bvh`, and `<seq>/overlay/cam<c>.mp4` for rendered sequences.", ""]
     (out_dir / "report.md").write_text("\n".join(lines))
-    return [out_dir / "report.json", out_dir / "report.md"] + _plots(rep, out_dir, results)
+    return [out_dir / "report.json", out_dir / "report.md"] + _plots(rep, out_dir, results) + write_arrays(results, out_dir)
+
+
+def write_arrays(results, out_dir: Path) -> list[Path]:
+    """Per sequence, method and ground-truth subject: the reconstruction as npz (NaN where
+    missing), FLEX's BVH, and overlay videos when the sequence has rendered views."""
+    files = []
+    for r in results:
+        for sr in r.subjects:
+            for m, pred in sr.preds.items():
+                d = out_dir / r.name / m
+                d.mkdir(parents=True, exist_ok=True)
+                ok = sr.present & np.isfinite(pred).all(axis=(-1, -2))
+                f = d / f"subject{sr.true_subject}.npz"
+                np.savez_compressed(f, joints3d_cam=np.where(ok[..., None, None], pred, np.nan))
+                files.append(f)
+            f = out_dir / r.name / "flex" / f"subject{sr.true_subject}.bvh"
+            sr.flex_output.to_bvh(f, fps=r.fps)
+            files.append(f)
+        files += _overlay_videos(r, out_dir / r.name / "overlay")
+    return files
+
+
+def _overlay_videos(r, out: Path) -> list[Path]:
+    """Each view's video with the detected 2D (thin) and FLEX's skeleton reprojected with
+    the ground-truth camera (thick): FLEX's root-relative pose, rescaled once per sequence
+    to the true bone length and placed at the true root, for display only."""
+    import cv2
+    from geometry.skeleton import H36M_PARENTS
+    if r.seq_dir is None or not (r.seq_dir / "views" / "cam0.mp4").is_file():
+        return []
+    out.mkdir(parents=True, exist_ok=True)
+    cams = r.cameras
+    files = []
+    colours = [(0, 220, 255), (255, 120, 0), (0, 255, 0)]
+    for c in range(r.n_cams):
+        cap = cv2.VideoCapture(str(r.seq_dir / "views" / f"cam{c}.mp4"))
+        W, H = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        f = out / f"cam{c}.mp4"
+        wr = cv2.VideoWriter(str(f), cv2.VideoWriter_fourcc(*"mp4v"), r.fps, (W, H))
+        proj = []
+        for sr in r.subjects:
+            P = M.scale_to_gt_bones(sr.preds["flex"], sr.gt)[c]  # (T, 17, 3) camera frame, root-relative
+            root = np.einsum("tij,tj->ti", cams["R"][c], sr.gt_root_world) + cams["t"][c]
+            X = P + root[:, None]
+            uv = np.einsum("tij,tnj->tni", cams["K"][c], X)
+            proj.append(uv[..., :2] / uv[..., 2:3])
+        t = 0
+        while True:
+            ok, img = cap.read()
+            if not ok or t >= len(proj[0]):
+                break
+            for i, sr in enumerate(r.subjects):
+                col = colours[i % 3]
+                for a, p in enumerate(H36M_PARENTS):
+                    if p < 0:
+                        continue
+                    for pts, th in ((sr.kp[c, t, :, :2], 1), (proj[i][t], 2)):
+                        if np.all(np.isfinite(pts[[a, p]])):
+                            cv2.line(img, tuple(np.round(pts[a]).astype(int)), tuple(np.round(pts[p]).astype(int)), col, th, cv2.LINE_AA)
+            wr.write(img)
+            t += 1
+        cap.release()
+        wr.release()
+        files.append(f)
+    return files
 
 
 def _plots(rep, out_dir, results):
@@ -117,7 +189,7 @@ def _plots(rep, out_dir, results):
     fig, ax = plt.subplots(figsize=(6, 4))
     for m, d in rep["mpjpe_by_views_visible_mm"].items():
         ks = [k for k, v in d.items() if v is not None]
-        ax.plot(ks, [d[k] for k in ks], marker="o", label=m)
+        ax.plot(ks, [d[k] for k in ks], marker="o", label=METHODS[m])
     ax.set_xlabel("cameras in which the joint is visible")
     ax.set_ylabel("MPJPE (mm)")
     ax.legend(fontsize=7)
@@ -131,7 +203,7 @@ def _plots(rep, out_dir, results):
     w = 0.8 / len(METHODS)
     for i, m in enumerate(METHODS):
         v = rep["per_joint_mpjpe_mm"][m]
-        ax.bar(np.arange(17) + i * w, [v[j] for j in H36M_JOINTS], width=w, label=m)
+        ax.bar(np.arange(17) + i * w, [v[j] for j in H36M_JOINTS], width=w, label=METHODS[m])
     ax.set_xticks(np.arange(17) + 0.4)
     ax.set_xticklabels(H36M_JOINTS, rotation=60, fontsize=7)
     ax.set_ylabel("MPJPE (mm)")
@@ -147,7 +219,7 @@ def _plots(rep, out_dir, results):
             files.append(f)
         fig, ax = plt.subplots(figsize=(9, 3.2))
         for sr in r.subjects:
-            e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds["FLEX"], sr.gt), sr.gt).mean(-1)  # (C, T)
+            e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds["flex"], sr.gt), sr.gt).mean(-1)  # (C, T)
             e = np.where(sr.present, e, np.nan)
             ax.plot(np.nanmean(e, axis=0), label=f"subject {sr.true_subject}")
             occl = (sr.n_views_visible < r.n_cams).mean(-1)  # share of joints not seen by every camera

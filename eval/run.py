@@ -83,20 +83,28 @@ def _run(a, seqs, model) -> int:
     from .report import aggregate, write_report
     cfg = EvalConfig(detector=a.detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation)
     t0 = time.perf_counter()
-    results = []
+    results, skipped = [], []
     for path in tqdm(seqs, desc="evaluating", unit="sequence"):
         try:
             d = read_sequence(path)
-        except (OSError, ValueError) as e:
-            raise EvalError(str(e)) from None
+        except (OSError, ValueError, KeyError) as e:  # a broken folder is reported and skipped
+            skipped.append((path, str(e)))
+            tqdm.write(f"skipped {path}: {e}")
+            continue
         results.append(evaluate_sequence(d, model, cfg))
-    cfg_dict = asdict(cfg) | {"root": str(a.root), "weights": a.weights or "bundled", "sequences": [s.name for s in seqs],
+    if not results:
+        raise EvalError(f"no sequence could be scored ({len(skipped)} skipped; first: {skipped[0][1]})")
+    cfg_dict = asdict(cfg) | {"root": str(a.root), "weights": a.weights or "bundled", "sequences": [r.name for r in results],
+                              "skipped": {str(p): why for p, why in skipped},
                               "command": "python -m eval.run " + " ".join(sys.argv[1:])}
     rep = aggregate(results, cfg_dict)
     files = write_report(rep, Path(a.out), results)
     t1 = rep["table1_mpjpe_mm"]
-    print(f"evaluated {len(seqs)} sequence(s) in {time.perf_counter() - t0:.1f} s; MPJPE (mm) "
-          + ", ".join(f"{m} {t1[m]['mean']:.1f}" for m in t1))
+    from .pipeline import METHODS
+    print(f"evaluated {len(results)} sequence(s) in {time.perf_counter() - t0:.1f} s"
+          + (f" ({len(skipped)} skipped)" if skipped else "") + "; MPJPE (mm), mean over scenes:")
+    for m in t1:
+        print(f"  {METHODS[m]:32s} {t1[m]['mean']:7.1f}")
     print(f"wrote {files[1]} and {len(files) - 1} more files in {Path(a.out)}/")
     return 0
 

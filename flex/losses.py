@@ -1,7 +1,15 @@
-"""FLEX losses (paper, "Losses"): L = L_P + 0.1 L_S + 1.0 L_GAN + 1.3 L_R + 0.5 L_F + 0.5 L_FC.
+"""FLEX losses (paper, "Losses"): L = L_P + 0.1 L_S + 1.0 L_GAN + 1.3 L_R + 0.5 L_F + 0.5 L_FC,
+plus our L_Q (weight 1.0, set it to 0 for the paper's exact objective).
 
 Positions enter L_P and L_FC in decimetres so that the paper's relative weights balance
 against the least-squares GAN term (whose scale is ~0.25) at our error levels.
+
+L_Q is not in the paper: our generator has exact rotation ground truth, and without it the
+network settled, within the first thousand steps, into a degenerate split where the shared
+hip/spine rotations absorb the body's orientation and the per-view root rotations stay
+wrong (measured: 78 deg median root error at step 750, MPJPE flat at ~140 mm). L_Q supervises
+the shared local rotations (quaternion distance 1 - |<q, q_gt>|) and each view's root
+rotation (squared Frobenius distance of the matrices).
 """
 from __future__ import annotations
 
@@ -10,7 +18,9 @@ from dataclasses import asdict, dataclass
 import torch
 import torch.nn.functional as F
 
-from .model import FlexRaw
+from geometry.rotations import quat_to_matrix
+
+from .model import PRED_JOINTS, FlexRaw
 
 R_ANKLE, L_ANKLE = 3, 6
 DM = 10.0  # metres -> decimetres
@@ -26,6 +36,7 @@ class LossWeights:
     R: float = 1.3     #: root depth
     F: float = 0.5     #: foot-contact labels
     FC: float = 0.5    #: foot velocity on contact frames
+    Q: float = 1.0     #: rotation supervision (ours, not the paper's; 0 = the paper's objective)
 
     def to_dict(self):
         return asdict(self)
@@ -49,8 +60,15 @@ def generator_losses(out: FlexRaw, batch: dict, view_mask, log_scale, disc, w: L
     c = (batch["contact"][:, 1:] * batch["contact"][:, :-1])[:, None] * (m[:, :, 1:] * m[:, :, :-1])[..., None]
     L_FC = DM * (vel * c).sum() / c.sum().clamp_min(1)
     L_GAN = ((disc(out.local_quats) - 1.0) ** 2).mean()  # not detached: it trains the generator
-    total = w.P * L_P + w.S * L_S + w.GAN * L_GAN + w.R * L_R + w.F * L_F + w.FC * L_FC
-    return {"total": total, "P": L_P, "S": L_S, "GAN": L_GAN, "R": L_R, "F": L_F, "FC": L_FC}
+    L_Q = out.local_quats.new_zeros(())
+    if w.Q > 0 and "rotations" in batch and "root_quat" in batch:
+        idx = list(PRED_JOINTS)
+        dot = (out.local_quats[:, :, idx] * batch["rotations"][:, :, idx]).sum(-1).abs()
+        root_gt = quat_to_matrix(batch["root_quat"])
+        root_err = ((out.root_rot - root_gt) ** 2).sum((-1, -2))  # (B, K, T)
+        L_Q = (1.0 - dot).mean() + (root_err * m).sum() / m.sum().clamp_min(1)
+    total = w.P * L_P + w.S * L_S + w.GAN * L_GAN + w.R * L_R + w.F * L_F + w.FC * L_FC + w.Q * L_Q
+    return {"total": total, "P": L_P, "S": L_S, "GAN": L_GAN, "R": L_R, "F": L_F, "FC": L_FC, "Q": L_Q}
 
 
 def discriminator_loss(disc, real_quats, fake_quats) -> torch.Tensor:

@@ -298,7 +298,7 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
         kinds: optional list of C entries of ``TRAJECTORY_KINDS``. Default: the kinds are
             cycled from a random start (all five appear when C >= 5) and shuffled over
             the azimuth slots.
-        along_pair_axis: put the first azimuth slot (a handheld camera; for even C also slot
+        along_pair_axis: put the first azimuth slot (a handheld camera; for even C >= 4 also slot
             C/2, a PTZ) on the line through the two subjects'
             pelvises (its mean direction over the shot, within +-9 degrees), so one camera looks past one person at
             the other, as an over-the-shoulder broadcast camera does (more inter-person
@@ -357,7 +357,7 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
         # even C, a PTZ in slot C/2; both stay at their slot and near eye level, so they
         # keep looking past one person at the other. The other slots keep their mix.
         kinds[0] = "handheld"
-        if n_cams % 2 == 0 and n_cams > 1:
+        if n_cams % 2 == 0 and n_cams >= 4:  # with 2 cameras facing each other DLT would be degenerate
             kinds[n_cams // 2] = "ptz"
     slot = 2 * np.pi / n_cams
     az0 = rng.uniform(0, 2 * np.pi)
@@ -367,8 +367,10 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
         az0 = np.arctan2(d[1], d[0]) + (az0 / (2 * np.pi) - 0.5) * np.deg2rad(18.0)  # reuse the draw
     jitter = rng.uniform(-0.25, 0.25, n_cams) * slot
     if along_pair_axis and S >= 2:  # axis slots stay on the axis
-        jitter[[0, n_cams // 2] if n_cams % 2 == 0 else [0]] *= 0.1
+        jitter[[0, n_cams // 2] if n_cams % 2 == 0 and n_cams >= 4 else [0]] *= 0.1
     az = az0 + slot * np.arange(n_cams) + jitter
+    if along_pair_axis and S >= 2 and n_cams == 2:
+        az[1] = az0 + np.pi / 2 + 0.5 * jitter[1]  # second view from the side, not facing the first
 
     Ks, Rs, tt, dists = [], [], [], []
     for c, kind in enumerate(kinds):

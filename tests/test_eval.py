@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -35,10 +36,14 @@ def test_exact_2d_exact_cameras_triangulation_is_exact(setup, tmp_path):
                  "--no-views-ablation"]) == 0
     rep = json.loads((out / "report.json").read_text())
     t1 = rep["table1_mpjpe_mm"]
-    assert t1["triangulation (exact cameras)"]["mean"] < 1.0
-    assert t1["triangulation (4% perturbed)"]["mean"] > t1["triangulation (exact cameras)"]["mean"]
-    ident = rep["identity"]["boxing_s0"]
-    assert ident["idf1"] > 0.9 and ident["association_accuracy"] == 1.0
+    assert t1["triangulation_exact"]["mean"] < 1.0
+    assert t1["triangulation_perturbed_4pct"]["mean"] > t1["triangulation_exact"]["mean"]
+    assert rep["summary"]["methods"]["triangulation_exact"]["mpjpe_mm"] < 1.0
+    ident = rep["sequences"]["boxing_s0"]["identity"]
+    assert ident["idf1"] > 0.9 and ident["cross_view_accuracy"] == 1.0 and ident["idsw"] >= 0
+    z = np.load(out / "boxing_s0" / "flex" / "subject0.npz")["joints3d_cam"]
+    assert z.shape == (3, 40, 17, 3)
+    assert (out / "boxing_s0" / "flex" / "subject1.bvh").is_file()
     for f in ("report.md", "per_joint.png", "mpjpe_vs_views_visible.png", "mpjpe_over_time_boxing_s0.png"):
         assert (out / f).is_file()
     md = (out / "report.md").read_text()
@@ -51,7 +56,7 @@ def test_sim_detector_with_flex_association_runs(setup, tmp_path):
     assert main([str(root), "--out", str(out), "--weights", str(w)]) == 0
     rep = json.loads((out / "report.json").read_text())
     assert set(rep["views_ablation_mpjpe_mm"]) == {"1", "2", "3"}
-    m = rep["sequences"]["boxing_s0"]["methods"]["FLEX"]
+    m = rep["sequences"]["boxing_s0"]["methods"]["flex"]
     assert 0 < m["coverage"] <= 1 and m["bone_std_mm"] < 1e-3  # one skeleton: constant bones
 
 
@@ -67,3 +72,17 @@ def test_bad_input_one_line(args, message, tmp_path):
 
 def test_empty_folder_is_refused(tmp_path):
     assert main([str(tmp_path)]) == 2
+
+
+def test_broken_sequence_is_skipped_others_scored(setup, tmp_path):
+    import shutil
+    root, w = setup
+    mixed = tmp_path / "mixed"
+    shutil.copytree(root / "boxing_s0", mixed / "boxing_s0")
+    bad = mixed / "broken_s1"
+    bad.mkdir()
+    (bad / "meta.json").write_text("{not json")
+    out = tmp_path / "rep3"
+    assert main([str(mixed), "--out", str(out), "--weights", str(w), "--detector", "gt", "--no-views-ablation"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert list(rep["sequences"]) == ["boxing_s0"] and "broken_s1" in next(iter(rep["config"]["skipped"]))
