@@ -19,6 +19,7 @@ from synth.io import SequenceData
 
 from . import metrics as M
 from .baselines import averaged_monocular, triangulated_joints, world_to_camera_root_relative
+from .detection_error import joint_errors
 
 #: report.json method keys -> the labels report.md shows
 METHODS = {
@@ -30,15 +31,32 @@ METHODS = {
 }
 
 
+#: the 2D sources; mediapipe needs the optional extra (eval/mediapipe_detector.py)
+DETECTORS = ("sim", "gt", "mediapipe")
+
+
 @dataclass
 class EvalConfig:
-    """What to run. detector: sim | gt; association: flex | oracle."""
+    """What to run. detector: sim | gt | mediapipe; association: flex | oracle.
+
+    boxes (mediapipe only): tracks | oracle (person boxes from the renderer's masks).
+    cache_dir: where mediapipe detections are cached when the sequence folder is read-only."""
 
     detector: str = "sim"
     association: str = "flex"
     seed: int = 0
     views_ablation: bool = True
     noise_scale: float = 1.0
+    boxes: str = "tracks"
+    cache_dir: str | None = None
+
+
+def detector_label(detector: str, boxes: str = "tracks") -> str:
+    """How reports name a detector (mediapipe's oracle-box mode says so)."""
+    if detector == "mediapipe":
+        return ("mediapipe BlazePose, ORACLE boxes (renderer masks)" if boxes == "oracle"
+                else "mediapipe BlazePose, tracked boxes")
+    return {"sim": "simulated (synth.detector_sim)", "gt": "ground-truth 2D"}.get(detector, detector)
 
 
 @dataclass
@@ -68,21 +86,35 @@ class SequenceResult:
     views_ablation: dict = field(default_factory=dict)
     cameras: dict = field(default_factory=dict)
     seq_dir: object = None
+    detection_2d: dict = field(default_factory=dict)  # raw 2D errors by visibility class (eval.detection_error)
+    detector_info: dict = field(default_factory=dict)  # timings, cache file (mediapipe)
 
 
 def _seq_rng(name: str, seed: int, what: str):
     return np.random.default_rng(np.random.SeedSequence([zlib.crc32(name.encode()), seed, zlib.crc32(what.encode())]))
 
 
-def detect(d: SequenceData, cfg: EvalConfig) -> np.ndarray:
-    """2D detections (S, C, T, 17, 3) with the true identities still attached."""
+def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
+    """2D detections (S, C, T, 17, 3) with the true identities still attached, and an info
+    dict (for mediapipe: timings, the cache file). mediapipe raises
+    ``mediapipe_detector.NoViews`` for a labels-only sequence."""
     j2, vis = d.gt["joints2d"], d.gt["visibility"]
     if cfg.detector == "gt":
-        return oracle_detections(j2, vis)
+        return oracle_detections(j2, vis), {}
     if cfg.detector == "sim":
         return simulate_detections(j2, vis, _seq_rng(d.path.name, cfg.seed, "detector"),
-                                   DetectorNoise().scaled(cfg.noise_scale), image_size=tuple(d.meta["image_size"]))
-    raise ValueError(f"unknown detector {cfg.detector!r}; choose one of: sim, gt")
+                                   DetectorNoise().scaled(cfg.noise_scale), image_size=tuple(d.meta["image_size"])), {}
+    if cfg.detector == "mediapipe":
+        from . import mediapipe_detector as MD
+        S, C, T = vis.shape[:3]
+        kp, info = MD.detect_sequence(d.path, S, C, T, boxes=cfg.boxes, cache_dir=cfg.cache_dir)
+        return kp, {k: v for k, v in info.items() if k != "landmarks"}
+    raise ValueError(f"unknown detector {cfg.detector!r}; choose one of: {', '.join(DETECTORS)}")
+
+
+def detect(d: SequenceData, cfg: EvalConfig) -> np.ndarray:
+    """2D detections (S, C, T, 17, 3) with the true identities still attached."""
+    return run_detector(d, cfg)[0]
 
 
 def consistency_score(model, kp):
@@ -114,7 +146,8 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
     from .tracking import associate_views, identity_metrics, shuffle_people, track_view
     gt, cams = d.gt, d.cameras
     S, C, T = gt["visibility"].shape[:3]
-    kp_true = detect(d, cfg)
+    kp_true, det_info = run_detector(d, cfg)
+    det_err = joint_errors(kp_true, gt["joints2d"], gt["visibility"])
     dets, true_id = shuffle_people(kp_true, _seq_rng(d.path.name, cfg.seed, "shuffle"))
     tracks, assigned, ident = [], [], {"per_view": []}
     for c in range(C):
@@ -172,7 +205,8 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
                                       root_depth_over_focal=out.root_depth_over_focal, centre_px=centre,
                                       gt_root_world=gt["joints3d_world"][s_true, :, 0]))
     res = SequenceResult(name=d.path.name, scene=d.meta["scene"], fps=float(d.meta["fps"]), n_cams=C,
-                         subjects=subjects, identity=ident, cameras=cams, seq_dir=d.path)
+                         subjects=subjects, identity=ident, cameras=cams, seq_dir=d.path,
+                         detection_2d=det_err, detector_info=det_info)
     if cfg.views_ablation:
         for k in range(1, C + 1):
             errs = []

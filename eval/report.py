@@ -9,8 +9,9 @@ import numpy as np
 
 from geometry.skeleton import H36M_JOINTS
 
+from . import detection_error as DE
 from . import metrics as M
-from .pipeline import METHODS, method_metrics
+from .pipeline import METHODS, detector_label, method_metrics
 
 
 def aggregate(results, cfg_dict: dict) -> dict:
@@ -54,8 +55,12 @@ def aggregate(results, cfg_dict: dict) -> dict:
     metric_keys = sorted({k for e in per_seq.values() for m in METHODS for k in e["methods"][m] if k != "per_subject"})
     summary = {m: {k: float(np.nanmean([e["methods"][m].get(k, np.nan) for e in per_seq.values()])) for k in metric_keys}
                for m in METHODS}
+    det = cfg_dict.get("detector", "sim")
+    boxes = cfg_dict.get("boxes", "tracks")
     return {
         "config": cfg_dict,
+        "detector": detector_summary(results, det, boxes),
+        "detection_2d_error": {det: DE.summarize([r.detection_2d for r in results if r.detection_2d])},
         "summary": {"methods": summary, "method_labels": METHODS,
                     "identity": {k: float(np.nanmean([v[k] for v in ident.values()])) for k in ("idsw", "idf1", "cross_view_accuracy")}},
         "table1_mpjpe_mm": table,
@@ -68,6 +73,50 @@ def aggregate(results, cfg_dict: dict) -> dict:
         "identity": ident,
         "sequences": per_seq,
     }
+
+
+def detector_summary(results, detector: str, boxes: str) -> dict:
+    """Which detector produced the 2D and, for mediapipe, its measured speed: the timings
+    were measured when each sequence's detections were computed (a cached run keeps them)."""
+    out = {"name": detector, "label": detector_label(detector, boxes)}
+    if detector == "mediapipe":
+        infos = {r.name: r.detector_info for r in results}
+        out["boxes"] = boxes
+        out["oracle_boxes"] = boxes == "oracle"
+        out["per_sequence"] = infos
+        n_vf = sum(i.get("n_view_frames", 0) for i in infos.values())
+        n_calls = sum(i.get("n_model_calls", 0) for i in infos.values())
+        if n_vf:
+            out["ms_per_view_frame"] = 1000 * sum(i.get("total_s", 0.0) for i in infos.values()) / n_vf
+            out["ms_per_crop"] = 1000 * sum(i.get("model_s", 0.0) for i in infos.values()) / max(n_calls, 1)
+            out["crops_per_view_frame"] = n_calls / n_vf
+    return out
+
+
+def detection_md(rep_by_det: dict) -> list[str]:
+    """report.md lines: the 2D error table of one or several detectors."""
+    rows = []
+    for rep in rep_by_det.values():
+        for det, table in rep["detection_2d_error"].items():
+            rows += DE.md_rows(rep["detector"]["label"], table)
+    lines = ["## 2D detections vs the ground-truth 2D, by visibility class", "",
+             "Before tracking, with the true identities. Detection rate: share of the class's ground-truth joints "
+             "detected (confidence > 0); errors over the detected ones; body size = diagonal of the subject's "
+             "2D joint extent. Out-of-frame joints (code 3) are not scored.", "",
+             _md_table(DE.MD_HEADER, rows), ""]
+    for rep in rep_by_det.values():
+        d = rep["detector"]
+        if "ms_per_view_frame" in d:
+            lines += [f"{d['label']}: {d['ms_per_view_frame']:.0f} ms per view-frame, {d['ms_per_crop']:.1f} ms per "
+                      f"BlazePose call ({d['crops_per_view_frame']:.2f} calls per view-frame), measured when the "
+                      "detections were computed (they are cached per sequence).", ""]
+        if d.get("name") == "mediapipe" and not d.get("oracle_boxes"):
+            lines += [f"{d['label']}: for this table (and the scoring) each frame's detections are matched to the "
+                      "ground-truth subjects by the instance mask under the detected pelvis; the tracker never sees it.", ""]
+        if d.get("oracle_boxes"):
+            lines += ["**Oracle boxes**: the person boxes and the other person's pixels come from the renderer's "
+                      "instance masks, not from a detector; these numbers measure the pose network alone.", ""]
+    return lines
 
 
 def _md_table(header, rows):
@@ -84,7 +133,7 @@ def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     t1 = rep["table1_mpjpe_mm"]
     scenes = [k for k in next(iter(t1.values())) if k != "mean"]
     lines = ["# Evaluation report", "",
-             f"Sequences: {len(rep['sequences'])}; detector: `{rep['config']['detector']}`; association: "
+             f"Sequences: {len(rep['sequences'])}; detector: `{rep['config']['detector']}` ({rep['detector']['label']}); association: "
              f"`{rep['config']['association']}`. MPJPE protocol #1 in mm (17 joints, root-relative, each camera's frame), "
              "prediction rescaled once per sequence to the ground truth's mean bone length, as the paper evaluated it.", "",
              "## MPJPE by method and scene (cf. the paper's Table 1)", "",
@@ -109,6 +158,7 @@ def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     lines += ["## MPJPE by the number of cameras that see the joint", "",
               _md_table(["views visible"] + [str(k) for k in nv],
                         [[METHODS[m]] + ["-" if v is None else f"{v:.1f}" for v in rep["mpjpe_by_views_visible_mm"][m].values()] for m in t1]), ""]
+    lines += detection_md({rep["config"]["detector"]: rep})
     lines += ["Plots: `mpjpe_vs_views_visible.png`, `per_joint.png`, `trajectory_<seq>.png`, `mpjpe_over_time_<seq>.png`. "
               "Per sequence: `<seq>/<method>/subject<s>.npz` (`joints3d_cam` (C, T, 17, 3) m, root-relative, camera "
               "frames, NaN where missing), `<seq>/flex/subject<s>.bvh`, and `<seq>/overlay/cam<c>.mp4` for rendered sequences.", ""]
@@ -285,3 +335,42 @@ def _trajectory_plot(plt, r, out_dir):
     fig.savefig(f, dpi=100)
     plt.close(fig)
     return f
+
+
+def write_combined_report(reps: dict, out_dir: Path) -> list[Path]:
+    """Several detectors (``--detector sim,gt,mediapipe``): OUT/report.json and OUT/report.md
+    with one Table-1 block per detector, FLEX and the baselines side by side, and the 2D
+    error table of all of them. Each detector's full report is in OUT/<detector>/."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dets = list(reps)
+    first = reps[dets[0]]["config"]
+    combined = {
+        "config": {k: v for k, v in first.items() if k not in ("detector", "sequences", "skipped")}
+        | {"detectors": dets, "sequences": {d: r["config"]["sequences"] for d, r in reps.items()},
+           "skipped": {d: r["config"]["skipped"] for d, r in reps.items()}},
+        "by_detector": {d: {"report_dir": d, "detector": r["detector"], "table1_mpjpe_mm": r["table1_mpjpe_mm"],
+                            "summary": r["summary"], "views_ablation_mpjpe_mm": r["views_ablation_mpjpe_mm"],
+                            "detection_2d_error": r["detection_2d_error"][d]}
+                        for d, r in reps.items()},
+        "detection_2d_error": {d: r["detection_2d_error"][d] for d, r in reps.items()},
+    }
+    with open(out_dir / "report.json", "w") as f:
+        json.dump(combined, f, indent=1, default=float)
+    lines = ["# Evaluation report: detectors compared", "",
+             f"Detectors: {', '.join(f'`{d}`' for d in dets)}; association: `{first['association']}`. Same pipeline "
+             "for each (tracking, association, FLEX and the baselines); MPJPE protocol #1 in mm as in each "
+             "detector's own report (`<detector>/report.md`).", ""]
+    means = []
+    for d, r in reps.items():
+        t1 = r["table1_mpjpe_mm"]
+        scenes = [k for k in next(iter(t1.values())) if k != "mean"]
+        lines += [f"## Table 1 with detector `{d}`: {r['detector']['label']} ({len(r['sequences'])} sequences)", "",
+                  _md_table(["method"] + scenes + ["mean"],
+                            [[METHODS[m]] + [f"{t1[m][s]:.1f}" for s in scenes + ["mean"]] for m in t1]), ""]
+        means.append({m: t1[m]["mean"] for m in t1})
+    lines += ["## MPJPE (mm), mean over scenes, by detector", "",
+              _md_table(["method"] + [f"`{d}`" for d in dets], [[METHODS[m]] + [f"{mm[m]:.1f}" for mm in means] for m in METHODS]), ""]
+    lines += detection_md(reps)
+    (out_dir / "report.md").write_text("\n".join(lines))
+    return [out_dir / "report.json", out_dir / "report.md"]

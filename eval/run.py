@@ -2,11 +2,17 @@
 
 ROOT is one sequence folder (written by ``synth.render``) or a folder holding many. For
 each sequence: 2D detections (``--detector sim`` = the occlusion-aware simulated detector
-FLEX trains with, ``gt`` = exact 2D), naive nearest-pose tracking per view, cross-view
-association without cameras (``flex`` = keep the view-to-view assignment FLEX explains
-best, ``oracle`` for ablation), FLEX reconstruction per subject, and the baselines on the
-same detections (DLT triangulation with exact / 3% / 4% perturbed extrinsics, averaged
-monocular FLEX). Writes OUT/report.json, OUT/report.md and plots.
+FLEX trains with, ``gt`` = exact 2D, ``mediapipe`` = MediaPipe BlazePose on the rendered
+views, optional extra, person boxes ``--boxes tracks`` or ``oracle`` from the renderer's
+masks), naive nearest-pose tracking per view, cross-view association without cameras
+(``flex`` = keep the view-to-view assignment FLEX explains best, ``oracle`` for ablation),
+FLEX reconstruction per subject, and the baselines on the same detections (DLT
+triangulation with exact / 3% / 4% perturbed extrinsics, averaged monocular FLEX). Writes
+OUT/report.json, OUT/report.md and plots, with a 2D error table of the detector.
+
+``--detector sim,gt,mediapipe`` runs the whole evaluation once per detector (each full
+report in OUT/<detector>/) and writes OUT/report.md with one Table-1 block per detector and
+one 2D error table comparing them.
 """
 from __future__ import annotations
 
@@ -16,9 +22,9 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from .pipeline import EvalConfig
+from .pipeline import DETECTORS, EvalConfig
 
-DETECTORS = ("sim", "gt", "mediapipe")
+BOXES = ("tracks", "oracle")
 ASSOCIATIONS = ("flex", "oracle")
 
 
@@ -49,64 +55,129 @@ def main(argv=None) -> int:
     p = _Parser(prog="python -m eval.run", description=__doc__.split("\n")[0])
     p.add_argument("root", help="a sequence folder or a folder of sequences")
     p.add_argument("--out", default="eval_out", help="report folder (default eval_out/)")
-    p.add_argument("--detector", default="sim", help=f"2D source: {', '.join(DETECTORS)} (default sim)")
+    p.add_argument("--detector", default="sim",
+                   help=f"2D source: {', '.join(DETECTORS)}, or a comma list to compare them, e.g. sim,gt,mediapipe (default sim)")
+    p.add_argument("--boxes", default="tracks",
+                   help="mediapipe person boxes: tracks (previous frame's detections) or oracle (the renderer's masks) (default tracks)")
     p.add_argument("--association", default="flex", help=f"cross-view identity association: {', '.join(ASSOCIATIONS)} (default flex)")
     p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled assets/flex_default.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated detector and the perturbations")
     p.add_argument("--no-views-ablation", action="store_true", help="skip rerunning FLEX with 1..C views")
     try:
         a = p.parse_args(argv)
-        if a.detector not in DETECTORS:
-            raise EvalError(f"unknown --detector {a.detector!r}; choose one of: {', '.join(DETECTORS)}")
-        if a.detector == "mediapipe":
-            raise EvalError("--detector mediapipe is not available yet; use sim or gt")
+        a.detectors = [x.strip() for x in a.detector.split(",") if x.strip()]
+        for det in a.detectors or [a.detector]:
+            if det not in DETECTORS:
+                raise EvalError(f"unknown --detector {det!r}; choose one of: {', '.join(DETECTORS)}")
+        if len(set(a.detectors)) != len(a.detectors):
+            raise EvalError(f"--detector lists a detector twice: {a.detector}")
+        if a.boxes not in BOXES:
+            raise EvalError(f"unknown --boxes {a.boxes!r}; choose one of: {', '.join(BOXES)}")
         if a.association not in ASSOCIATIONS:
             raise EvalError(f"unknown --association {a.association!r}; choose one of: {', '.join(ASSOCIATIONS)}")
+        if "mediapipe" in a.detectors:
+            from .mediapipe_detector import DetectorUnavailable, check_available
+            try:
+                check_available()
+            except DetectorUnavailable as e:
+                raise EvalError(str(e)) from None
         seqs = find_sequences(Path(a.root))
         import flex
         try:
             model = flex.load(a.weights)
         except (FileNotFoundError, ValueError) as e:
             raise EvalError(str(e)) from None
-        return _run(a, seqs, model)
+        if len(a.detectors) == 1:
+            return _run(a, seqs, model, a.detectors[0], Path(a.out))
+        return _run_many(a, seqs, model)
     except EvalError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
 
-def _run(a, seqs, model) -> int:
+def _read(seqs, needs_views: bool):
+    """Read every sequence; (data list, [(path, why skipped)])."""
     from tqdm import tqdm
 
     from synth.io import read_sequence
 
-    from .pipeline import evaluate_sequence
-    from .report import aggregate, write_report
-    cfg = EvalConfig(detector=a.detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation)
-    t0 = time.perf_counter()
-    results, skipped = [], []
-    for path in tqdm(seqs, desc="evaluating", unit="sequence"):
+    from .mediapipe_detector import has_views
+    data, skipped = [], []
+    for path in seqs:
         try:
             d = read_sequence(path)
         except (OSError, ValueError, KeyError) as e:  # a broken folder is reported and skipped
             skipped.append((path, str(e)))
             tqdm.write(f"skipped {path}: {e}")
             continue
-        results.append(evaluate_sequence(d, model, cfg))
+        from flex.api import RECEPTIVE_FIELD
+        if int(d.meta["n_frames"]) < RECEPTIVE_FIELD:
+            why = f"{d.meta['n_frames']} frames; FLEX needs at least {RECEPTIVE_FIELD} (its receptive field)"
+            skipped.append((path, why))
+            tqdm.write(f"skipped {path}: {why}")
+            continue
+        if needs_views and not has_views(path, d.gt["visibility"].shape[1]):
+            why = ("no rendered views (labels only): --detector mediapipe needs views/cam*.mp4 and masks/cam*.npz; "
+                   "render without --labels-only")
+            skipped.append((path, why))
+            tqdm.write(f"skipped {path}: {why}")
+            continue
+        data.append(d)
+    return data, skipped
+
+
+def _run_many(a, seqs, model) -> int:
+    """One full evaluation per detector (OUT/<detector>/), then the comparison report."""
+    from .report import write_combined_report
+    data, skipped = _read(seqs, needs_views="mediapipe" in a.detectors)  # the same sequences for every detector
+    reps = {}
+    for det in a.detectors:
+        print(f"== detector {det}")
+        reps[det] = _run(a, seqs, model, det, Path(a.out) / det, data=(data, skipped))
+    files = write_combined_report(reps, Path(a.out))
+    print(f"wrote {files[1]} (one Table-1 block per detector and the 2D error table) in {Path(a.out)}/")
+    return 0
+
+
+def _run(a, seqs, model, detector: str, out: Path, data=None):
+    """Evaluate ``seqs`` with one detector and write its report to ``out``. Returns 0, or
+    the report dict when called by _run_many (``data`` given)."""
+    from tqdm import tqdm
+
+    from .pipeline import evaluate_sequence
+    from .report import aggregate, write_report
+    cfg = EvalConfig(detector=detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation,
+                     boxes=a.boxes, cache_dir=str(Path(a.out)))
+    t0 = time.perf_counter()
+    many = data is not None
+    loaded, skipped = data if many else _read(seqs, needs_views=detector == "mediapipe")
+    results = []
+    for d in tqdm(loaded, desc=f"evaluating ({detector})", unit="sequence"):
+        res = evaluate_sequence(d, model, cfg)
+        info = res.detector_info
+        if detector == "mediapipe":
+            tqdm.write(f"{d.path.name}: mediapipe ({a.boxes} boxes) "
+                       + (f"detections read from {info['cache']}" if info.get("cached") else
+                          f"ran on {info['n_view_frames']} view-frames, {info['ms_per_view_frame']:.0f} ms each, "
+                          f"{info['ms_per_crop']:.1f} ms per crop; cached in {info['cache']}"))
+        results.append(res)
     if not results:
         raise EvalError(f"no sequence could be scored ({len(skipped)} skipped; first: {skipped[0][1]})")
     cfg_dict = asdict(cfg) | {"root": str(a.root), "weights": a.weights or "bundled", "sequences": [r.name for r in results],
                               "skipped": {str(p): why for p, why in skipped},
                               "command": "python -m eval.run " + " ".join(sys.argv[1:])}
+    if detector != "mediapipe":
+        cfg_dict.pop("boxes")
     rep = aggregate(results, cfg_dict)
-    files = write_report(rep, Path(a.out), results)
+    files = write_report(rep, out, results)
     t1 = rep["table1_mpjpe_mm"]
     from .pipeline import METHODS
     print(f"evaluated {len(results)} sequence(s) in {time.perf_counter() - t0:.1f} s"
-          + (f" ({len(skipped)} skipped)" if skipped else "") + "; MPJPE (mm), mean over scenes:")
+          + (f" ({len(skipped)} skipped)" if skipped else "") + f"; detector {rep['detector']['label']}; MPJPE (mm), mean over scenes:")
     for m in t1:
         print(f"  {METHODS[m]:32s} {t1[m]['mean']:7.1f}")
-    print(f"wrote {files[1]} and {len(files) - 1} more files in {Path(a.out)}/")
-    return 0
+    print(f"wrote {files[1]} and {len(files) - 1} more files in {out}/")
+    return rep if many else 0
 
 
 if __name__ == "__main__":

@@ -111,6 +111,7 @@ def main(argv=None) -> int:
     p.add_argument("--window", type=int, default=48, help="frames per window (default 48)")
     p.add_argument("--width", type=int, default=FlexConfig.width, help="network width W (default 128)")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3, cosine decay)")
+    p.add_argument("--dropout", type=float, default=FlexConfig.dropout, help="dropout after temporal convolutions (default 0.25, the paper's)")
     p.add_argument("--pool", type=int, default=120, help="sequences in the data pool (default 120)")
     p.add_argument("--refresh-every", type=int, default=10, help="replace one pool sequence every N steps")
     p.add_argument("--bvh-dir", default=None, help="folder of BVH files mixed into the data (e.g. ../shared/mocap)")
@@ -139,7 +140,7 @@ def main(argv=None) -> int:
         except FileNotFoundError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-    cfg = FlexConfig(width=args.width)
+    cfg = FlexConfig(width=args.width, dropout=args.dropout)
     weights = LossWeights()
     model, disc = Flex(cfg), JointDiscriminators(cfg)
     opt_g = torch.optim.Adam(model.parameters(), lr=args.lr)

@@ -48,6 +48,9 @@ def test_exact_2d_exact_cameras_triangulation_is_exact(setup, tmp_path):
         assert (out / f).is_file()
     md = (out / "report.md").read_text()
     assert "| FLEX |" in md and "triangulation (3% perturbed)" in md
+    e2 = rep["detection_2d_error"]["gt"]  # the 2D error table, computed for every detector
+    assert e2["visible"]["median_px"] == 0.0 and e2["other_occluded"]["detection_rate"] == 1.0
+    assert "## 2D detections vs the ground-truth 2D" in md
 
 
 def test_sim_detector_with_flex_association_runs(setup, tmp_path):
@@ -58,12 +61,33 @@ def test_sim_detector_with_flex_association_runs(setup, tmp_path):
     assert set(rep["views_ablation_mpjpe_mm"]) == {"1", "2", "3"}
     m = rep["sequences"]["boxing_s0"]["methods"]["flex"]
     assert 0 < m["coverage"] <= 1 and m["bone_std_mm"] < 1e-3  # one skeleton: constant bones
+    e2 = rep["detection_2d_error"]["sim"]
+    assert e2["visible"]["detection_rate"] > 0.8 and e2["other_occluded"]["median_px"] > e2["visible"]["median_px"] > 0
+
+
+def test_mediapipe_not_installed_is_one_line(setup, monkeypatch, capsys):
+    root, w = setup
+    monkeypatch.setitem(sys.modules, "mediapipe", None)  # import mediapipe -> ImportError
+    assert main([str(root), "--detector", "mediapipe", "--weights", str(w)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "pip install" in err and "mediapipe==0.10.21" in err
+
+
+def test_mediapipe_skips_labels_only_sequences(setup, tmp_path, monkeypatch, capsys):
+    from eval import mediapipe_detector
+    root, w = setup
+    monkeypatch.setattr(mediapipe_detector, "check_available", lambda: None)
+    assert main([str(root), "--out", str(tmp_path / "r"), "--detector", "mediapipe", "--weights", str(w)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "no sequence could be scored" in err[-1] and "no rendered views" in err[-1]
 
 
 @pytest.mark.parametrize("args, message", [
     (["/nonexistent/dir"], "does not exist"),
     (["--detector", "alphapose", "synth"], "unknown --detector 'alphapose'"),
     (["--association", "magic", "synth"], "unknown --association 'magic'"),
+    (["--detector", "sim,yolo", "synth"], "unknown --detector 'yolo'"),
+    (["--boxes", "magic", "synth"], "unknown --boxes 'magic'"),
 ])
 def test_bad_input_one_line(args, message, tmp_path):
     p = subprocess.run([sys.executable, "-m", "eval.run", *args], cwd=REPO, capture_output=True, text=True)

@@ -11,6 +11,8 @@ from geometry.skeleton import MEAN_BONES_1P75, N_RIG
 
 torch.manual_seed(0)
 B, K, T = 2, 3, 24
+#: measured on the shipped weights (see assets/flex_default.md), with ~25% headroom
+BUNDLED_BOUND_MM = 1000.0
 
 
 def _inputs(b=B, k=K, t=T):
@@ -120,3 +122,18 @@ def test_reconstruct_validates_input():
     nan[0, 3, 7, :2] = np.nan  # a missing joint: treated as confidence 0, no NaN in the output
     out = r.reconstruct(nan)
     assert np.isfinite(out.joints3d).all() and out.joints3d.shape == (2, 20, 17, 3)
+
+
+def test_bundled_weights_reconstruct_a_held_out_sequence():
+    """flex.load() works offline with assets/flex_default.pt and reconstructs a held-out
+    synthetic sequence (seed 20002, never used in training; exact 2D, 4 moving views):
+    MPJPE (paper rescale) below BUNDLED_BOUND_MM; see the model card for how it was measured."""
+    from eval import metrics as M
+    from synth.training import generate, sample_window
+    model = load()
+    ps = generate("dance", 20002, 64, 4)
+    item = sample_window(ps, np.random.default_rng(0), 64, 4, detector="gt", subject=0, start=0, views=[0, 1, 2, 3])
+    out = model.reconstruct(item["kp"])
+    err = M.mpjpe(out.joints3d, item["joints_cam"].astype(float))
+    assert err < BUNDLED_BOUND_MM
+    assert 0.1 < out.bones[1] < 0.7  # a human thigh, metres: metric size comes from the 2D alone

@@ -1,0 +1,79 @@
+"""2D error of a detector against the ground-truth 2D joints, by visibility class.
+
+Computed by the pipeline for every detector (sim, gt, mediapipe) on the detections with
+their true identities (before the evaluator hides them), so the three can be compared in
+one table (``python -m eval.run ROOT --detector sim,gt,mediapipe``).
+
+Per visibility class of ``gt.npz`` (0 visible, 1 self-occluded, 2 occluded by the other
+person; 3 = outside the image is not scored): the number of ground-truth joints, the
+detection rate (share with confidence > 0 and finite coordinates; BlazePose returns all its
+landmarks for a person it finds, so for mediapipe this is the person-level rate), the share
+detected with confidence >= 0.5, and over the detected
+ones the median and mean pixel error and the same relative to the subject's 2D body size
+(:func:`synth.detector_sim.body_size_px`), plus the share of all the class's joints that
+are detected within 10% of the body size ("good").
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from synth.detector_sim import body_size_px
+
+CLASSES = {0: "visible", 1: "self_occluded", 2: "other_occluded"}
+CLASS_LABELS = {"visible": "visible", "self_occluded": "self-occluded", "other_occluded": "other-person-occluded"}
+GOOD_FRAC = 0.10
+CONFIDENT = 0.5
+
+
+def joint_errors(kp, joints2d, visibility) -> dict:
+    """Raw errors of one sequence: {class: {"n": joints, "px": errors of the detected ones,
+    "rel": the same / body size, "conf": their confidences}}. ``kp`` (S, C, T, 17, 3) with true identities."""
+    kp = np.asarray(kp, float)
+    j2 = np.asarray(joints2d, float)
+    vis = np.asarray(visibility)
+    size = body_size_px(j2)[..., None]
+    det = (np.nan_to_num(kp[..., 2]) > 0) & np.isfinite(kp[..., :2]).all(-1)
+    err = np.linalg.norm(kp[..., :2] - j2, axis=-1)
+    out = {}
+    for code, name in CLASSES.items():
+        sel = (vis == code) & np.isfinite(j2).all(-1)
+        ok = sel & det & np.isfinite(err)
+        out[name] = {"n": int(sel.sum()), "px": err[ok], "rel": (err / size)[ok], "conf": kp[..., 2][ok]}
+    return out
+
+
+def summarize(raw_list) -> dict:
+    """Pool raw errors of several sequences into the JSON-ready table."""
+    table = {}
+    for name in CLASSES.values():
+        n = sum(r[name]["n"] for r in raw_list)
+        px = np.concatenate([r[name]["px"] for r in raw_list]) if raw_list else np.zeros(0)
+        rel = np.concatenate([r[name]["rel"] for r in raw_list]) if raw_list else np.zeros(0)
+        conf = np.concatenate([r[name]["conf"] for r in raw_list]) if raw_list else np.zeros(0)
+        has = px.size > 0
+        table[name] = {
+            "n_joints": int(n),
+            "detection_rate": float(px.size / n) if n else None,
+            "confident_rate": float((conf >= CONFIDENT).sum() / n) if n else None,
+            "median_px": float(np.median(px)) if has else None,
+            "mean_px": float(np.mean(px)) if has else None,
+            "median_body_frac": float(np.median(rel)) if has else None,
+            "good_rate": float((rel < GOOD_FRAC).sum() / n) if n else None,
+        }
+    return table
+
+
+def md_rows(label: str, table: dict) -> list[list[str]]:
+    """report.md rows (one per class) of one detector's table."""
+    def f(v, fmt):
+        return "-" if v is None else format(v, fmt)
+    rows = []
+    for name, e in table.items():
+        rows.append([label, CLASS_LABELS[name], str(e["n_joints"]), f(e["detection_rate"], ".3f"),
+                     f(e["confident_rate"], ".3f"), f(e["median_px"], ".1f"),
+                     f(e["mean_px"], ".1f"), f(e["median_body_frac"], ".3f"), f(e["good_rate"], ".3f")])
+    return rows
+
+
+MD_HEADER = ["detector", "GT visibility", "joints", "detection rate", f"confidence >= {CONFIDENT}", "median px", "mean px",
+             "median / body size", f"detected within {GOOD_FRAC:.0%} of body size"]

@@ -1,0 +1,531 @@
+"""A real 2D pose detector for the evaluator: MediaPipe BlazePose ("full" model) per person crop.
+
+``python -m eval.run ROOT --detector mediapipe [--boxes tracks|oracle]``
+
+BlazePose (``mediapipe.solutions.pose``, ``static_image_mode=True``, ``model_complexity=1``,
+the model bundled in the ``mediapipe==0.10.21`` wheel; complexities 0 and 2 would be
+downloaded at first use and are never used here) finds *one* person per call. Several
+people are handled one crop at a time:
+
+* every person region (a box, see below) is cut out as a square with a margin (pixels
+  outside the image are filled with grey),
+* pixels of the *other* people inside the crop are greyed out (mid grey, 128) so the model
+  locks onto the right person when two people are close,
+* BlazePose runs on the crop; its 33 landmarks go back to image pixels and are mapped to
+  the 17 H36M joints (:data:`MAPPING`).
+
+Person regions (``boxes``):
+
+``"tracks"`` (default, uses no ground truth): the previous frame's detection of the person
+    in that view (the extent of its 33 landmarks, 2.5-6 torso lengths), expanded; if the
+    result is lost or its torso shrinks below ``SHRINK`` x the previous one (BlazePose on
+    these mannequins sometimes takes the raised fists under a head for a small person),
+    one retry with a crop twice as wide keeps the larger person. A person without a
+    detection (first frame, or lost) is searched with everybody already found greyed
+    out: at the first frame a full-frame run finds one person; the second is searched in
+    windows around the people found (twice their box, one box-width left and right) and
+    the whole frame, the largest new person winning, then refined in its own crop.
+    "Other people's pixels" are the other person's detected body drawn as capsules (limb
+    thickness from the mannequin's proportions, relative to the detected torso length)
+    minus the person's own capsules. Two crops that converge on one person keep the more
+    confident detection; the other slot is searched again.
+``"oracle"``: the box and the other people's pixels come from the renderer's instance masks
+    (``masks/cam{c}.npz``); an *oracle-box* mode, labelled as such in the report: it
+    measures the pose network alone, with perfect person detection and segmentation.
+
+Output: (S, C, T, 17, 3) x px, y px, confidence, the format of
+:func:`synth.detector_sim.simulate_detections` (NaN and confidence 0 where missing; joints
+outside the image are missing). Confidence is the landmark's ``visibility``; a derived
+joint takes the minimum of the landmarks it is made from. Rows are in ground-truth subject
+order: in oracle mode the mask id; in tracks mode each frame's detections are labelled with
+the subject whose mask lies under the detected pelvis (and other confident joints), for
+scoring only (the evaluator shuffles the rows before its own tracker sees them).
+
+Detections are cached per sequence in ``detections_mediapipe_<boxes>.npz`` beside the
+sequence's files when that folder is writable, otherwise in ``<cache_dir>/<sequence>/``;
+a cache whose parameters match is reused (re-scoring never re-runs the detector).
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from geometry.skeleton import H36M_JOINTS
+
+MEDIAPIPE_VERSION = "0.10.21"
+MODEL_COMPLEXITY = 1          # the "full" model shipped in the wheel; 0 and 2 need a download
+BOX_MODES = ("tracks", "oracle")
+SHRINK = 0.75  # tracks mode: a detection whose torso shrinks below this x the previous one is retried wider
+GREY = 128
+CACHE_VERSION = 1
+INSTALL_HINT = (f"install the [detector] extra: pip install --no-deps mediapipe=={MEDIAPIPE_VERSION} "
+                "'protobuf>=4.25.3,<5' 'attrs>=19.1.0' (or make install; why --no-deps: pyproject.toml)")
+
+# --- BlazePose landmarks (the person's own left/right, as in H36M) -----------------------
+NOSE, L_EAR, R_EAR = 0, 7, 8
+L_SHOULDER, R_SHOULDER, L_ELBOW, R_ELBOW, L_WRIST, R_WRIST = 11, 12, 13, 14, 15, 16
+L_HIP, R_HIP, L_KNEE, R_KNEE, L_ANKLE, R_ANKLE = 23, 24, 25, 26, 27, 28
+L_INDEX, R_INDEX, L_FOOT, R_FOOT = 19, 20, 31, 32
+
+#: fraction of the way from the pelvis (mid-hip) to the thorax (mid-shoulder) at which the
+#: H36M spine joint lies: pelvis_spine / (pelvis_spine + spine_thorax) of the mean skeleton
+#: (0.233 / 0.490 m, geometry.skeleton.MEAN_BONES_1P75)
+SPINE_FRAC = 0.233 / (0.233 + 0.257)
+#: neck = thorax + NECK_FRAC * (nose - thorax). Least-squares fit to the ground-truth neck
+#: (visible joints, oracle boxes, boxing 3 cameras x 20 frames 640x480: 0.651; the skeleton's
+#: proportions with the nose at the head-sphere centre would give 0.70)
+NECK_FRAC = 0.65
+#: head = mid-ear + HEAD_RAISE * (mid-ear - thorax): the H36M head joint sits near the top
+#: of the skull, above the ears along the neck direction. Fitted like NECK_FRAC (0.523)
+HEAD_RAISE = 0.50
+
+#: H36M joint -> (how, BlazePose landmarks). "direct": one landmark; "mid": the midpoint;
+#: the derived joints are documented by the constants above. Confidence = the minimum
+#: visibility of the landmarks used.
+MAPPING = {
+    "pelvis": ("mid", (L_HIP, R_HIP)),
+    "r_hip": ("direct", (R_HIP,)),
+    "r_knee": ("direct", (R_KNEE,)),
+    "r_ankle": ("direct", (R_ANKLE,)),
+    "l_hip": ("direct", (L_HIP,)),
+    "l_knee": ("direct", (L_KNEE,)),
+    "l_ankle": ("direct", (L_ANKLE,)),
+    "spine": (f"pelvis + {SPINE_FRAC:.3f} (thorax - pelvis)", (L_HIP, R_HIP, L_SHOULDER, R_SHOULDER)),
+    "thorax": ("mid", (L_SHOULDER, R_SHOULDER)),
+    "neck": (f"thorax + {NECK_FRAC:.2f} (nose - thorax)", (L_SHOULDER, R_SHOULDER, NOSE)),
+    "head": (f"mid-ear + {HEAD_RAISE:.2f} (mid-ear - thorax)", (L_EAR, R_EAR, L_SHOULDER, R_SHOULDER)),
+    "l_shoulder": ("direct", (L_SHOULDER,)),
+    "l_elbow": ("direct", (L_ELBOW,)),
+    "l_wrist": ("direct", (L_WRIST,)),
+    "r_shoulder": ("direct", (R_SHOULDER,)),
+    "r_elbow": ("direct", (R_ELBOW,)),
+    "r_wrist": ("direct", (R_WRIST,)),
+}
+assert tuple(MAPPING) == H36M_JOINTS
+
+# capsules drawn to grey out a detected person: (landmark chain, radius / torso length),
+# from the mannequin's radii (synth/body.py) over its pelvis->thorax length (0.49 m)
+_CAPSULES = (
+    ((L_SHOULDER, L_ELBOW, L_WRIST, L_INDEX), 0.11),
+    ((R_SHOULDER, R_ELBOW, R_WRIST, R_INDEX), 0.11),
+    ((L_HIP, L_KNEE, L_ANKLE, L_FOOT), 0.16),
+    ((R_HIP, R_KNEE, R_ANKLE, R_FOOT), 0.16),
+    ((L_SHOULDER, R_SHOULDER), 0.12),
+    ((L_HIP, R_HIP), 0.2),
+)
+
+
+class DetectorUnavailable(RuntimeError):
+    """mediapipe is not installed (the message is one line)."""
+
+
+class NoViews(ValueError):
+    """The sequence has no rendered views (labels only)."""
+
+
+def check_available():
+    """Raise DetectorUnavailable (one line) unless mediapipe's legacy pose API imports."""
+    try:
+        import mediapipe as mp
+        mp.solutions.pose  # noqa: B018  (the legacy API, removed after 0.10.21)
+    except Exception as e:  # ImportError, AttributeError, broken native module
+        why = f"{type(e).__name__}: {str(e).splitlines()[0]}" if str(e) else type(e).__name__
+        raise DetectorUnavailable(f"--detector mediapipe needs mediapipe=={MEDIAPIPE_VERSION} ({why}); {INSTALL_HINT}") from None
+
+
+def has_views(seq_dir, n_cams: int) -> bool:
+    """The sequence was rendered: every camera has its video and its instance masks."""
+    seq_dir = Path(seq_dir)
+    return all((seq_dir / "views" / f"cam{c}.mp4").is_file() and (seq_dir / "masks" / f"cam{c}.npz").is_file()
+               for c in range(n_cams))
+
+
+# --- landmarks -> H36M ---------------------------------------------------------------------
+def landmarks_to_h36m(lm: np.ndarray) -> np.ndarray:
+    """(..., 33, 3) landmarks (x px, y px, visibility) -> (..., 17, 3) H36M joints (x, y, conf)."""
+    lm = np.asarray(lm, dtype=float)
+    xy, v = lm[..., :2], lm[..., 2]
+
+    def mid(a, b):
+        return 0.5 * (xy[..., a, :] + xy[..., b, :])
+
+    pelvis, thorax = mid(L_HIP, R_HIP), mid(L_SHOULDER, R_SHOULDER)
+    ear = mid(L_EAR, R_EAR)
+    derived = {
+        "pelvis": pelvis, "thorax": thorax,
+        "spine": pelvis + SPINE_FRAC * (thorax - pelvis),
+        "neck": thorax + NECK_FRAC * (xy[..., NOSE, :] - thorax),
+        "head": ear + HEAD_RAISE * (ear - thorax),
+    }
+    out = np.empty(lm.shape[:-2] + (17, 3))
+    for j, (name, (how, ids)) in enumerate(MAPPING.items()):
+        out[..., j, :2] = xy[..., ids[0], :] if how == "direct" else derived[name]
+        out[..., j, 2] = v[..., list(ids)].min(-1)
+    return out
+
+
+# --- crops -------------------------------------------------------------------------------------
+def square_box(x0, y0, x1, y1, margin: float):
+    """A square (cx, cy, side) around the box, each side extended by ``margin`` x its longer side."""
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    side = max(x1 - x0, y1 - y0, 8.0) * (1.0 + 2.0 * margin)
+    return cx, cy, side
+
+
+def cut(img: np.ndarray, grey_mask, cx, cy, side):
+    """Crop the square (cx, cy, side) out of ``img`` (outside: grey), greying ``grey_mask``
+    pixels. Returns the crop and its top-left corner (x, y) in image pixels."""
+    H, W = img.shape[:2]
+    s = int(np.ceil(side))
+    x0, y0 = int(np.floor(cx - s / 2)), int(np.floor(cy - s / 2))
+    crop = np.full((s, s, 3), GREY, np.uint8)
+    ax0, ay0, ax1, ay1 = max(x0, 0), max(y0, 0), min(x0 + s, W), min(y0 + s, H)
+    if ax1 > ax0 and ay1 > ay0:
+        patch = img[ay0:ay1, ax0:ax1].copy()
+        if grey_mask is not None:
+            patch[grey_mask[ay0:ay1, ax0:ax1]] = GREY
+        crop[ay0 - y0:ay1 - y0, ax0 - x0:ax1 - x0] = patch
+    return crop, (x0, y0)
+
+
+def capsule_mask(lm: np.ndarray, shape) -> np.ndarray:
+    """Boolean (H, W): a detected person's body (33 landmarks px) drawn as capsules plus the
+    head and the torso quadrilateral, sized by the detected torso length."""
+    import cv2
+    m = np.zeros(shape[:2], np.uint8)
+    xy = lm[:, :2]
+    if not np.isfinite(xy).all():
+        return m.astype(bool)
+    torso = max(torso_length(lm), 4.0)
+    quad = np.round(xy[[L_SHOULDER, R_SHOULDER, R_HIP, L_HIP]]).astype(np.int32)
+    cv2.fillConvexPoly(m, cv2.convexHull(quad), 1)
+    for chain, r in _CAPSULES:
+        pts = np.round(xy[list(chain)]).astype(np.int32)
+        cv2.polylines(m, [pts], False, 1, thickness=max(1, int(round(2 * r * torso))), lineType=cv2.LINE_8)
+    head = 0.5 * (xy[L_EAR] + xy[R_EAR])
+    cv2.circle(m, tuple(int(v) for v in np.round(0.5 * (head + xy[NOSE]))), max(1, int(round(0.26 * torso))), 1, -1)
+    return m.astype(bool)
+
+
+def torso_length(lm: np.ndarray) -> float:
+    """Mid-shoulder to mid-hip distance of a detection (px)."""
+    xy = lm[:, :2]
+    return float(np.hypot(*(0.5 * (xy[L_SHOULDER] + xy[R_SHOULDER]) - 0.5 * (xy[L_HIP] + xy[R_HIP]))))
+
+
+def landmark_box(lm: np.ndarray):
+    """xyxy box of a detected person for the next crop: the extent of all 33 landmarks
+    (BlazePose places occluded ones too; a box of the confident ones only would shrink to
+    the visible part and lose the rest of the body over the frames), its longer side
+    clamped to 2.5..6 torso lengths about its centre."""
+    pts = lm[:, :2][np.isfinite(lm[:, :2]).all(-1)]
+    if len(pts) == 0:
+        return None
+    lo, hi = pts.min(0), pts.max(0)
+    torso = torso_length(lm)
+    if np.isfinite(torso) and torso > 2:
+        c, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        k = np.clip(2 * half.max(), 2.5 * torso, 6 * torso) / max(2 * half.max(), 1e-6)
+        lo, hi = c - half * k, c + half * k
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+class BlazePose:
+    """One ``mp.solutions.pose.Pose`` (static images, the bundled "full" model) and timers."""
+
+    def __init__(self):
+        check_available()
+        import mediapipe as mp
+        self._pose = mp.solutions.pose.Pose(static_image_mode=True, model_complexity=MODEL_COMPLEXITY,
+                                            enable_segmentation=False, min_detection_confidence=0.5)
+        self.n_calls = 0
+        self.seconds = 0.0
+
+    def __call__(self, crop_bgr: np.ndarray, offset=(0, 0)):
+        """33 landmarks (x px, y px, visibility) in image pixels, or None if nobody is found."""
+        import cv2
+        t0 = time.perf_counter()
+        res = self._pose.process(cv2.cvtColor(crop_bgr, cv2.COLOR_BGR2RGB))
+        self.seconds += time.perf_counter() - t0
+        self.n_calls += 1
+        if res.pose_landmarks is None:
+            return None
+        h, w = crop_bgr.shape[:2]
+        lm = np.array([[p.x * w + offset[0], p.y * h + offset[1], p.visibility] for p in res.pose_landmarks.landmark])
+        return lm
+
+    def close(self):
+        self._pose.close()
+
+
+def _run_crop(model, img, box, grey, margin):
+    cx, cy, side = square_box(*box, margin)
+    crop, off = cut(img, grey, cx, cy, side)
+    return model(crop, off)
+
+
+def _same_person(a, b, tol=0.15) -> bool:
+    """Two detections of one person: median landmark distance below ``tol`` torso lengths."""
+    da = np.linalg.norm(a[:, :2] - b[:, :2], axis=-1)
+    return float(np.median(da)) < tol * max(torso_length(a), 4.0)
+
+
+def _track_frame(model, img, prev, margin):
+    """One frame of the tracks mode: refine each known person in a crop around its previous
+    detection (other people greyed out), drop duplicates, then search for the people not
+    found (:func:`_search`, everybody found so far greyed out). ``prev``: list of (33, 3) or None."""
+    S = len(prev)
+    shape = img.shape
+    dets = [None] * S
+    for k in range(S):
+        if prev[k] is None:
+            continue
+        box = landmark_box(prev[k])
+        if box is None:
+            continue
+        others = [dets[j] if dets[j] is not None else prev[j] for j in range(S) if j != k]
+        grey = np.zeros(shape[:2], bool)
+        for o in others:
+            if o is not None:
+                grey |= capsule_mask(o, shape)
+        grey &= ~capsule_mask(prev[k], shape)
+        lm = _run_crop(model, img, box, grey, margin)
+        if lm is None or torso_length(lm) < SHRINK * torso_length(prev[k]):
+            # lost, or collapsed onto a small false "person" (raised fists under the head):
+            # one more try with a wider crop; the larger person wins
+            alt = _run_crop(model, img, box, grey, 2 * margin)
+            if alt is not None and (lm is None or torso_length(alt) > torso_length(lm)):
+                lm = alt
+        dets[k] = lm
+    # duplicates: two crops locked onto the same person -> keep the more confident one
+    for a in range(S):
+        for b in range(a + 1, S):
+            if dets[a] is not None and dets[b] is not None and _same_person(dets[a], dets[b]):
+                drop = a if dets[a][:, 2].mean() < dets[b][:, 2].mean() else b
+                dets[drop] = None
+    for k in range(S):
+        if dets[k] is None:
+            lm = _search(model, img, dets, margin)
+            if lm is None:
+                break  # nobody else found: later slots would not be either
+            dets[k] = lm
+    return dets
+
+
+def _search_windows(dets, shape):
+    """Where to look for a person not tracked: around each person already found (a window
+    of twice its box, then one box-width to its left and right), then the whole frame."""
+    H, W = shape[:2]
+    out = []
+    for o in dets:
+        if o is None or landmark_box(o) is None:
+            continue
+        x0, y0, x1, y1 = landmark_box(o)
+        w = x1 - x0
+        out += [square_box(x0, y0, x1, y1, 0.5), square_box(x0 - w, y0, x1 - w, y1, 0.4),
+                square_box(x0 + w, y0, x1 + w, y1, 0.4)]
+    out.append((W / 2, H / 2, float(max(W, H))))
+    return out
+
+
+def _search(model, img, dets, margin):
+    """Find a person other than ``dets`` (everybody in ``dets`` greyed out), refined in its
+    own crop. None if no window gives a new person."""
+    shape = img.shape
+    grey = np.zeros(shape[:2], bool)
+    for o in dets:
+        if o is not None:
+            grey |= capsule_mask(o, shape)
+
+    def new(lm):
+        return lm is not None and not any(o is not None and _same_person(lm, o) for o in dets)
+
+    best = None
+    for cx, cy, side in _search_windows(dets, shape):
+        crop, off = cut(img, grey, cx, cy, side)
+        lm = model(crop, off)
+        if not new(lm):
+            continue
+        # refine in a crop like the tracked people's (the search window sees the person small)
+        ref = _run_crop(model, img, landmark_box(lm), grey & ~capsule_mask(lm, shape), margin)
+        lm = ref if new(ref) else lm
+        # the largest new person wins: the typical false detection is a small "person" made
+        # of the raised fists and the head of someone already found
+        if best is None or torso_length(lm) > torso_length(best):
+            best = lm
+    return best
+
+
+def _oracle_frame(model, img, mask, S, margin):
+    """One frame of the oracle mode: box and other people's pixels from the instance mask."""
+    dets = [None] * S
+    for s in range(S):
+        own = mask == s + 1
+        if not own.any():
+            continue
+        ys, xs = np.nonzero(own)
+        grey = (mask > 0) & ~own
+        dets[s] = _run_crop(model, img, (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1), grey, margin)
+    return dets
+
+
+def _label_by_mask(lms, mask, S):
+    """Tracks mode: which ground-truth subject each detection is (for scoring only): mask ids
+    under the detected pelvis (weight 3) and the other confident landmarks (weight 1),
+    one-to-one by the Hungarian method. Returns {slot: subject}."""
+    from scipy.optimize import linear_sum_assignment
+    H, W = mask.shape
+    slots = [k for k, lm in enumerate(lms) if lm is not None]
+    if not slots:
+        return {}
+    votes = np.zeros((len(slots), S))
+    for i, k in enumerate(slots):
+        lm = lms[k]
+        pel = 0.5 * (lm[L_HIP, :2] + lm[R_HIP, :2])
+        pts = [(pel, 3.0)] + [(lm[j, :2], 1.0) for j in range(33) if lm[j, 2] >= 0.5]
+        for p, wgt in pts:
+            x, y = int(round(p[0])), int(round(p[1]))
+            if 0 <= x < W and 0 <= y < H and 0 < mask[y, x] <= S:
+                votes[i, mask[y, x] - 1] += wgt
+    rows, cols = linear_sum_assignment(-votes)
+    return {slots[r]: int(c) for r, c in zip(rows, cols)}
+
+
+def _to_h36m_image(lm, W, H):
+    kp = landmarks_to_h36m(lm)
+    out = (kp[..., 0] < 0) | (kp[..., 0] >= W) | (kp[..., 1] < 0) | (kp[..., 1] >= H)
+    kp[out, :2] = np.nan
+    kp[out, 2] = 0.0
+    return kp
+
+
+def run_sequence(seq_dir, S: int, C: int, T: int, boxes: str = "tracks", margin: float = 0.25,
+                 progress=None) -> tuple[np.ndarray, dict]:
+    """Run BlazePose on every view of a rendered sequence folder.
+
+    Returns ``kp`` (S, C, T, 17, 3) in ground-truth subject order and an info dict with the
+    raw 33 landmarks (``landmarks`` (S, C, T, 33, 3)) and timings."""
+    import cv2
+    if boxes not in BOX_MODES:
+        raise ValueError(f"boxes must be one of {BOX_MODES}, got {boxes!r}")
+    seq_dir = Path(seq_dir)
+    if not has_views(seq_dir, C):
+        raise NoViews(f"{seq_dir.name} has no rendered views (labels only); --detector mediapipe needs views/cam*.mp4 and masks/cam*.npz")
+    model = BlazePose()
+    kp = np.full((S, C, T, 17, 3), np.nan)
+    kp[..., 2] = 0.0
+    lms = np.full((S, C, T, 33, 3), np.nan)
+    t_start = time.perf_counter()
+    n_vf = 0
+    try:
+        for c in range(C):
+            cap = cv2.VideoCapture(str(seq_dir / "views" / f"cam{c}.mp4"))
+            with np.load(seq_dir / "masks" / f"cam{c}.npz") as z:
+                masks = z["mask"]
+            prev = [None] * S
+            for t in range(T):
+                ok, img = cap.read()
+                if not ok:
+                    break
+                H, W = img.shape[:2]
+                if boxes == "oracle":
+                    dets = _oracle_frame(model, img, masks[t], S, margin)
+                    label = {s: s for s in range(S) if dets[s] is not None}
+                else:
+                    dets = _track_frame(model, img, prev, margin)
+                    prev = dets
+                    label = _label_by_mask(dets, masks[t], S)
+                for k, s in label.items():
+                    lms[s, c, t] = dets[k]
+                    kp[s, c, t] = _to_h36m_image(dets[k], W, H)
+                n_vf += 1
+                if progress is not None:
+                    progress(1)
+            cap.release()
+    finally:
+        model.close()
+    total = time.perf_counter() - t_start
+    info = {"boxes": boxes, "margin": margin, "n_view_frames": n_vf, "n_model_calls": model.n_calls,
+            "total_s": total, "model_s": model.seconds,
+            "ms_per_view_frame": 1000 * total / max(n_vf, 1), "ms_per_crop": 1000 * model.seconds / max(model.n_calls, 1),
+            "landmarks": lms}
+    return kp, info
+
+
+# --- cache ---------------------------------------------------------------------------------------
+def cache_name(boxes: str) -> str:
+    return f"detections_mediapipe_{boxes}.npz"
+
+
+def _params(seq_dir: Path, S, C, T, boxes, margin) -> dict:
+    vids = [seq_dir / "views" / f"cam{c}.mp4" for c in range(C)]
+    return {"cache_version": CACHE_VERSION, "mediapipe": MEDIAPIPE_VERSION, "model_complexity": MODEL_COMPLEXITY,
+            "boxes": boxes, "margin": margin, "shape": [S, C, T], "grey": GREY, "shrink": SHRINK,
+            "mapping": {"spine": SPINE_FRAC, "neck": NECK_FRAC, "head": HEAD_RAISE},
+            "video_bytes": [v.stat().st_size if v.is_file() else -1 for v in vids]}
+
+
+def _writable(folder: Path) -> bool:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+def _load(path: Path, params: dict):
+    try:
+        with np.load(path) as z:
+            if json.loads(str(z["params"])) != params:
+                return None
+            info = json.loads(str(z["info"]))
+            info["landmarks"] = z["landmarks"]
+            return z["kp"], info
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _save(path: Path, kp, info, params):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {k: v for k, v in info.items() if k != "landmarks"}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez_compressed(f, kp=kp, landmarks=info["landmarks"], params=json.dumps(params, sort_keys=True),
+                                info=json.dumps(meta))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def detect_sequence(seq_dir, S: int, C: int, T: int, boxes: str = "tracks", cache_dir=None,
+                    margin: float = 0.25, progress=None) -> tuple[np.ndarray, dict]:
+    """Cached :func:`run_sequence`. The cache lives beside the sequence's files when that
+    folder is writable, else in ``cache_dir/<sequence name>/``; both places are read.
+    ``info`` gains ``cache`` (the file) and ``cached`` (True when nothing was run)."""
+    seq_dir = Path(seq_dir)
+    if not has_views(seq_dir, C):
+        raise NoViews(f"{seq_dir.name} has no rendered views (labels only); --detector mediapipe needs views/cam*.mp4 and masks/cam*.npz")
+    params = json.loads(json.dumps(_params(seq_dir, S, C, T, boxes, margin), sort_keys=True))
+    places = [seq_dir / cache_name(boxes)]
+    if cache_dir is not None:
+        places.append(Path(cache_dir) / seq_dir.name / cache_name(boxes))
+    for p in places:
+        if p.is_file():
+            hit = _load(p, params)
+            if hit is not None:
+                kp, info = hit
+                return kp, info | {"cache": str(p), "cached": True}
+    kp, info = run_sequence(seq_dir, S, C, T, boxes=boxes, margin=margin, progress=progress)
+    target = places[0] if _writable(seq_dir) else (places[1] if len(places) > 1 else None)
+    if target is not None:
+        _save(target, kp, info, params)
+    return kp, info | {"cache": None if target is None else str(target), "cached": False}
