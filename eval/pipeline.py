@@ -7,12 +7,10 @@ subject is scored against the ground-truth person its tracks mostly belong to.
 """
 from __future__ import annotations
 
-import itertools
 import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from synth.detector_sim import DetectorNoise, oracle_detections, simulate_detections
 from synth.io import SequenceData
@@ -143,7 +141,8 @@ def consistency_score(model, kp):
 
 
 def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult:
-    from .tracking import associate_views, identity_metrics, shuffle_people, track_view
+    from .tracking import (associate_views, association_accuracy, identity_metrics, oracle_association,
+                           shuffle_people, track_view)
     gt, cams = d.gt, d.cameras
     S, C, T = gt["visibility"].shape[:3]
     kp_true, det_info = run_detector(d, cfg)
@@ -155,30 +154,19 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         tracks.append(tr)
         assigned.append(asg)
         ident["per_view"].append(identity_metrics(asg, true_id[c]))
-    # the true identity behind each track: the one-to-one track <-> person matching that
-    # agrees with the most frames (Hungarian on the frame counts)
+    # the oracle: each view's tracks matched one-to-one to the true people (Hungarian on
+    # frame counts); oracle_assign[c, s] = track of view c that is true subject s
+    oracle, oracle_assign = oracle_association(tracks, assigned, true_id, n_subjects=S, return_assignment=True)
+    if cfg.association == "oracle" or C == 1:
+        chosen, chosen_assign = oracle, oracle_assign
+    else:
+        chosen, chosen_assign = associate_views(tracks, lambda hyp: sum(consistency_score(model, h) for h in hyp),
+                                                return_assignment=True)
+    ident["cross_view_accuracy"] = association_accuracy(chosen_assign, oracle_assign)
+    # true subject of each (view, track) and, per reconstructed subject, the majority over views
     track_truth = np.zeros((C, S), int)
     for c in range(C):
-        cnt = np.zeros((S, S))
-        for k in range(S):
-            for t in range(T):
-                if assigned[c][k, t] >= 0:
-                    cnt[k, true_id[c][t][assigned[c][k, t]]] += 1
-        rows, cols = linear_sum_assignment(-cnt)
-        track_truth[c, rows] = cols
-    oracle = [np.stack([tracks[c][int(np.argmax(track_truth[c] == s))] for c in range(C)]) for s in range(S)]
-    if cfg.association == "oracle" or C == 1:
-        chosen = oracle
-    else:
-        chosen = associate_views(tracks, lambda hyp: sum(consistency_score(model, h) for h in hyp))
-    # association accuracy: share of views whose track -> subject assignment matches the
-    # oracle's, under the best global relabelling of the subjects (their order is arbitrary)
-    best = 0.0
-    for perm in itertools.permutations(range(S)):
-        agree = [all(np.array_equal(chosen[i][c], oracle[perm[i]][c], equal_nan=True) for i in range(S))
-                 for c in range(C)]
-        best = max(best, float(np.mean(agree)))
-    ident["cross_view_accuracy"] = best
+        track_truth[c, oracle_assign[c]] = np.arange(S)
     ident["idsw"] = int(sum(v["id_switches"] for v in ident["per_view"]))
     ident["idf1"] = float(np.mean([v["idf1"] for v in ident["per_view"]]))
 
@@ -189,8 +177,7 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         kp = chosen[i]  # (C, T, 17, 3)
         present = (np.nan_to_num(kp[..., 2]) > 0).sum(-1) >= 4
         # the ground-truth person behind this reconstructed subject
-        votes = [track_truth[c, next(k for k in range(S) if np.array_equal(tracks[c][k], kp[c], equal_nan=True))]
-                 for c in range(C)]
+        votes = [track_truth[c, chosen_assign[c, i]] for c in range(C)]
         s_true = int(np.bincount(votes, minlength=S).argmax())
         g = world_to_camera_root_relative(gt["joints3d_world"][s_true], cams["R"], cams["t"])
         out = model.reconstruct(kp)
