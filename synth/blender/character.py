@@ -27,7 +27,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from geometry.kinematics import rigid_matrix
+from geometry.kinematics import rigid_matrix  # module level: used by solve_pose, which needs no bpy
 from geometry.skeleton import H36M_JOINTS, N_RIG, RIG_INDEX, RIG_JOINTS, RIG_TO_H36M
 
 from ..motion import bvh as _bvh
@@ -329,7 +329,7 @@ def build_user_character(k: int, spec: CharacterSpec, body, clip, collection) ->
     import bpy
     from mathutils import Matrix
 
-    from geometry.kinematics import forward_kinematics, forward_kinematics_global, rigid_matrix
+    from geometry.kinematics import forward_kinematics, forward_kinematics_global
     from geometry.rotations import quat_identity
 
     from ..body import SEGMENT_NAMES
