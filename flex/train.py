@@ -86,11 +86,11 @@ def validate(model, val_items) -> dict:
     return {k: float(np.mean(v)) for k, v in res.items()}
 
 
-def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history, args):
+def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history, args, sched_start=0):
     tmp = Path(str(path) + ".tmp")
     torch.save({"model": model.state_dict(), "disc": disc.state_dict(), "opt_g": opt_g.state_dict(),
                 "opt_d": opt_d.state_dict(), "step": step, "config": cfg.to_dict(), "weights": weights.to_dict(),
-                "history": history, "args": vars(args)}, tmp)
+                "history": history, "args": vars(args), "sched_start": sched_start}, tmp)
     tmp.replace(path)
 
 
@@ -118,6 +118,8 @@ def main(argv=None) -> int:
     p.add_argument("--val-every", type=int, default=500, help="validate + checkpoint every N steps")
     p.add_argument("--out", default="runs/flex", help="checkpoint folder (default runs/flex)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--restart-lr", action="store_true",
+                   help="with --resume: run a fresh cosine schedule from the resumed step to --steps (fine-tuning)")
     p.add_argument("--export", default=None, help="write the final generator weights here (e.g. assets/flex_default.pt)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
@@ -145,7 +147,7 @@ def main(argv=None) -> int:
     model, disc = Flex(cfg), JointDiscriminators(cfg)
     opt_g = torch.optim.Adam(model.parameters(), lr=args.lr)
     opt_d = torch.optim.Adam(disc.parameters(), lr=args.lr)
-    step, history = 0, []
+    step, history, sched_start = 0, [], 0
     ckpt = out_dir / "last.pt"
     if args.resume and ckpt.is_file():
         st = torch.load(ckpt, weights_only=False)
@@ -154,8 +156,14 @@ def main(argv=None) -> int:
         opt_g.load_state_dict(st["opt_g"])
         opt_d.load_state_dict(st["opt_d"])
         step, history = st["step"], st["history"]
+        sched_start = st.get("sched_start", 0)  # an interrupted fine-tune keeps its schedule
         print(f"resumed from {ckpt} at step {step}")
-    sched = lambda s: 0.5 * (1 + np.cos(np.pi * min(s, args.steps) / args.steps)) * 0.95 + 0.05  # noqa: E731
+    s0 = step if args.restart_lr else sched_start  # where the cosine schedule starts
+
+    def sched(s: int) -> float:
+        frac = min(max(s - s0, 0), args.steps - s0) / max(args.steps - s0, 1)
+        return 0.5 * (1 + np.cos(np.pi * frac)) * 0.95 + 0.05
+
     pool = Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_train)
     val = build_val_set(args.window * 2, bvh_held=bvh_held[:2])
     t0 = time.time()
@@ -192,7 +200,7 @@ def main(argv=None) -> int:
             history.append(rec)
             log.write(json.dumps(rec) + "\n")
             log.flush()
-            save_checkpoint(ckpt, model, disc, opt_g, opt_d, step, cfg, weights, history, args)
+            save_checkpoint(ckpt, model, disc, opt_g, opt_d, step, cfg, weights, history, args, s0)
             tqdm.write(f"step {step}: val MPJPE (mm) " + ", ".join(f"{k} {x:.1f}" for k, x in v.items() if "metric" not in k))
     bar.close()
     if args.export:

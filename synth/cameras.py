@@ -45,6 +45,8 @@ MIN_JOINT_DIST_M = 1.0      # camera <-> any joint
 MIN_CAM_HEIGHT_M = 0.3
 BODY_PAD_M = 0.10           # angular padding of each joint for the body's volume
 FOCAL_RANGE_640 = (300.0, 3000.0)
+EYE_LEVEL_M = 1.5           # camera height the difficulty knob pulls toward (> 0)
+HIGH_LEVEL_M = 3.3          # ... and pushes toward (< 0)
 
 
 @dataclass
@@ -244,6 +246,19 @@ def _traj_cable(rng, ts, anchor, az0):
     return c
 
 
+def _pull_azimuths(az, pelvis, pull):
+    """Move slot azimuths (C,) toward the nearer end of the pair axis (pull > 0) or
+    toward its nearer perpendicular (< 0), by 0.85 |pull| of their angular distance.
+    pelvis: (S >= 2, T, 3). The axis is the mean direction of the line through the two
+    pelvises taken modulo pi (doubled-angle mean), so a pair that swaps sides keeps it."""
+    d = pelvis[1, :, :2] - pelvis[0, :, :2]
+    theta = np.arctan2(d[:, 1], d[:, 0])
+    axis = 0.5 * np.arctan2(np.sin(2 * theta).mean(), np.cos(2 * theta).mean())
+    anchor = axis if pull > 0 else axis + np.pi / 2  # the two anchors are pi apart
+    delta = (az - anchor + np.pi / 2) % np.pi - np.pi / 2   # to the nearer one, in [-pi/2, pi/2)
+    return az - 0.85 * abs(pull) * delta
+
+
 def _clearance_deficit(c, pair_centre, joints):
     """(T,) metres missing to the clearance from the pair centre and from every joint."""
     d_pc = np.linalg.norm(c - pair_centre, axis=-1)
@@ -286,7 +301,7 @@ def _fit_focal(image_wh, R, t, joints, fill, sigma, f_lo, f_hi):
 
 def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=(640, 480),
              rng: np.random.Generator | None = None, kinds=None, distortion: bool = False,
-             along_pair_axis: bool = False) -> CameraRig:
+             along_pair_axis: bool = False, difficulty: float = 0.0, axis_pull: float = 0.0) -> CameraRig:
     """Build a moving C-camera rig framing the subjects.
 
     Args:
@@ -303,6 +318,18 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
             pelvises (its mean direction over the shot, within +-9 degrees), so one camera looks past one person at
             the other, as an over-the-shoulder broadcast camera does (more inter-person
             occlusion); default: the slots start at a uniformly random azimuth.
+        difficulty: occlusion knob in [-1, 1]; 0 (default) leaves the rig as described.
+            Positive: centres move toward eye level (1.5 m, by d) and closer to the pair
+            (horizontal distance x (1 - 0.3 d), the clearances still hold), framing tightens
+            (fill x (1 + d): close-ups, hands and feet leave the frame), cable cams become PTZ
+            (d > 0) and orbits dollies (d > 0.5). Negative: centres rise toward 3.3 m and
+            framing loosens (fill x (1 - 0.2 |d|)).
+        axis_pull: in [-1, 1], 0 (default) leaves the azimuths as described. Positive: slot
+            azimuths are pulled toward the nearer end of the pair axis by 0.85 p of their
+            angle to it (one person in front of the other); negative: toward the axis's
+            perpendicular. Which one occludes more depends on the scene (two walkers seen
+            along the axis overlap, but are seen from the front, with less self-occlusion),
+            so ``synth.difficulty`` searches both knobs to land a requested band.
         distortion: draw small per-camera distortion (k1 U[-0.1, 0.05], k2 U[-0.02, 0.02],
             p1, p2 U[-1e-3, 1e-3], k3 = 0); else all zeros.
 
@@ -359,6 +386,12 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
         kinds[0] = "handheld"
         if n_cams % 2 == 0 and n_cams >= 4:  # with 2 cameras facing each other DLT would be degenerate
             kinds[n_cams // 2] = "ptz"
+    difficulty = float(difficulty)
+    if not -1.0 <= difficulty <= 1.0:
+        raise ValueError(f"difficulty must be in [-1, 1], got {difficulty!r}")
+    if difficulty > 0 and user_kinds is None:
+        swap = {"cable": "ptz", **({"orbit": "dolly"} if difficulty > 0.5 else {})}
+        kinds = [swap.get(k, k) for k in kinds]
     slot = 2 * np.pi / n_cams
     az0 = rng.uniform(0, 2 * np.pi)
     if along_pair_axis and S >= 2:
@@ -371,6 +404,11 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
     az = az0 + slot * np.arange(n_cams) + jitter
     if along_pair_axis and S >= 2 and n_cams == 2:
         az[1] = az0 + np.pi / 2 + 0.5 * jitter[1]  # second view from the side, not facing the first
+    axis_pull = float(axis_pull)
+    if not -1.0 <= axis_pull <= 1.0:
+        raise ValueError(f"axis_pull must be in [-1, 1], got {axis_pull!r}")
+    if axis_pull != 0.0 and S >= 2:
+        az = _pull_azimuths(az, J[:, :, PELVIS], axis_pull)
 
     Ks, Rs, tt, dists = [], [], [], []
     for c, kind in enumerate(kinds):
@@ -384,6 +422,12 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
             centre = _traj_ptz(rng, ts, anchor_mean, az[c])
         else:
             centre = _traj_cable(rng, ts, anchor, az[c])
+        if difficulty != 0.0:  # toward eye level and closer (harder) or up high (easier)
+            h_to = EYE_LEVEL_M if difficulty > 0 else HIGH_LEVEL_M
+            centre = np.array(centre, dtype=float)
+            centre[..., 2] += abs(difficulty) * (h_to - centre[..., 2])
+            if difficulty > 0:  # a near camera sees the near person cover more of the other
+                centre[..., :2] = anchor_mean[:2] + (1 - 0.3 * difficulty) * (centre[..., :2] - anchor_mean[:2])
         centre = _enforce_clearance(centre, pair_centre, joints, az[c], kind in ("ptz", "dolly"), 0.5 * fps)
         centre[:, 2] = np.maximum(centre[:, 2], MIN_CAM_HEIGHT_M + 0.05)
 
@@ -401,6 +445,8 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
             t = -np.einsum("tij,tj->ti", R, centre)
 
         fill = rng.uniform(0.78, 0.88)
+        if difficulty != 0.0:
+            fill *= 1.0 + (1.0 if difficulty > 0 else 0.2) * difficulty
         f = _fit_focal((W, H), R, t, joints, fill, 0.4 * fps, f_lo, f_hi)
         if kind == "ptz":   # deliberate zoom: widen by up to 25-45 % and back (stays in frame)
             depth, m, phase = rng.uniform(0.25, 0.45), max(1, int(round(ts[-1] / 4.0))), rng.integers(2)

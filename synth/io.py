@@ -13,6 +13,7 @@ import numpy as np
 from geometry.skeleton import BONE_NAMES, H36M_JOINTS, H36M_PARENTS, RIG_JOINTS, RIG_PARENTS
 
 from .coco import write_coco
+from .occlusion import band_of, cameras_seeing, occlusion_stats
 
 FORMAT_VERSION = 1
 COMPLETE_MARKER = "meta.json"  # written last: a folder without it is not a sequence
@@ -59,8 +60,16 @@ def sequence_meta(seq, command: str) -> dict:
         "visibility_codes": {"0": "visible", "1": "self-occluded", "2": "occluded by the other person",
                              "3": "outside the image or behind the camera"},
         "scene_info": _jsonable(s.info),
+        "occlusion": occlusion_meta(seq),
         "command": command,
     }
+
+
+def occlusion_meta(seq) -> dict:
+    """meta.json's ``occlusion``: the statistics of ``synth.occlusion``, the band they fall
+    in, and what the occlusion search asked for and tried (``search``; null without one)."""
+    st = occlusion_stats(seq.visibility, seq.scene.fps)
+    return {**st, "band": band_of(st), "search": _jsonable(seq.occlusion_search)}
 
 
 def _jsonable(x):
@@ -98,6 +107,7 @@ def write_sequence(seq, out_root: Path, command: str = "", extra_files=None) -> 
             bone_lengths=seq.bone_lengths.astype(np.float64),
             foot_contact=seq.foot_contact.astype(bool),
             bbox=seq.bbox.astype(np.float64),
+            n_cams_visible=cameras_seeing(seq.visibility).astype(np.uint8),
         )
         cam = seq.cameras
         np.savez_compressed(tmp / "cameras.npz", K=cam.K, R=cam.R, t=cam.t, dist=cam.dist,

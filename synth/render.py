@@ -49,6 +49,10 @@ class RenderConfig:
     blend: bool = False            #: save the animated Blender scene as studio.blend
     character: tuple = ()          #: one rigged character file (.glb/.gltf/.fbx) for both subjects, or one per subject
     character_map: str = "mixamo"  #: bone map of --character: mixamo or a JSON file {H36M joint: bone name}
+    occlusion: str = ""            #: requested difficulty: low, medium, hard or a target occluded share; "" = plain rig
+    occlusion_tries: int = 12      #: bound on the rig search for --occlusion
+    name: str = ""                 #: folder name (default <scene>_s<seed>[_<occlusion>])
+    progress: bool = True          #: show the renderer's per-frame progress bar
 
 
 def _res(text: str):
@@ -83,6 +87,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--character", nargs="+", default=[], metavar="FILE.glb",
                    help="your own rigged character (.glb, .gltf, .fbx) replacing the built-in bodies: "
                         "one file for both subjects, or two (subject 0, subject 1)")
+    p.add_argument("--occlusion", default="", metavar="low|medium|hard|SHARE",
+                   help="search camera rigs until the sequence lands in this occlusion band (share of joint-views "
+                        "not visible: low < 0.20 <= medium < 0.30 <= hard, hard also has a joint seen by <= 1 camera "
+                        "for >= 0.5 s) or within 0.02 of a target share such as 0.35; the result is recorded in meta.json")
+    p.add_argument("--occlusion-tries", type=int, default=d.occlusion_tries,
+                   help=f"at most this many rigs are tried for --occlusion (default {d.occlusion_tries})")
+    p.add_argument("--name", default="", help="output folder name (default <scene>_s<seed>, plus _<occlusion> with --occlusion)")
     p.add_argument("--character-map", default=None, metavar="mixamo|MAP.json",
                    help="bone map of --character: mixamo (default) or a JSON file {H36M joint: bone name}")
     return p
@@ -116,6 +127,16 @@ def parse_config(argv) -> RenderConfig:
     if a.character and a.labels_only:
         raise CliError("--character needs rendered views; drop --labels-only")
     character_map = "mixamo" if a.character_map is None else a.character_map
+    if a.occlusion:
+        from .occlusion import Difficulty
+        try:
+            a.occlusion = str(Difficulty.parse(a.occlusion))
+        except ValueError as e:
+            raise CliError(f"--{e}") from None
+    if a.occlusion_tries < 1:
+        raise CliError(f"--occlusion-tries must be >= 1, got {a.occlusion_tries}")
+    if a.name and (a.name.startswith(".") or "/" in a.name or "\\" in a.name or a.name != a.name.strip()):
+        raise CliError(f"--name must be a plain folder name (no '/', not starting with '.'), got {a.name!r}")
     if a.character:
         from .blender.character import character_spec  # checks only; needs no Blender
         try:
@@ -125,7 +146,8 @@ def parse_config(argv) -> RenderConfig:
     return RenderConfig(scene=a.scene, cams=a.cams, frames=a.frames, fps=a.fps, res=a.res, seed=a.seed,
                         out=a.out, bvh=tuple(a.bvh), labels_only=a.labels_only, engine=a.engine,
                         samples=a.samples, distortion=a.distortion, png=a.png, overlay=a.overlay, blend=a.blend,
-                        character=tuple(a.character), character_map=character_map)
+                        character=tuple(a.character), character_map=character_map, occlusion=a.occlusion,
+                        occlusion_tries=a.occlusion_tries, name=a.name)
 
 
 def run(cfg: RenderConfig, command: str = "") -> Path:
@@ -142,7 +164,19 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
         character = character_spec(cfg.character, cfg.character_map)  # ValueError: one line
     check_writable(Path(cfg.out))  # fail before any work is done
     scene = make_scene(cfg.scene, cfg.seed, cfg.frames, cfg.fps, bvh=list(cfg.bvh))
-    seq = build_sequence(scene, cfg.cams, image_size=cfg.res, distortion=cfg.distortion)
+    if cfg.occlusion:
+        from .difficulty import search_sequence
+        seq = search_sequence(scene, cfg.cams, cfg.occlusion, image_size=cfg.res, distortion=cfg.distortion,
+                              max_tries=cfg.occlusion_tries)
+        got = seq.occlusion_search
+        tried = got["tries"][got["chosen_try"]]
+        if cfg.progress:
+            print(f"occlusion {cfg.occlusion}: {'landed' if got['landed'] else 'NOT reached'} after {len(got['tries'])} "
+                  f"rig(s), occluded share {tried['occluded_share']:.3f} ({got['band']})", file=sys.stderr)
+    else:
+        seq = build_sequence(scene, cfg.cams, image_size=cfg.res, distortion=cfg.distortion)
+    if cfg.name:
+        seq.label, seq.name_override = "", cfg.name
     extra = None
     if not cfg.labels_only:
         try:
@@ -152,9 +186,10 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
 
         def extra(tmp_dir):
             stats = render_views(seq, tmp_dir, engine=cfg.engine, samples=cfg.samples, png=cfg.png, blend=cfg.blend,
-                                 character=character)
-            print(f"rendered {stats.n_view_frames} view-frames: {stats.total_s / stats.n_view_frames:.3f} s each "
-                  f"({stats.overhead_share:.0%} outside the render call)", file=sys.stderr)
+                                 character=character, progress=cfg.progress)
+            if cfg.progress:
+                    print(f"rendered {stats.n_view_frames} view-frames: {stats.total_s / stats.n_view_frames:.3f} s each "
+                      f"({stats.overhead_share:.0%} outside the render call)", file=sys.stderr)
     path = write_sequence(seq, Path(cfg.out), command=command, extra_files=extra)
     if cfg.overlay:
         from .overlay import overlay_sequence

@@ -32,10 +32,18 @@ class Sequence:
     joints2d: np.ndarray
     visibility: np.ndarray
     bbox: np.ndarray
+    #: what the occlusion search asked for and got (``synth.difficulty``); None: not searched
+    occlusion_search: dict | None = None
+    #: appended to the folder name (e.g. the difficulty band), "" for none
+    label: str = ""
+    #: the folder name, replacing <scene>_s<seed>[_<label>] ("" for the default)
+    name_override: str = ""
 
     @property
     def name(self) -> str:
-        return f"{self.scene.name}_s{self.scene.seed}"
+        if self.name_override:
+            return self.name_override
+        return f"{self.scene.name}_s{self.scene.seed}" + (f"_{self.label}" if self.label else "")
 
     @property
     def rotations(self) -> np.ndarray:
@@ -86,12 +94,17 @@ def body_bbox(caps, rig: CameraRig) -> np.ndarray:
 OVER_THE_SHOULDER = {"boxing"}
 
 
-def build_sequence(scene: Scene, n_cams: int, image_size=(640, 480), distortion: bool = False) -> Sequence:
-    """Film ``scene`` with a seeded rig of ``n_cams`` moving cameras and compute labels."""
+def build_sequence(scene: Scene, n_cams: int, image_size=(640, 480), distortion: bool = False,
+                   rig_difficulty: float = 0.0, rig_axis_pull: float = 0.0, rig_stream=()) -> Sequence:
+    """Film ``scene`` with a seeded rig of ``n_cams`` moving cameras and compute labels.
+
+    rig_difficulty, rig_axis_pull: the rig's occlusion knobs (``synth.cameras.make_rig``);
+    rig_stream: extra words of the rig's random stream (a search attempt); both default to
+    the plain rig, so existing commands reproduce their files."""
     joints = np.stack([c.joints3d() for c in scene.clips])  # (S, T, 17, 3)
     rig = make_rig(n_cams, joints, scene.fps, image_size=image_size,
-                   rng=scene_rng(scene.name, scene.seed, "cameras", n_cams), distortion=distortion,
-                   along_pair_axis=scene.name in OVER_THE_SHOULDER)
+                   rng=scene_rng(scene.name, scene.seed, "cameras", n_cams, *rig_stream), distortion=distortion,
+                   along_pair_axis=scene.name in OVER_THE_SHOULDER, difficulty=rig_difficulty, axis_pull=rig_axis_pull)
     uv, _ = rig.project(joints)  # (C, S, T, 17, 2)
     joints2d = np.moveaxis(uv, 0, 1)
     seq = Sequence(scene=scene, cameras=rig, joints3d_world=joints, joints2d=joints2d,

@@ -1,0 +1,92 @@
+"""Land a sequence in a requested occlusion band by searching camera rigs.
+
+The subjects' motion is fixed by (scene, seed): changing the choreography would change
+the motion the user asked for. What the search varies is how the scene is filmed: the
+rig's two occlusion knobs (``synth.cameras.make_rig``: ``difficulty`` moves cameras to
+eye level with tight framing or up high with loose framing; ``axis_pull`` turns the
+camera slots toward the line through the pair, where one person hides the other, or
+toward its perpendicular) and the rig's random stream. Every try is seeded by
+(scene, seed, cameras, "occlusion", try), so the same request always makes the same
+search and the same files.
+
+Search (at most ``max_tries`` labels-only builds, ~0.1-2 s each):
+
+1. the plain rig (knobs 0, the stream a run without ``--occlusion`` uses), then the four
+   corners of the knob square; stop at the first try that lands;
+2. otherwise bisect between the closest tries on either side of the aim (a secant step
+   on ``occluded_share``), each with a fresh stream; without such a bracket, retry the best
+   knobs with fresh streams;
+3. keep the try that lands closest to the aim, else the one that misses least, and record
+   every try, so a user sees what was reachable.
+"""
+from __future__ import annotations
+
+import sys
+
+from .motion.library import Scene
+from .occlusion import Difficulty, band_of, occlusion_stats
+from .sequence import Sequence, build_sequence
+
+DEFAULT_MAX_TRIES = 12
+_FIRST_TRIES = [(0.0, 0.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
+
+
+def _try(scene, n_cams, image_size, distortion, k, d, p):
+    stream = () if k == 0 else ("occlusion", k)
+    seq = build_sequence(scene, n_cams, image_size=image_size, distortion=distortion,
+                         rig_difficulty=d, rig_axis_pull=p, rig_stream=stream)
+    return seq, occlusion_stats(seq.visibility, scene.fps)
+
+
+def search_sequence(scene: Scene, n_cams: int, difficulty, image_size=(640, 480), distortion: bool = False,
+                    max_tries: int = DEFAULT_MAX_TRIES, verbose: bool = False) -> Sequence:
+    """Build the sequence of ``scene`` whose occlusion lands in ``difficulty`` (a band name,
+    a target share, or a :class:`synth.occlusion.Difficulty`). The result's
+    ``occlusion_search`` records the request, every try and whether it landed; its
+    ``label`` is the request (the folder becomes ``<scene>_s<seed>_<label>``)."""
+    want = Difficulty.parse(difficulty)
+    if not isinstance(max_tries, int) or max_tries < 1:
+        raise ValueError(f"max_tries must be a positive int, got {max_tries!r}")
+    aim = want.centre
+    tries, best = [], None  # best: (key, seq, index)
+
+    def run(d, p):
+        nonlocal best
+        k = len(tries)
+        seq, st = _try(scene, n_cams, image_size, distortion, k, round(d, 4), round(p, 4))
+        miss = want.miss(st)
+        tries.append({"try": k, "difficulty": round(d, 4), "axis_pull": round(p, 4),
+                      "occluded_share": st["occluded_share"], "longest_le1_run_s": st["longest_le1_run_s"],
+                      "landed": miss == 0.0})
+        key = (miss > 0, miss if miss > 0 else abs(st["occluded_share"] - aim))
+        if best is None or key < best[0]:
+            best = (key, seq, k)
+        if verbose:
+            print(f"  occlusion try {k}: knobs ({d:+.2f}, {p:+.2f}) -> occluded {st['occluded_share']:.3f}"
+                  f"{' (lands)' if miss == 0 else ''}", file=sys.stderr)
+        return miss == 0.0
+
+    for d, p in _FIRST_TRIES[:max_tries]:
+        if run(d, p):
+            break
+    while not any(t["landed"] for t in tries) and len(tries) < max_tries:
+        below = [t for t in tries if t["occluded_share"] < aim]
+        above = [t for t in tries if t["occluded_share"] >= aim]
+        if below and above:
+            lo = max(below, key=lambda t: t["occluded_share"])
+            hi = min(above, key=lambda t: t["occluded_share"])
+            w = (aim - lo["occluded_share"]) / max(hi["occluded_share"] - lo["occluded_share"], 1e-6)
+            w = min(max(w, 0.15), 0.85)  # keep off the ends: a bracket end was already tried
+            d = lo["difficulty"] + w * (hi["difficulty"] - lo["difficulty"])
+            p = lo["axis_pull"] + w * (hi["axis_pull"] - lo["axis_pull"])
+        else:  # the aim is outside what the tries reached: the best knobs, a fresh stream
+            b = tries[best[2]]
+            d, p = b["difficulty"], b["axis_pull"]
+        run(d, p)
+
+    key, seq, k = best
+    st = occlusion_stats(seq.visibility, scene.fps)
+    seq.occlusion_search = {"requested": str(want), "aim_occluded_share": aim, "landed": tries[k]["landed"],
+                            "band": band_of(st), "chosen_try": k, "max_tries": max_tries, "tries": tries}
+    seq.label = str(want)
+    return seq
