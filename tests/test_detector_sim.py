@@ -6,7 +6,6 @@ expected behaviour can be computed exactly.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -268,15 +267,12 @@ def test_scaled():
     assert n.scaled(10).p_snap_other == 1.0 and n.scaled(10).conf_other == (0.0, 0.0)
 
 
-def test_speed(seq):
-    """2 subjects x 6 cameras x 250 frames: best of 3 well under 0.2 s (measured ~0.016 s)."""
-    cams = [0, 1, 2, 3, 0, 1]
-    frames = np.arange(250) % seq.joints2d.shape[2]
-    j = seq.joints2d[:, cams][:, :, frames]
-    v = seq.visibility[:, cams][:, :, frames]
-    best = np.inf
-    for i in range(3):
-        t0 = time.perf_counter()
-        simulate_detections(j, v, np.random.default_rng(i), image_size=(W, H))
-        best = min(best, time.perf_counter() - t0)
-    assert best < 0.2, best
+def test_same_seed_same_detections(seq):
+    """The simulated detector is a pure function of its generator: the same seed gives the
+    same detections bit for bit, another seed differs (speed: benchmarks/eval_speed.py)."""
+    j, v = seq.joints2d, seq.visibility
+    a = simulate_detections(j, v, np.random.default_rng(5), image_size=(W, H))
+    b = simulate_detections(j, v, np.random.default_rng(5), image_size=(W, H))
+    c = simulate_detections(j, v, np.random.default_rng(6), image_size=(W, H))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(np.nan_to_num(a), np.nan_to_num(c))

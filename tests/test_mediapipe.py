@@ -1,6 +1,5 @@
 """The MediaPipe BlazePose adapter (eval/mediapipe_detector.py) on a tiny rendered sequence."""
 import json
-import time
 
 import numpy as np
 import pytest
@@ -94,9 +93,8 @@ def test_cache_written_and_reused(seq, tmp_path, monkeypatch):
     def no_model(*a, **k):
         raise AssertionError("the detector ran again")
     monkeypatch.setattr(MD, "BlazePose", no_model)
-    t0 = time.perf_counter()
     kp2, info = MD.detect_sequence(path, S, C, T, boxes="oracle")
-    assert info["cached"] and time.perf_counter() - t0 < 1.0
+    assert info["cached"]
     np.testing.assert_array_equal(kp1, kp2)
     # read-only folder -> cache_dir (tracks mode, not cached beside the sequence yet)
     monkeypatch.undo()

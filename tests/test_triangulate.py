@@ -1,5 +1,4 @@
 """Calibrated triangulation baselines (eval.triangulate) on cases with a known answer."""
-import time
 
 import numpy as np
 import pytest
@@ -188,8 +187,9 @@ def test_perturbed_cameras_error_clearly_larger():
     assert e[0] < e[1] < e[2]
 
 
-def test_vectorised_speed():
-    # 4 cameras x 250 frames x 17 joints, one batched SVD: well under 0.5 s
+def test_batched_mixed_distortion_exact():
+    # 4 cameras x 250 frames x 17 joints in one batched call, one camera distorted: every
+    # point is recovered to < 1e-5 m (speed is measured by benchmarks/eval_speed.py, not here)
     C, T, J = 4, 250, 17
     K, R, t = _rig(C, T=T, seed=9)
     X = _points(T, J, seed=9)
@@ -197,10 +197,5 @@ def test_vectorised_speed():
     dist = np.zeros((C, 5))
     dist[0] = (-0.1, 0.01, 0, 0, 0)
     kp[0] = _observe(X, K[:1], R[:1], t[:1], dist[:1])[0]
-    triangulate_dlt(kp[:, :2], K[:, :2], R[:, :2], t[:, :2], dist)  # warm-up
-    t0 = time.perf_counter()
     Xh, valid = triangulate_dlt(kp, K, R, t, dist)
-    dt = time.perf_counter() - t0
-    print(f"\ntriangulate_dlt 4 cams x 250 frames x 17 joints (1 distorted cam): {1000 * dt:.1f} ms")
     assert valid.all() and np.abs(Xh - X).max() < 1e-5
-    assert dt < 0.5

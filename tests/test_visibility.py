@@ -346,10 +346,10 @@ def test_matches_per_ray_reference_on_random_scene():
     assert set(np.unique(vis)) == {VISIBLE, SELF_OCCLUDED, OTHER_OCCLUDED, OUT_OF_FRAME}
 
 
-def test_timing_budget():
-    """2 subjects x 4 cameras x 250 frames x 17 joints vs 2 x 18 capsules in < 2 s
-    (measured ~0.1 s on 2 CPU cores)."""
-    import time
+def test_full_size_chunks_match_per_frame():
+    """2 subjects x 4 cameras x 250 frames is computed in chunks; every frame's labels must
+    equal the labels of that frame computed on its own (a chunk-boundary bug would differ).
+    Speed is measured by benchmarks/labels_only.py."""
     rng = np.random.default_rng(0)
     S, C, T = 2, 4, 250
     J = np.zeros((S, T, 17, 3))
@@ -362,10 +362,13 @@ def test_timing_budget():
     ang = np.arange(C) * np.pi / 2 + 0.3
     K, R, t, dist = _cams(np.stack([5 * np.cos(ang), 5 * np.sin(ang), np.full(C, 1.5)], 1),
                           [[0, 0, 1.0]] * C, T=T)
-    t0 = time.perf_counter()
     vis = compute_visibility(J, caps, K, R, t, dist, (W, HGT))
-    assert time.perf_counter() - t0 < 2.0
     assert vis.shape == (S, C, T, 17)
+    for f in (0, 97, 249):
+        one = compute_visibility(J[:, f:f + 1], [tuple(x[f:f + 1] if x.ndim == 3 else x for x in c) for c in caps],
+                                 K[:, f:f + 1], R[:, f:f + 1], t[:, f:f + 1], dist, (W, HGT))
+        np.testing.assert_array_equal(vis[:, :, f:f + 1], one)
+    assert (vis == VISIBLE).any() and (vis != VISIBLE).any()
 
 
 def test_shape_validation():
