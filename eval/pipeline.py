@@ -86,6 +86,20 @@ class SequenceResult:
     seq_dir: object = None
     detection_2d: dict = field(default_factory=dict)  # raw 2D errors by visibility class (eval.detection_error)
     detector_info: dict = field(default_factory=dict)  # timings, cache file (mediapipe)
+    occlusion: dict = field(default_factory=dict)  # meta.json's occlusion statistics, band and request
+
+
+def sequence_occlusion(d: SequenceData) -> dict:
+    """The sequence's occlusion statistics and band: from meta.json, or computed from the
+    visibility labels for folders written before meta.json carried them."""
+    from synth.occlusion import band_of, occlusion_stats
+    occ = d.meta.get("occlusion")
+    if not occ:
+        st = occlusion_stats(d.gt["visibility"], float(d.meta["fps"]))
+        occ = {**st, "band": band_of(st), "search": None}
+    search = occ.get("search") or {}
+    return {**{k: v for k, v in occ.items() if k != "search"}, "requested": search.get("requested"),
+            "landed": search.get("landed")}
 
 
 def _seq_rng(name: str, seed: int, what: str):
@@ -193,7 +207,7 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
                                       gt_root_world=gt["joints3d_world"][s_true, :, 0]))
     res = SequenceResult(name=d.path.name, scene=d.meta["scene"], fps=float(d.meta["fps"]), n_cams=C,
                          subjects=subjects, identity=ident, cameras=cams, seq_dir=d.path,
-                         detection_2d=det_err, detector_info=det_info)
+                         detection_2d=det_err, detector_info=det_info, occlusion=sequence_occlusion(d))
     if cfg.views_ablation:
         for k in range(1, C + 1):
             errs = []

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from collections import defaultdict
 from pathlib import Path
 
@@ -42,6 +43,7 @@ def aggregate(results, cfg_dict: dict) -> dict:
                     sel = (nv == k) & np.isfinite(e)
                     by_nvis[m][k][0] += float(e[sel].sum())
                     by_nvis[m][k][1] += int(sel.sum())
+        entry["occlusion"] = r.occlusion
         per_seq[r.name] = entry
     scenes = sorted(per_scene)
     table = {m: {s: float(np.nanmean(per_scene[s][m])) for s in scenes} for m in METHODS}
@@ -71,8 +73,28 @@ def aggregate(results, cfg_dict: dict) -> dict:
                                       for m in METHODS},
         "joint_counts_by_views_visible": {int(k): v[1] for k, v in sorted(by_nvis["flex"].items())},
         "identity": ident,
+        "by_occlusion_band": by_band(results, per_seq),
         "sequences": per_seq,
     }
+
+
+def by_band(results, per_seq: dict) -> dict:
+    """MPJPE of every method per occlusion band (the band each sequence landed in, from
+    its meta.json), with the number of sequences and their mean occlusion statistics."""
+    from synth.occlusion import BANDS
+    out = {}
+    for band in BANDS:
+        rs = [r for r in results if r.occlusion.get("band") == band]
+        if not rs:
+            continue
+        out[band] = {"sequences": len(rs), "names": [r.name for r in rs],
+                     **{f"mean_{k}": float(np.mean([r.occlusion[k] for r in rs]))
+                        for k in ("occluded_share", "other_share", "self_share", "out_share", "le1_share")},
+                     "mpjpe_mm": {m: float(np.nanmean([per_seq[r.name]["methods"][m].get("mpjpe_mm", np.nan) for r in rs]))
+                                  for m in METHODS},
+                     "pa_mpjpe_mm": {m: float(np.nanmean([per_seq[r.name]["methods"][m].get("pa_mpjpe_mm", np.nan) for r in rs]))
+                                     for m in METHODS}}
+    return out
 
 
 def detector_summary(results, detector: str, boxes: str) -> dict:
@@ -125,6 +147,24 @@ def _md_table(header, rows):
     return "\n".join(out)
 
 
+def band_md(rep: dict) -> list[str]:
+    """report.md's difficulty section: MPJPE per occlusion band and method."""
+    bb = rep.get("by_occlusion_band") or {}
+    if not bb:
+        return []
+    bands = list(bb)
+    methods = list(rep["table1_mpjpe_mm"])
+    rows = [["sequences"] + [str(bb[b]["sequences"]) for b in bands],
+            ["mean occluded share"] + [f"{bb[b]['mean_occluded_share']:.3f}" for b in bands],
+            ["mean share hidden by the other person"] + [f"{bb[b]['mean_other_share']:.3f}" for b in bands],
+            ["mean share seen by <= 1 camera"] + [f"{bb[b]['mean_le1_share']:.3f}" for b in bands]]
+    rows += [[f"{METHODS[m]} MPJPE (mm)"] + [f"{bb[b]['mpjpe_mm'][m]:.1f}" for b in bands] for m in methods]
+    return ["## MPJPE by occlusion band", "",
+            "Band = the share of joint-views not visible (synth.occlusion: low < 0.20 <= medium < 0.30 <= hard; hard "
+            "also has a joint seen by <= 1 camera for >= 0.5 s), from each sequence's meta.json.", "",
+            _md_table(["", *bands], rows), ""]
+
+
 def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -158,8 +198,9 @@ def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     lines += ["## MPJPE by the number of cameras that see the joint", "",
               _md_table(["views visible"] + [str(k) for k in nv],
                         [[METHODS[m]] + ["-" if v is None else f"{v:.1f}" for v in rep["mpjpe_by_views_visible_mm"][m].values()] for m in t1]), ""]
+    lines += band_md(rep)
     lines += detection_md({rep["config"]["detector"]: rep})
-    lines += ["Plots: `mpjpe_vs_views_visible.png`, `per_joint.png`, `trajectory_<seq>.png`, `mpjpe_over_time_<seq>.png`. "
+    lines += ["Plots: `mpjpe_vs_views_visible.png`, `mpjpe_by_band.png`, `per_joint.png`, `trajectory_<seq>.png`, `mpjpe_over_time_<seq>.png`. "
               "Per sequence: `<seq>/<method>/subject<s>.npz` (`joints3d_cam` (C, T, 17, 3) m, root-relative, camera "
               "frames, NaN where missing), `<seq>/flex/subject<s>.bvh`, and `<seq>/overlay/cam<c>.mp4` for rendered sequences.", ""]
     (out_dir / "report.md").write_text("\n".join(lines))
@@ -249,6 +290,24 @@ def _plots(rep, out_dir, results):
     files.append(out_dir / "mpjpe_vs_views_visible.png")
     plt.close(fig)
 
+    bb = rep.get("by_occlusion_band") or {}
+    if bb:
+        bands, methods = list(bb), list(rep["table1_mpjpe_mm"])
+        fig, ax = plt.subplots(figsize=(7, 4))
+        w = 0.8 / len(methods)
+        for i, m in enumerate(methods):
+            ax.bar(np.arange(len(bands)) + (i - (len(methods) - 1) / 2) * w, [bb[b]["mpjpe_mm"][m] for b in bands],
+                   w, label=METHODS[m])
+        ax.set_xticks(np.arange(len(bands)),
+                      [f"{b}\n({bb[b]['sequences']} seq, {bb[b]['mean_occluded_share']:.0%} occluded)" for b in bands])
+        ax.set_ylabel("MPJPE (mm)")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3, axis="y")
+        fig.tight_layout()
+        fig.savefig(out_dir / "mpjpe_by_band.png", dpi=110)
+        files.append(out_dir / "mpjpe_by_band.png")
+        plt.close(fig)
+
     fig, ax = plt.subplots(figsize=(9, 4))
     w = 0.8 / len(METHODS)
     for i, m in enumerate(METHODS):
@@ -271,7 +330,9 @@ def _plots(rep, out_dir, results):
         for sr in r.subjects:
             e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds["flex"], sr.gt), sr.gt).mean(-1)  # (C, T)
             e = np.where(sr.present, e, np.nan)
-            ax.plot(np.nanmean(e, axis=0), label=f"subject {sr.true_subject}")
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # frames no view detected: NaN, a gap in the line
+                ax.plot(np.nanmean(e, axis=0), label=f"subject {sr.true_subject}")
             occl = (sr.n_views_visible < r.n_cams).mean(-1)  # share of joints not seen by every camera
             ax.fill_between(np.arange(len(occl)), 0, occl * np.nanmax(e), alpha=0.12, step="mid")
         ax.set_xlabel("frame")

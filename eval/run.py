@@ -51,6 +51,25 @@ def find_sequences(root: Path) -> list[Path]:
     return seqs
 
 
+def dataset_info(root: Path) -> dict | None:
+    """name/status/size of a dataset root written by ``synth.dataset`` (None otherwise);
+    warns when the dataset is not complete (an interrupted or failed generation)."""
+    f = Path(root) / "dataset.json"
+    if not f.is_file():
+        return None
+    import json
+    try:
+        ds = json.loads(f.read_text())
+    except ValueError as e:
+        raise EvalError(f"{f} is not valid JSON ({e}); regenerate it with python -m synth.dataset") from None
+    info = {"name": ds.get("name"), "status": ds.get("status"), "n_sequences": ds.get("n_sequences"),
+            "command": ds.get("command")}
+    if info["status"] != "complete":
+        print(f"warning: dataset {root} has status {info['status']!r} (generation interrupted or failed); "
+              "evaluating the sequences that are complete. Rerun its synth.dataset command to finish it.", file=sys.stderr)
+    return info
+
+
 def main(argv=None) -> int:
     p = _Parser(prog="python -m eval.run", description=__doc__.split("\n")[0])
     p.add_argument("root", help="a sequence folder or a folder of sequences")
@@ -82,6 +101,7 @@ def main(argv=None) -> int:
             except DetectorUnavailable as e:
                 raise EvalError(str(e)) from None
         seqs = find_sequences(Path(a.root))
+        a.dataset = dataset_info(Path(a.root))
         import flex
         try:
             model = flex.load(a.weights)
@@ -163,7 +183,7 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
         results.append(res)
     if not results:
         raise EvalError(f"no sequence could be scored ({len(skipped)} skipped; first: {skipped[0][1]})")
-    cfg_dict = asdict(cfg) | {"root": str(a.root), "weights": a.weights or "bundled", "sequences": [r.name for r in results],
+    cfg_dict = asdict(cfg) | {"root": str(a.root), "dataset": getattr(a, "dataset", None), "weights": a.weights or "bundled", "sequences": [r.name for r in results],
                               "skipped": {str(p): why for p, why in skipped},
                               "command": "python -m eval.run " + " ".join(sys.argv[1:])}
     if detector != "mediapipe":

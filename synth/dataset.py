@@ -1,0 +1,418 @@
+"""``python -m synth.dataset SPEC.yaml --out DIR``: generate a dataset of sequences from a spec.
+
+    python -m synth.dataset specs/occlusion_stress.yaml --out datasets/occ --workers 2
+    python -m synth.dataset specs/occlusion_stress.yaml --out /shared/occ --dask tcp://scheduler:8786
+
+A spec (YAML) is the cross product of its list-valued axes; every entry becomes one
+``synth.render`` job, named ``<scene>_s<seed>_c<cams>[_<occlusion>][_<engine>]``::
+
+    name: occlusion-stress        # free text
+    scenes: [boxing, dance, crossing]
+    seeds: [0, 1]                 # or {start: 0, count: 2}
+    cams: 4                       # int or list
+    occlusion: [low, medium, hard]  # band, target share, or null (plain rig); one or a list
+    engine: labels                # labels (labels only), workbench or cycles; one or a list
+    frames: 150
+    fps: 25
+    resolution: 640x480
+    samples: 16                   # Cycles samples
+    distortion: false             # labels only
+    occlusion_tries: 12
+
+The output root gets ``dataset.json`` (the resolved spec, the job list with each job's
+exact ``synth.render`` command, per-sequence occlusion statistics, a per-band summary,
+versions, the command and ``status``). Reruns are idempotent: a sequence whose folder is
+complete (has ``meta.json``) and was made by the same command is skipped; anything else
+is (re)generated. Sequence folders are written atomically by ``synth.io.write_sequence``,
+and ``dataset.json`` says ``"status": "running"`` until every job succeeded, so an
+interrupted run never looks complete.
+
+Parallelism is per sequence. ``--workers N`` (default: CPU count) runs jobs in N local
+processes; a job that renders gets a fresh process (bpy is process-global). ``--dask
+ADDRESS`` submits the same jobs to a Dask distributed scheduler (``local`` starts a
+LocalCluster of N single-threaded worker processes on this machine); workers need this
+project installed and the output root on shared storage, and should run one thread each
+(``dask worker ADDRESS --nthreads 1``) because bpy is not thread-safe. Dask over Ray:
+it is pure Python and pip-installable in seconds, its LocalCluster is the same code path
+as a real cluster, and a job is a plain function call, which is all this needs.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import shlex
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .io import COMPLETE_MARKER, check_writable
+from .motion.library import SCENES
+from .occlusion import BANDS, Difficulty
+from .render import ENGINES, CliError, RenderConfig, run
+
+DATASET_FILE = "dataset.json"
+DATASET_FORMAT = 1
+ENGINE_CHOICES = ("labels",) + ENGINES
+SPEC_KEYS = {"name", "scenes", "seeds", "cams", "occlusion", "engine", "frames", "fps", "resolution", "samples",
+             "distortion", "occlusion_tries"}
+DEFAULTS = {"name": "", "cams": 4, "occlusion": None, "engine": "labels", "frames": 150, "fps": 25.0,
+            "resolution": "640x480", "samples": 16, "distortion": False, "occlusion_tries": 12}
+
+
+class SpecError(ValueError):
+    """A spec that cannot be used; the message is the one line the user sees."""
+
+
+# ----------------------------------------------------------------------------- spec
+
+def _as_list(x):
+    return list(x) if isinstance(x, (list, tuple)) else [x]
+
+
+def _ints(key, x):
+    vals = _as_list(x)
+    if not vals or not all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
+        raise SpecError(f"spec {key!r} must be an int or a list of ints, got {x!r}")
+    return vals
+
+
+def load_spec(path) -> dict:
+    """Read and check a spec file; returns the resolved spec (defaults filled, axes as lists)."""
+    import yaml
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"spec file not found: {path}")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise SpecError(f"{path} is not valid YAML: {str(e).splitlines()[0]}") from None
+    return resolve_spec(raw, source=str(path))
+
+
+def resolve_spec(raw, source: str = "spec") -> dict:
+    """Check a spec dict and fill defaults (see the module docstring for the keys)."""
+    if not isinstance(raw, dict):
+        raise SpecError(f"{source} must be a mapping of keys ({', '.join(sorted(SPEC_KEYS))}), got {type(raw).__name__}")
+    unknown = sorted(set(raw) - SPEC_KEYS)
+    if unknown:
+        raise SpecError(f"{source}: unknown key(s) {', '.join(unknown)}; accepted: {', '.join(sorted(SPEC_KEYS))}")
+    if "scenes" not in raw or "seeds" not in raw:
+        raise SpecError(f"{source} needs 'scenes' (some of {', '.join(SCENES)}) and 'seeds' (list or {{start, count}})")
+    s = {**DEFAULTS, **raw}
+    scenes = _as_list(s["scenes"])
+    bad = [x for x in scenes if x not in SCENES]
+    if bad or not scenes:
+        raise SpecError(f"{source}: unknown scene(s) {bad}; choose from {', '.join(SCENES)}")
+    seeds = s["seeds"]
+    if isinstance(seeds, dict):
+        if set(seeds) != {"start", "count"}:
+            raise SpecError(f"{source}: seeds as a mapping needs exactly 'start' and 'count', got {sorted(seeds)}")
+        start, count = _ints("seeds.start", seeds["start"])[0], _ints("seeds.count", seeds["count"])[0]
+        if count < 1:
+            raise SpecError(f"{source}: seeds.count must be >= 1, got {count}")
+        seeds = list(range(start, start + count))
+    seeds = _ints("seeds", seeds)
+    cams = _ints("cams", s["cams"])
+    if any(not 1 <= c <= 16 for c in cams):
+        raise SpecError(f"{source}: cams must be in 1..16, got {cams}")
+    occl = []
+    for o in _as_list(s["occlusion"]):
+        if o is None or o == "none":
+            occl.append(None)
+            continue
+        try:
+            occl.append(str(Difficulty.parse(o)))
+        except ValueError as e:
+            raise SpecError(f"{source}: {e}") from None
+    engines = _as_list(s["engine"])
+    bad = [e for e in engines if e not in ENGINE_CHOICES]
+    if bad:
+        raise SpecError(f"{source}: unknown engine(s) {bad}; choose from {', '.join(ENGINE_CHOICES)}")
+    for key, vals in (("scenes", scenes), ("seeds", seeds), ("cams", cams), ("occlusion", occl), ("engine", engines)):
+        if len(set(vals)) != len(vals):
+            raise SpecError(f"{source}: {key} lists a value twice: {vals}")
+    for key in ("frames", "samples", "occlusion_tries"):
+        v = s[key]
+        if not isinstance(v, int) or isinstance(v, bool) or v < (2 if key == "frames" else 1):
+            raise SpecError(f"{source}: {key} must be an int >= {2 if key == 'frames' else 1}, got {v!r}")
+    try:
+        fps = float(s["fps"])
+    except (TypeError, ValueError):
+        raise SpecError(f"{source}: fps must be a number, got {s['fps']!r}") from None
+    if not 1.0 <= fps <= 240.0:
+        raise SpecError(f"{source}: fps must be in 1..240, got {fps:g}")
+    try:
+        w, h = (int(v) for v in str(s["resolution"]).lower().split("x"))
+    except ValueError:
+        raise SpecError(f"{source}: resolution must look like 640x480, got {s['resolution']!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise SpecError(f"{source}: resolution sides must be in 16..8192, got {s['resolution']!r}")
+    if not isinstance(s["distortion"], bool):
+        raise SpecError(f"{source}: distortion must be true or false, got {s['distortion']!r}")
+    if s["distortion"] and any(e != "labels" for e in engines):
+        raise SpecError(f"{source}: distortion cannot be rendered; use engine: labels")
+    return {"name": str(s["name"]), "scenes": scenes, "seeds": seeds, "cams": cams, "occlusion": occl,
+            "engine": engines, "frames": s["frames"], "fps": fps, "resolution": f"{w}x{h}", "samples": s["samples"],
+            "distortion": s["distortion"], "occlusion_tries": s["occlusion_tries"]}
+
+
+def job_name(scene, seed, cams, occlusion, engine, many_engines: bool) -> str:
+    name = f"{scene}_s{seed}_c{cams}" + (f"_{occlusion}" if occlusion else "")
+    return name + (f"_{engine}" if many_engines else "")
+
+
+def expand_jobs(spec: dict, out_root) -> list[dict]:
+    """The spec's jobs in a fixed order: each {name, config (RenderConfig fields), command}."""
+    jobs = []
+    many = len(spec["engine"]) > 1
+    w, h = (int(v) for v in spec["resolution"].split("x"))
+    for scene, seed, cams, occl, eng in itertools.product(spec["scenes"], spec["seeds"], spec["cams"],
+                                                          spec["occlusion"], spec["engine"]):
+        name = job_name(scene, seed, cams, occl, eng, many)
+        argv = ["--scene", scene, "--seed", str(seed), "--cams", str(cams), "--frames", str(spec["frames"]),
+                "--fps", f"{spec['fps']:g}", "--res", spec["resolution"]]
+        argv += ["--labels-only"] if eng == "labels" else ["--engine", eng] + (["--samples", str(spec["samples"])] if eng == "cycles" else [])
+        argv += ["--distortion"] if spec["distortion"] else []
+        argv += ["--occlusion", occl, "--occlusion-tries", str(spec["occlusion_tries"])] if occl else []
+        argv += ["--name", name, "--out", str(Path(out_root))]
+        cfg = RenderConfig(scene=scene, cams=cams, frames=spec["frames"], fps=spec["fps"], res=(w, h), seed=seed,
+                           out=str(Path(out_root)), labels_only=eng == "labels", engine="workbench" if eng == "labels" else eng,
+                           samples=spec["samples"], distortion=spec["distortion"], occlusion=occl or "",
+                           occlusion_tries=spec["occlusion_tries"], name=name, progress=False)
+        jobs.append({"name": name, "scene": scene, "seed": seed, "cams": cams, "occlusion": occl, "engine": eng,
+                     "config": cfg, "command": "python -m synth.render " + " ".join(shlex.quote(a) for a in argv)})
+    return jobs
+
+
+# ----------------------------------------------------------------------------- running
+
+def is_complete(out_root: Path, job: dict) -> bool:
+    """The job's folder is a finished sequence made by exactly this job's command."""
+    meta = Path(out_root) / job["name"] / COMPLETE_MARKER
+    if not meta.is_file():
+        return False
+    try:
+        return json.loads(meta.read_text()).get("command") == job["command"]
+    except (OSError, ValueError):
+        return False
+
+
+def run_job(job: dict) -> dict:
+    """Generate one job (in whatever process calls it); never raises for a failed job."""
+    t0 = time.perf_counter()
+    try:
+        run(job["config"], job["command"])
+        return {"name": job["name"], "ok": True, "seconds": round(time.perf_counter() - t0, 3)}
+    except (CliError, ValueError, OSError, RuntimeError, ImportError) as e:
+        return {"name": job["name"], "ok": False, "seconds": round(time.perf_counter() - t0, 3),
+                "error": f"{type(e).__name__}: {e}"}
+
+
+def _clean_stale(out_root: Path, jobs: list[dict]) -> int:
+    """Remove temporary folders an interrupted run left for these jobs."""
+    names = {j["name"] for j in jobs}
+    n = 0
+    for p in out_root.iterdir():
+        if p.is_dir() and p.name.startswith(".") and (".partial-" in p.name or ".old-" in p.name):
+            if p.name[1:].rsplit(".", 1)[0] in names:
+                shutil.rmtree(p, ignore_errors=True)
+                n += 1
+    return n
+
+
+def _write_json_atomic(path: Path, obj) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=1)
+    os.replace(tmp, path)
+
+
+def _versions(needs_bpy: bool) -> dict:
+    from importlib import metadata
+    v = {"python": sys.version.split()[0], "numpy": np.__version__}
+    for pkg in ("flexstudio", "scipy") + (("bpy",) if needs_bpy else ()):
+        try:
+            v[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            v[pkg] = None
+    try:
+        import subprocess
+        here = Path(__file__).resolve().parent
+        v["git_commit"] = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
+                                         timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        v["git_commit"] = None
+    return v
+
+
+def summarize(out_root: Path, jobs: list[dict]) -> tuple[list[dict], dict]:
+    """Per-sequence records (from each meta.json) and a summary per requested difficulty."""
+    recs = []
+    for j in jobs:
+        meta_path = Path(out_root) / j["name"] / COMPLETE_MARKER
+        rec = {k: j[k] for k in ("name", "scene", "seed", "cams", "occlusion", "engine", "command")}
+        if meta_path.is_file():
+            occ = json.loads(meta_path.read_text()).get("occlusion", {})
+            search = occ.get("search") or {}
+            rec |= {"complete": True, "band": occ.get("band"), "landed": search.get("landed"),
+                    "tries": len(search.get("tries", [])) or None,
+                    "stats": {k: v for k, v in occ.items() if k not in ("search", "band")}}
+        else:
+            rec["complete"] = False
+        recs.append(rec)
+    summary = {}
+    keys = ("occluded_share", "self_share", "other_share", "out_share", "le1_share", "longest_le1_run_s")
+    for want in sorted({r["occlusion"] or "none" for r in recs}, key=lambda x: (x not in BANDS, list(BANDS).index(x) if x in BANDS else 0, x)):
+        rs = [r for r in recs if (r["occlusion"] or "none") == want and r["complete"]]
+        summary[want] = {"sequences": len(rs), "landed": sum(bool(r["landed"]) for r in rs),
+                         **{f"mean_{k}": (round(float(np.mean([r["stats"][k] for r in rs])), 4) if rs else None) for k in keys}}
+    return recs, summary
+
+
+def generate(spec: dict, out_root, workers: int = 1, dask: str | None = None, command: str = "",
+             progress: bool = True) -> dict:
+    """Generate every job of ``spec`` under ``out_root`` (skipping complete ones) and write
+    dataset.json. Returns the dataset.json dict; its ``status`` is ``complete`` only if
+    every job succeeded."""
+    from tqdm import tqdm
+    out_root = check_writable(Path(out_root))
+    jobs = expand_jobs(spec, out_root)
+    names = [j["name"] for j in jobs]
+    if len(set(names)) != len(names):
+        raise SpecError("two jobs of the spec would write the same folder; make the axes distinct")
+    _clean_stale(out_root, jobs)
+    todo = [j for j in jobs if not is_complete(out_root, j)]
+    base = {"format": "flexstudio-dataset", "format_version": DATASET_FORMAT, "name": spec["name"], "spec": spec,
+            "command": command, "versions": _versions(any(j["engine"] != "labels" for j in jobs)),
+            "n_sequences": len(jobs), "jobs": [{"name": j["name"], "command": j["command"]} for j in jobs]}
+    _write_json_atomic(out_root / DATASET_FILE, {**base, "status": "running"})
+    results = []
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="dataset", unit="seq", disable=not progress)
+    t0 = time.perf_counter()
+
+    def done(r):
+        results.append(r)
+        bar.update(1)
+        if not r["ok"]:
+            tqdm.write(f"failed {r['name']}: {r['error']}")
+
+    try:
+        if dask:
+            _run_dask(todo, dask, workers, done)
+        elif workers <= 1 or len(todo) <= 1:
+            for j in todo:
+                done(run_job(j))
+        else:
+            _run_local(todo, workers, done)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t0
+    recs, summary = summarize(out_root, jobs)
+    failed = [r for r in results if not r["ok"]]
+    ok = all(r["complete"] for r in recs) and not failed
+    ds = {**base, "status": "complete" if ok else "incomplete",
+          "this_run": {"generated": sum(r["ok"] for r in results), "skipped_complete": len(jobs) - len(todo),
+                       "failed": failed, "wall_s": round(wall, 2), "workers": workers, "dask": dask,
+                       "sequences_per_min": round(60 * len(results) / wall, 2) if results and wall > 0 else None},
+          "summary_by_occlusion": summary, "sequences": recs}
+    _write_json_atomic(out_root / DATASET_FILE, ds)
+    return ds
+
+
+def _run_local(todo, workers, done):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    renders = any(j["engine"] != "labels" for j in todo)
+    # rendered jobs: a fresh process each (bpy keeps process-global state); labels only: reuse
+    kw = {"max_tasks_per_child": 1} if renders else {}
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), **kw) as ex:
+        futs = [ex.submit(run_job, j) for j in todo]
+        try:
+            for f in as_completed(futs):
+                done(f.result())
+        except KeyboardInterrupt:
+            for f in futs:
+                f.cancel()
+            raise
+
+
+def _run_dask(todo, address, workers, done):
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise SpecError("--dask needs Dask distributed: pip install 'dask[distributed]'") from None
+    cluster = None
+    if address == "local":
+        cluster = LocalCluster(n_workers=max(workers, 1), threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(address, timeout="10s")
+        except (OSError, TimeoutError) as e:
+            raise SpecError(f"cannot reach the Dask scheduler at {address}: {e}") from None
+    try:
+        futs = client.map(run_job, todo, key=[f"synth-{j['name']}" for j in todo], pure=False)
+        for f in as_completed(futs):
+            done(f.result())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# ----------------------------------------------------------------------------- CLI
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise SpecError(f"{message} (see --help)")
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    p = _Parser(prog="python -m synth.dataset", description=__doc__.split("\n")[0])
+    p.add_argument("spec", help="dataset spec (YAML); see the module docstring / docs/dataset.md")
+    p.add_argument("--out", required=True, help="dataset root folder (created if missing)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="parallel processes (with --dask local: workers of the local cluster); default: CPU count")
+    p.add_argument("--dask", default=None, metavar="local|tcp://HOST:PORT",
+                   help="run the jobs on a Dask distributed cluster (local = a LocalCluster on this machine)")
+    p.add_argument("--dry-run", action="store_true", help="list the jobs and which are already complete; generate nothing")
+    try:
+        a = p.parse_args(argv)
+        if a.workers < 1:
+            raise SpecError(f"--workers must be >= 1, got {a.workers}")
+        spec = load_spec(a.spec)
+        if a.dry_run:
+            jobs = expand_jobs(spec, a.out)
+            for j in jobs:
+                print(("done  " if is_complete(Path(a.out), j) else "todo  ") + j["command"])
+            print(f"{len(jobs)} sequences")
+            return 0
+        command = "python -m synth.dataset " + " ".join(shlex.quote(x) for x in argv)
+        ds = generate(spec, a.out, workers=a.workers, dask=a.dask, command=command)
+    except KeyboardInterrupt:
+        print(f"error: interrupted; finished sequences are kept, {DATASET_FILE} says status running; rerun to resume",
+              file=sys.stderr)
+        return 130
+    except (SpecError, CliError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    r = ds["this_run"]
+    print(f"{ds['status']}: {ds['n_sequences']} sequences in {a.out}/ ({r['generated']} generated, "
+          f"{r['skipped_complete']} already complete, {len(r['failed'])} failed) in {r['wall_s']:.1f} s")
+    for want, s in ds["summary_by_occlusion"].items():
+        if s["sequences"]:
+            print(f"  occlusion {want:7s}: {s['sequences']} seq, landed {s['landed']}, mean occluded share "
+                  f"{s['mean_occluded_share']:.3f}, seen by <= 1 camera {s['mean_le1_share']:.3f}")
+    return 0 if ds["status"] == "complete" else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
