@@ -13,9 +13,9 @@ Search (at most ``max_tries`` labels-only builds, ~0.1-2 s each):
 
 1. the plain rig (knobs 0, the stream a run without ``--occlusion`` uses), then the four
    corners of the knob square; stop at the first try that lands;
-2. otherwise bisect between the closest tries on either side of the aim (a secant step
-   on ``occluded_share``), each with a fresh stream; without such a bracket, retry the best
-   knobs with fresh streams;
+2. otherwise step between the closest tries on either side of the aim (a secant step on
+   ``occluded_share``, at most 6), each with a fresh stream; without such a bracket, try
+   the edge midpoints of the knob square, then the best knobs with fresh streams;
 3. keep the try that lands closest to the aim, else the one that misses least, and record
    every try, so a user sees what was reachable.
 """
@@ -29,6 +29,8 @@ from .sequence import Sequence, build_sequence
 
 DEFAULT_MAX_TRIES = 12
 _FIRST_TRIES = [(0.0, 0.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)]
+_EDGE_TRIES = [(0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0), (0.5, 1.0), (0.5, -1.0), (-0.5, 1.0), (-0.5, -1.0)]
+_MAX_SECANTS = 6
 
 
 def _try(scene, n_cams, image_size, distortion, k, d, p):
@@ -69,17 +71,22 @@ def search_sequence(scene: Scene, n_cams: int, difficulty, image_size=(640, 480)
     for d, p in _FIRST_TRIES[:max_tries]:
         if run(d, p):
             break
+    edges = list(_EDGE_TRIES)
+    secants = 0
     while not any(t["landed"] for t in tries) and len(tries) < max_tries:
         below = [t for t in tries if t["occluded_share"] < aim]
         above = [t for t in tries if t["occluded_share"] >= aim]
-        if below and above:
+        if below and above and secants < _MAX_SECANTS:
             lo = max(below, key=lambda t: t["occluded_share"])
             hi = min(above, key=lambda t: t["occluded_share"])
             w = (aim - lo["occluded_share"]) / max(hi["occluded_share"] - lo["occluded_share"], 1e-6)
             w = min(max(w, 0.15), 0.85)  # keep off the ends: a bracket end was already tried
             d = lo["difficulty"] + w * (hi["difficulty"] - lo["difficulty"])
             p = lo["axis_pull"] + w * (hi["axis_pull"] - lo["axis_pull"])
-        else:  # the aim is outside what the tries reached: the best knobs, a fresh stream
+            secants += 1
+        elif edges:  # no usable bracket: other parts of the knob square
+            d, p = edges.pop(0)
+        else:  # the aim is outside what the knobs reach: the best knobs, a fresh stream
             b = tries[best[2]]
             d, p = b["difficulty"], b["axis_pull"]
         run(d, p)
