@@ -6,7 +6,8 @@ The simulated detector (:func:`synth.detector_sim.simulate_detections`) keeps id
 (:func:`shuffle_people`), re-creates them the way the FLEX paper does (a naive
 nearest-pose tracker per view, :func:`track_view`), measures how well that worked against
 the hidden true ids (:func:`identity_metrics`) and decides which track of each view is
-which person (:func:`associate_views`, scored by a caller-supplied consistency function;
+which person (:func:`associate_views`, scored by caller-supplied cues such as FLEX's
+multi-view consistency and :func:`motion_disagreement`;
 :func:`oracle_association` is the ground-truth ablation).
 
 Data layout (C cameras, T frames, 17 H36M joints, keypoints ``x px, y px, confidence``;
@@ -287,15 +288,17 @@ def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[[list[
 
     Every view-to-view assignment is tried with view 0 fixed as the reference: each other
     view's n tracks are permuted in all n! ways, (n!)^(C-1) hypotheses (for 2 tracks per
-    view: keep or swap, 2^(C-1)). The hypothesis with the lowest ``score_fn`` wins (ties:
-    the first in order, the identity first; non-finite scores never win).
+    view: keep or swap, 2^(C-1)). The hypothesis with the lowest score wins (ties: the
+    first in order, the identity first; non-finite scores never win).
 
     Args:
         tracks_per_view: C arrays (n, T, 17, 3), the tracks of each view (:func:`track_view`).
-        score_fn: ``score_fn(subjects) -> float``, lower is better; ``subjects`` is a list
-            of n arrays (C, T, 17, 3), subject k's keypoints in every view under the
-            hypothesis (e.g. the FLEX reconstruction's reprojection / multi-view
-            consistency error). It must not modify its input.
+        score_fn: ``score_fn(subjects) -> float`` or a tuple of floats (several cues),
+            lower is better; ``subjects`` is a list of n arrays (C, T, 17, 3), subject k's
+            keypoints in every view under the hypothesis. It must not modify its input.
+            With several cues, each is standardised over the hypotheses (zero mean, unit
+            std) and the hypothesis with the lowest sum wins, so cues on different scales
+            weigh the same and a cue that cannot tell the hypotheses apart (std ~0) drops out.
         return_assignment: also return the chosen (C, n) assignment.
 
     Returns:
@@ -307,16 +310,64 @@ def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[[list[
     n_hyp = math.factorial(n) ** (C - 1)
     if n_hyp > 100_000:
         raise ValueError(f"associate_views: {n_hyp} hypotheses ({n} tracks, {C} views) is too many")
-    best, best_score = None, np.inf
+    hyps, scores = [], []
     for perms in itertools.product(itertools.permutations(range(n)), repeat=C - 1):
         assignment = np.array([tuple(range(n))] + list(perms), dtype=np.int64).reshape(C, n)
-        score = float(score_fn(_stack(views, assignment)))
-        if np.isfinite(score) and (best is None or score < best_score):
-            best, best_score = assignment, score
-    if best is None:
+        hyps.append(assignment)
+        scores.append(np.atleast_1d(np.asarray(score_fn(_stack(views, assignment)), dtype=float)))
+    S = np.stack(scores)  # (n_hyp, n_cues)
+    ok = np.isfinite(S).all(1)
+    if not ok.any():
         raise ValueError("associate_views: score_fn gave no finite score for any hypothesis")
+    if S.shape[1] > 1:
+        mu, sd = S[ok].mean(0), S[ok].std(0)
+        Z = np.where(sd > 1e-12 * np.maximum(np.abs(mu), 1.0), (S - mu) / np.maximum(sd, 1e-300), 0.0)
+        total = Z.sum(1)
+    else:
+        total = S[:, 0]
+    total = np.where(ok, total, np.inf)
+    best = hyps[int(np.argmin(total))]
     subjects = _stack(views, best)
     return (subjects, best) if return_assignment else subjects
+
+
+def motion_disagreement(subject_kp: np.ndarray, min_frames: int = 5) -> float:
+    """Camera-free cue that two views' tracks are the same person: their 2D motion happens
+    at the same moments. Per view, each joint's root-relative 2D speed per frame divided by
+    the track's median 2D body size (so zoom and distance drop out); for every view pair
+    and joint, the Pearson correlation of those speed series over the frames both views
+    detect. Returns minus the frame-weighted mean correlation (lower = more alike; NaN if
+    no pair has ``min_frames`` common frames). Two people rarely move at the same moments
+    (a boxer punches while the other slips); two walkers with similar gait can, so this is
+    combined with FLEX's multi-view consistency rather than used alone.
+
+    subject_kp: (C, T, 17, 3) one hypothesised subject's keypoints in every view.
+    """
+    kp = np.asarray(subject_kp, dtype=float)
+    C = kp.shape[0]
+    prof = []
+    for c in range(C):
+        xy = kp[c, ..., :2].copy()
+        xy[~(np.nan_to_num(kp[c, ..., 2]) > 0)] = np.nan
+        rel = xy - xy[:, PELVIS:PELVIS + 1]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN tracks give NaN, handled below
+            size = np.nanmedian(np.linalg.norm(rel[:, 1:], axis=-1))
+        prof.append(np.linalg.norm(np.diff(rel, axis=0), axis=-1) / (size if size > 0 else np.nan))  # (T-1, 17)
+    tot, n = 0.0, 0
+    for a in range(C):
+        for b in range(a + 1, C):
+            for j in range(1, N_JOINTS):
+                x, y = prof[a][:, j], prof[b][:, j]
+                m = np.isfinite(x) & np.isfinite(y)
+                if m.sum() < min_frames:
+                    continue
+                x, y = x[m] - x[m].mean(), y[m] - y[m].mean()
+                den = np.sqrt((x * x).sum() * (y * y).sum())
+                if den > 0:
+                    tot += float((x * y).sum() / den) * int(m.sum())
+                    n += int(m.sum())
+    return -tot / n if n else float("nan")
 
 
 def oracle_association(tracks_per_view: list[np.ndarray], assigned_per_view: Sequence,

@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eval.tracking import (association_accuracy, associate_views, identity_metrics, oracle_association,
-                           pose_distance, shuffle_people, track_view)
+from eval.tracking import (association_accuracy, associate_views, identity_metrics, motion_disagreement,
+                           oracle_association, pose_distance, shuffle_people, track_view)
 from synth.detector_sim import simulate_detections
 
 # a standing pose in px around its pelvis (x right, y down), 17 H36M joints
@@ -177,6 +177,54 @@ def test_associate_views_finds_the_minimal_hypothesis():
     views2 = [kp[::-1, c] if not sw else kp[:, c] for c, sw in enumerate(swap)]
     subjects2 = associate_views(views2, score)
     np.testing.assert_array_equal(subjects2[0], kp[1])
+
+
+def _punching(T, punch_frames, seed):
+    """(T, 17, 3) template pose whose right wrist jabs out (+40 px) at the given frames."""
+    rng = np.random.default_rng(seed)
+    kp = _people(np.full((1, 1, T), 300.0))[0, 0].copy()
+    for f in punch_frames:
+        kp[f:f + 3, 16, 0] -= np.array([20.0, 40.0, 20.0])[: T - f]
+    kp[..., :2] += rng.normal(0, 0.3, kp[..., :2].shape)
+    return kp
+
+
+def test_motion_disagreement_same_person_vs_other():
+    """The same motion seen in two views (one view mirrored, half the size, shifted) agrees
+    almost perfectly (correlation of the speed series ~ 1 -> score ~ -1); the motion of a
+    person punching at other moments does not (score > -0.3)."""
+    T = 60
+    a, b = _punching(T, [5, 25, 45], 0), _punching(T, [15, 35], 1)
+    a2 = a.copy()
+    a2[..., 0], a2[..., 1] = 500 - 0.5 * a[..., 0], 0.5 * a[..., 1] + 40  # another view of a
+    assert motion_disagreement(np.stack([a, a2])) < -0.9
+    assert motion_disagreement(np.stack([a, b])) > -0.3
+    gone = a2.copy()
+    gone[..., 2] = 0  # view never detects the person: no common frames
+    assert np.isnan(motion_disagreement(np.stack([a, gone])))
+
+
+def test_associate_views_standardises_several_cues():
+    """With C = 3 views and 2 tracks there are 4 hypotheses, scored in a fixed order. Cue A
+    prefers hypothesis 1, cue B hypothesis 0; standardised (z-scores, computed by hand:
+    sums -0.16, -0.04, -0.12, +0.32) hypothesis 0 wins, whatever the cues' scales (a raw
+    sum of 1e6 A + 1e-6 B would pick 1). A constant cue drops out: (A, 7) picks A's choice."""
+    C = 3
+    kp = _views_with_offsets(C)
+    views = [kp[:, c] for c in range(C)]
+    A, B = [3.0, 0.0, 2.0, 2.5], [0.0, 3.0, 1.0, 1.0]
+
+    def cues(fn):
+        calls = iter(range(4))
+        return lambda subjects: fn(next(calls))
+    hyp_order = [np.array([[0, 1], [a, 1 - a], [b, 1 - b]]) for a in (0, 1) for b in (0, 1)]
+    for scale in (1.0, 1e6):
+        _, got = associate_views(views, cues(lambda i: (scale * A[i], B[i] / scale)), return_assignment=True)
+        np.testing.assert_array_equal(got, hyp_order[0])
+    _, got = associate_views(views, cues(lambda i: 1e6 * A[i] + 1e-6 * B[i]), return_assignment=True)
+    np.testing.assert_array_equal(got, hyp_order[1])
+    _, got = associate_views(views, cues(lambda i: (A[i], 7.0)), return_assignment=True)
+    np.testing.assert_array_equal(got, hyp_order[1])
 
 
 def test_oracle_association_and_accuracy():
