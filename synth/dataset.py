@@ -203,8 +203,20 @@ def is_complete(out_root: Path, job: dict) -> bool:
         return False
 
 
+def _drop_inherited_bpy_paths() -> None:
+    """A process that imported bpy has bpy's own ``.../bpy/<ver>/scripts/modules`` on
+    sys.path; spawned children (local workers, Dask workers) inherit that sys.path, and
+    there ``import bpy`` would find the pure-Python ``bpy`` package of those scripts instead
+    of the compiled module (``No module named '_bpy'``). Drop those entries in a process
+    that has not imported bpy yet."""
+    if "bpy" in sys.modules:
+        return
+    sys.path[:] = [p for p in sys.path if not ("bpy" in Path(p).parts and "scripts" in Path(p).parts)]
+
+
 def run_job(job: dict) -> dict:
     """Generate one job (in whatever process calls it); never raises for a failed job."""
+    _drop_inherited_bpy_paths()
     t0 = time.perf_counter()
     try:
         run(job["config"], job["command"])

@@ -167,3 +167,17 @@ def test_eval_reports_by_band(serial, tmp_path):
     md = (out / "report.md").read_text()
     assert "## MPJPE by occlusion band" in md and (out / "mpjpe_by_band.png").is_file()
     assert "## MPJPE by the number of cameras that see the joint" in md
+
+
+@pytest.mark.blender
+def test_rendered_jobs_in_worker_processes_after_bpy_import(tmp_path):
+    """Regression: a parent that imported bpy has bpy's script folder on sys.path, which
+    spawned workers inherit; they must still import the compiled bpy and render (this
+    failed with "No module named '_bpy'" before run_job dropped those entries)."""
+    pytest.importorskip("bpy")
+    spec = resolve_spec({"scenes": ["boxing", "dance"], "seeds": [0], "cams": 1, "engine": "workbench",
+                         "frames": 3, "resolution": "160x120"})
+    ds = generate(spec, tmp_path, workers=2, progress=False)
+    assert ds["status"] == "complete", ds["this_run"]["failed"]
+    for name in ("boxing_s0_c1", "dance_s0_c1"):
+        assert (tmp_path / name / "views" / "cam0.mp4").stat().st_size > 1000
