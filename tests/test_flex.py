@@ -104,7 +104,7 @@ def test_short_training_run_lowers_the_loss():
         opt.zero_grad()
         terms["total"].backward()
         opt.step()
-        losses.append(float(terms["P"]))
+        losses.append(float(terms["P"].detach()))
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
 
 
