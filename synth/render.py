@@ -53,6 +53,8 @@ class RenderConfig:
     occlusion_tries: int = 12      #: bound on the rig search for --occlusion
     name: str = ""                 #: folder name (default <scene>_s<seed>[_<occlusion>])
     progress: bool = True          #: show the renderer's per-frame progress bar
+    sequences: int = 1             #: > 1: seeds seed..seed+N-1 as a dataset (synth.dataset), one folder each
+    workers: int = 0               #: with --sequences: parallel processes (0 = CPU count)
 
 
 def _res(text: str):
@@ -93,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "for >= 0.5 s) or within 0.02 of a target share such as 0.35; the result is recorded in meta.json")
     p.add_argument("--occlusion-tries", type=int, default=d.occlusion_tries,
                    help=f"at most this many rigs are tried for --occlusion (default {d.occlusion_tries})")
+    p.add_argument("--sequences", type=int, default=1, metavar="N",
+                   help="generate N sequences (seeds SEED..SEED+N-1) as a dataset: OUT/<scene>_s<seed>_c<cams>[_<occlusion>]/ "
+                        "plus OUT/dataset.json (same as python -m synth.dataset with a spec)")
+    p.add_argument("--workers", type=int, default=0, help="with --sequences: parallel processes (default: CPU count)")
     p.add_argument("--name", default="", help="output folder name (default <scene>_s<seed>, plus _<occlusion> with --occlusion)")
     p.add_argument("--character-map", default=None, metavar="mixamo|MAP.json",
                    help="bone map of --character: mixamo (default) or a JSON file {H36M joint: bone name}")
@@ -135,6 +141,13 @@ def parse_config(argv) -> RenderConfig:
             raise CliError(f"--{e}") from None
     if a.occlusion_tries < 1:
         raise CliError(f"--occlusion-tries must be >= 1, got {a.occlusion_tries}")
+    if a.sequences < 1 or a.workers < 0:
+        raise CliError(f"--sequences must be >= 1 and --workers >= 0, got {a.sequences} and {a.workers}")
+    if a.sequences > 1:
+        clash = [f for f, v in (("--bvh", a.bvh), ("--character", a.character), ("--name", a.name), ("--png", a.png),
+                                ("--overlay", a.overlay), ("--blend", a.blend)) if v]
+        if clash:
+            raise CliError(f"--sequences cannot be combined with {', '.join(clash)}; generate those sequences one by one")
     if a.name and (a.name.startswith(".") or "/" in a.name or "\\" in a.name or a.name != a.name.strip()):
         raise CliError(f"--name must be a plain folder name (no '/', not starting with '.'), got {a.name!r}")
     if a.character:
@@ -147,7 +160,7 @@ def parse_config(argv) -> RenderConfig:
                         out=a.out, bvh=tuple(a.bvh), labels_only=a.labels_only, engine=a.engine,
                         samples=a.samples, distortion=a.distortion, png=a.png, overlay=a.overlay, blend=a.blend,
                         character=tuple(a.character), character_map=character_map, occlusion=a.occlusion,
-                        occlusion_tries=a.occlusion_tries, name=a.name)
+                        occlusion_tries=a.occlusion_tries, name=a.name, sequences=a.sequences, workers=a.workers)
 
 
 def run(cfg: RenderConfig, command: str = "") -> Path:
@@ -197,12 +210,32 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
     return path
 
 
+def _run_many(cfg: RenderConfig) -> int:
+    """--sequences N: the same request for N consecutive seeds, through synth.dataset."""
+    import os
+
+    from .dataset import generate, resolve_spec
+    spec = resolve_spec({"name": f"{cfg.scene} x {cfg.sequences}", "scenes": [cfg.scene],
+                         "seeds": {"start": cfg.seed, "count": cfg.sequences}, "cams": cfg.cams,
+                         "occlusion": cfg.occlusion or None, "engine": "labels" if cfg.labels_only else cfg.engine,
+                         "frames": cfg.frames, "fps": cfg.fps, "resolution": f"{cfg.res[0]}x{cfg.res[1]}",
+                         "samples": cfg.samples, "distortion": cfg.distortion, "occlusion_tries": cfg.occlusion_tries})
+    command = "python -m synth.render " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    ds = generate(spec, cfg.out, workers=cfg.workers or os.cpu_count() or 1, command=command)
+    r = ds["this_run"]
+    print(f"{ds['status']}: {ds['n_sequences']} sequences in {cfg.out}/ ({r['generated']} generated, "
+          f"{r['skipped_complete']} already complete, {len(r['failed'])} failed) in {r['wall_s']:.1f} s; see dataset.json")
+    return 0 if ds["status"] == "complete" else 1
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     command = "python -m synth.render " + " ".join(shlex.quote(a) for a in argv)
     t0 = time.perf_counter()
     try:
         cfg = parse_config(argv)
+        if cfg.sequences > 1:
+            return _run_many(cfg)
         path = run(cfg, command)
     except KeyboardInterrupt:
         print("error: interrupted; no sequence was written", file=sys.stderr)

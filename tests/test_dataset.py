@@ -181,3 +181,20 @@ def test_rendered_jobs_in_worker_processes_after_bpy_import(tmp_path):
     assert ds["status"] == "complete", ds["this_run"]["failed"]
     for name in ("boxing_s0_c1", "dance_s0_c1"):
         assert (tmp_path / name / "views" / "cam0.mp4").stat().st_size > 1000
+
+
+def test_render_sequences_is_a_dataset(tmp_path, capsys):
+    """synth.render --sequences 3 = a one-scene dataset: 3 consecutive seeds, dataset.json,
+    the same gt bytes as the single-sequence command for that seed."""
+    from synth.render import main as render
+    assert render(["--scene", "dance", "--seed", "4", "--sequences", "3", "--frames", "30", "--labels-only",
+                   "--occlusion", "hard", "--workers", "1", "--out", str(tmp_path / "many")]) == 0
+    ds = json.loads((tmp_path / "many" / DATASET_FILE).read_text())
+    assert ds["status"] == "complete" and [s["name"] for s in ds["sequences"]] == [
+        "dance_s4_c4_hard", "dance_s5_c4_hard", "dance_s6_c4_hard"]
+    assert render(["--scene", "dance", "--seed", "5", "--frames", "30", "--labels-only", "--occlusion", "hard",
+                   "--out", str(tmp_path / "one")]) == 0
+    assert ((tmp_path / "one" / "dance_s5_hard" / "gt.npz").read_bytes()
+            == (tmp_path / "many" / "dance_s5_c4_hard" / "gt.npz").read_bytes())
+    assert render(["--sequences", "2", "--name", "x", "--labels-only", "--out", str(tmp_path / "bad")]) == 2
+    assert "--sequences cannot be combined with --name" in capsys.readouterr().err
