@@ -118,6 +118,9 @@ def main(argv=None) -> int:
     p.add_argument("--val-every", type=int, default=500, help="validate + checkpoint every N steps")
     p.add_argument("--out", default="runs/flex", help="checkpoint folder (default runs/flex)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--rig-knobs", action="store_true",
+                   help="half the pool sequences get random occlusion knobs of the camera rig (high/loose to "
+                        "eye-level/tight framing, on or off the pair axis), as the occlusion bands use")
     p.add_argument("--restart-lr", action="store_true",
                    help="with --resume: run a fresh cosine schedule from the resumed step to --steps (fine-tuning)")
     p.add_argument("--export", default=None, help="write the final generator weights here (e.g. assets/flex_default.pt)")
@@ -164,7 +167,8 @@ def main(argv=None) -> int:
         frac = min(max(s - s0, 0), args.steps - s0) / max(args.steps - s0, 1)
         return 0.5 * (1 + np.cos(np.pi * frac)) * 0.95 + 0.05
 
-    pool = Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_train)
+    pool = Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_train,
+                rig_knobs=args.rig_knobs)
     val = build_val_set(args.window * 2, bvh_held=bvh_held[:2])
     t0 = time.time()
     bar = tqdm(total=args.steps, initial=step, desc="training FLEX", unit="step")

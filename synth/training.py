@@ -37,8 +37,13 @@ class PoolSequence:
 
 
 def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.0,
-             bvh: str | Path | None = None) -> PoolSequence:
-    """One pool sequence; with ``bvh`` subject 0 performs that clip (random start)."""
+             bvh: str | Path | None = None, rig_knobs: bool = False) -> PoolSequence:
+    """One pool sequence; with ``bvh`` subject 0 performs that clip (random start).
+
+    rig_knobs: half of the sequences get random occlusion knobs of the rig
+    (``make_rig``'s ``difficulty`` and ``axis_pull``, uniform in [-1, 1], seeded by
+    (scene, seed)), so the model also sees the high, loosely framed and the eye-level,
+    tightly framed rigs the occlusion bands of ``synth.difficulty`` use."""
     if bvh is None:
         sc = make_scene(scene, seed, n_frames, fps)
     else:
@@ -55,7 +60,12 @@ def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.
         shift = clip.root_pos[:, :2].mean(0) - other.root_pos[:, :2].mean(0) + rng.uniform(1.5, 3.0) * _unit2(rng)
         other.root_pos[:, :2] += shift
         sc = Scene(name=scene, seed=seed, fps=fps, bodies=base.bodies, clips=[clip, other], info={"bvh": str(bvh)})
-    seq = build_sequence(sc, n_cams)
+    d = p = 0.0
+    if rig_knobs:
+        krng = scene_rng(scene, seed, "rig-knobs")
+        if krng.random() < 0.5:
+            d, p = (float(v) for v in krng.uniform(-1.0, 1.0, 2))
+    seq = build_sequence(sc, n_cams, rig_difficulty=d, rig_axis_pull=p)
     cam = seq.cameras
     return PoolSequence(name=f"{seq.name}" + (f"+{Path(bvh).stem}" if bvh else ""), joints2d=seq.joints2d,
                         visibility=seq.visibility, joints3d=seq.joints3d_world, rotations=seq.rotations,
@@ -109,8 +119,8 @@ class Pool:
     """A refreshable pool of generated sequences for on-the-fly training data."""
 
     def __init__(self, size: int, n_frames: int, seed: int, bvh_files=(), p_bvh: float = 0.35,
-                 seed_range=(0, 10_000), n_cams: int = 6, progress: bool = True):
-        self.n_frames, self.n_cams, self.p_bvh = n_frames, n_cams, p_bvh
+                 seed_range=(0, 10_000), n_cams: int = 6, progress: bool = True, rig_knobs: bool = False):
+        self.n_frames, self.n_cams, self.p_bvh, self.rig_knobs = n_frames, n_cams, p_bvh, rig_knobs
         self.bvh_files = [str(f) for f in bvh_files]
         self.rng = np.random.default_rng(seed)
         self.seed_range = seed_range
@@ -123,7 +133,7 @@ class Pool:
         bvh = None
         if self.bvh_files and self.rng.random() < self.p_bvh:
             bvh = self.bvh_files[int(self.rng.integers(len(self.bvh_files)))]
-        return generate(scene, seed, self.n_frames, self.n_cams, bvh=bvh)
+        return generate(scene, seed, self.n_frames, self.n_cams, bvh=bvh, rig_knobs=self.rig_knobs)
 
     def refresh(self, n: int = 1):
         for _ in range(n):

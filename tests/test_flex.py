@@ -137,3 +137,18 @@ def test_bundled_weights_reconstruct_a_held_out_sequence():
     err = M.mpjpe(out.joints3d, item["joints_cam"].astype(float))
     assert err < BUNDLED_BOUND_MM
     assert 0.1 < out.bones[1] < 0.7  # a human thigh, metres: metric size comes from the 2D alone
+
+
+def test_training_pool_rig_knobs():
+    """--rig-knobs: about half the pool sequences (seeded by scene and seed) get a rig with
+    occlusion knobs; the others, and every sequence without the flag, keep the plain rig
+    byte for byte (the benchmark's held-out set is generated without knobs)."""
+    from synth.training import generate
+    changed = 0
+    for seed in range(8):
+        plain = generate("boxing", seed, 20, 3)
+        knobs = generate("boxing", seed, 20, 3, rig_knobs=True)
+        assert generate("boxing", seed, 20, 3, rig_knobs=True).R.tobytes() == knobs.R.tobytes()
+        np.testing.assert_array_equal(plain.joints3d, knobs.joints3d)  # the motion never changes
+        changed += plain.R.tobytes() != knobs.R.tobytes()
+    assert 2 <= changed <= 6, changed
