@@ -12,7 +12,7 @@ from geometry.skeleton import MEAN_BONES_1P75, N_RIG
 torch.manual_seed(0)
 B, K, T = 2, 3, 24
 #: measured on the shipped weights (see assets/flex_default.md), with ~25% headroom
-BUNDLED_BOUND_MM = 110.0  # measured 83.7 mm with the 19,000-step weights (7,000-step: 115.1; untrained: ~300)
+BUNDLED_BOUND_MM = 110.0  # measured 84.8 mm with the 24,000-step weights (19,000: 83.7; 7,000: 115.1; untrained: ~300)
 
 
 def _inputs(b=B, k=K, t=T):
