@@ -388,8 +388,8 @@ class _Parser(argparse.ArgumentParser):
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    p = _Parser(prog="python -m synth.dataset", description=__doc__.split("\n")[0])
-    p.add_argument("spec", help="dataset spec (YAML); see the module docstring / docs/dataset.md")
+    p = _Parser(prog="python -m synth.dataset", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("spec", help="dataset spec (YAML): keys in the description above; example specs/occlusion_stress.yaml; output format docs/format.md")
     p.add_argument("--out", required=True, help="dataset root folder (created if missing)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="parallel processes (with --dask local: workers of the local cluster); default: CPU count")
