@@ -39,6 +39,7 @@ as a real cluster, and a job is a plain function call, which is all this needs.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import os
@@ -54,7 +55,7 @@ import numpy as np
 from .io import COMPLETE_MARKER, check_writable
 from .motion.library import SCENES
 from .occlusion import BANDS, Difficulty
-from .render import ENGINES, CliError, RenderConfig, run
+from .render import ENGINES, CliError, parse_config, run
 
 DATASET_FILE = "dataset.json"
 DATASET_FORMAT = 1
@@ -171,7 +172,6 @@ def expand_jobs(spec: dict, out_root) -> list[dict]:
     """The spec's jobs in a fixed order: each {name, config (RenderConfig fields), command}."""
     jobs = []
     many = len(spec["engine"]) > 1
-    w, h = (int(v) for v in spec["resolution"].split("x"))
     for scene, seed, cams, occl, eng in itertools.product(spec["scenes"], spec["seeds"], spec["cams"],
                                                           spec["occlusion"], spec["engine"]):
         name = job_name(scene, seed, cams, occl, eng, many)
@@ -181,10 +181,8 @@ def expand_jobs(spec: dict, out_root) -> list[dict]:
         argv += ["--distortion"] if spec["distortion"] else []
         argv += ["--occlusion", occl, "--occlusion-tries", str(spec["occlusion_tries"])] if occl else []
         argv += ["--name", name, "--out", str(Path(out_root))]
-        cfg = RenderConfig(scene=scene, cams=cams, frames=spec["frames"], fps=spec["fps"], res=(w, h), seed=seed,
-                           out=str(Path(out_root)), labels_only=eng == "labels", engine="workbench" if eng == "labels" else eng,
-                           samples=spec["samples"], distortion=spec["distortion"], occlusion=occl or "",
-                           occlusion_tries=spec["occlusion_tries"], name=name, progress=False)
+        # the job's config is what synth.render makes of its command: one mapping, one validation
+        cfg = dataclasses.replace(parse_config(argv), progress=False)
         jobs.append({"name": name, "scene": scene, "seed": seed, "cams": cams, "occlusion": occl, "engine": eng,
                      "config": cfg, "command": "python -m synth.render " + " ".join(shlex.quote(a) for a in argv)})
     return jobs

@@ -50,7 +50,7 @@ def search_sequence(scene: Scene, n_cams: int, difficulty, image_size=(640, 480)
     if not isinstance(max_tries, int) or max_tries < 1:
         raise ValueError(f"max_tries must be a positive int, got {max_tries!r}")
     aim = want.centre
-    tries, best = [], None  # best: (key, seq, index)
+    tries, best = [], None  # best: (key, seq, index, stats)
 
     def run(d, p):
         nonlocal best
@@ -62,7 +62,7 @@ def search_sequence(scene: Scene, n_cams: int, difficulty, image_size=(640, 480)
                       "landed": miss == 0.0})
         key = (miss > 0, miss if miss > 0 else abs(st["occluded_share"] - aim))
         if best is None or key < best[0]:
-            best = (key, seq, k)
+            best = (key, seq, k, st)
         if verbose:
             print(f"  occlusion try {k}: knobs ({d:+.2f}, {p:+.2f}) -> occluded {st['occluded_share']:.3f}"
                   f"{' (lands)' if miss == 0 else ''}", file=sys.stderr)
@@ -91,8 +91,7 @@ def search_sequence(scene: Scene, n_cams: int, difficulty, image_size=(640, 480)
             d, p = b["difficulty"], b["axis_pull"]
         run(d, p)
 
-    key, seq, k = best
-    st = occlusion_stats(seq.visibility, scene.fps)
+    _, seq, k, st = best
     seq.occlusion_search = {"requested": str(want), "aim_occluded_share": aim, "landed": tries[k]["landed"],
                             "band": band_of(st), "chosen_try": k, "max_tries": max_tries, "tries": tries}
     seq.label = str(want)
