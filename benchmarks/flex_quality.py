@@ -1,26 +1,36 @@
 """Quality of the bundled FLEX model on a fixed held-out synthetic set.
 
-    python benchmarks/flex_quality.py [--weights assets/flex_default.pt] [--frames 96]
+    python benchmarks/flex_quality.py [--weights assets/flex_default.pt] [--frames 96] [--no-fit]
 
 Held-out set: every motion-library scene x seeds 20000-20003 (never used in training,
 whose seeds are < 10,000), 4 moving cameras, both subjects, the first ``--frames`` frames.
-For 1-4 views (the first k cameras), exact 2D and simulated-detector 2D, prints:
-MPJPE (mm, the paper's per-sequence bone rescale), metric MPJPE (raw output), PA-MPJPE,
-acceleration error (mm/frame^2), bone-length error (mm), and for 4 views the averaged
-monocular variant (4 single-view runs: shared rotations and bones averaged, each view's
-own root rotation) next to the fused model.
+For 1-4 views (the first k cameras), exact 2D and simulated-detector 2D, prints for the
+network alone ("FLEX") and the network followed by the multi-view 2D fit of
+:mod:`flex.fit` ("FLEX + fit"): MPJPE (mm, the paper's per-sequence bone rescale), metric
+MPJPE (raw output), PA-MPJPE, acceleration error (mm/frame^2), bone-length error (mm), and
+MPJPE in the camera frame after :meth:`flex.api.FlexOutput.to_camera_frame` with the true
+intrinsics; for 4 views also the averaged monocular variant (4 single-view network runs:
+shared rotations and bones averaged, each view's own root rotation).
+
+Ground truth is expressed in each view's subject-centred frame (the camera turned to look
+at the root, :func:`geometry.camera.subject_frame_rotation`): without intrinsics, 2D fixes
+a body's orientation relative to the ray that sees it, not to the optical axis; on this
+set the difference alone (6.4 deg mean off-axis angle) is ~30 mm of camera-frame MPJPE.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import time
 
 import numpy as np
 
 from eval import metrics as M
 from eval.baselines import averaged_monocular
+from geometry.camera import subject_frame_rotation
 
 SEEDS = range(20000, 20004)
+COLS = ("MPJPE", "metric MPJPE", "PA-MPJPE", "accel mm/f^2", "bone err", "MPJPE cam frame")
 
 
 def held_out(frames: int):
@@ -35,37 +45,51 @@ def held_out(frames: int):
                     yield scene, det, sample_window(ps, rng, frames, 4, detector=det, subject=s, start=0, views=[0, 1, 2, 3])
 
 
+def scores(pred, gt, pred_cam=None, gt_cam=None) -> list[float]:
+    cam = M.mpjpe(pred_cam, gt_cam) if pred_cam is not None else float("nan")
+    return [M.mpjpe(pred, gt), M.mpjpe_metric(pred, gt), M.pa_mpjpe(pred, gt), M.accel_error(pred, gt),
+            M.bone_length_error(pred, gt), cam]
+
+
 def main():
     import flex
+    from tqdm import tqdm
     p = argparse.ArgumentParser()
     p.add_argument("--weights", default=None)
     p.add_argument("--frames", type=int, default=96)
+    p.add_argument("--no-fit", action="store_true", help="network only (skip the multi-view 2D fit rows)")
     p.add_argument("--json", default=None, help="also write the table as JSON here")
     a = p.parse_args()
     model = flex.load(a.weights)
-    rows = {}
-    for scene, det, item in held_out(a.frames):
-        kp, gt = item["kp"], item["joints_cam"].astype(float)
+    rows, fit_s, fit_n = {}, 0.0, 0
+    from synth.motion.library import SCENES
+    for scene, det, item in tqdm(held_out(a.frames), total=len(SCENES) * len(SEEDS) * 4, desc="held-out windows"):
+        kp, gt_cam = item["kp"], item["joints_cam"].astype(float)
+        gt = np.einsum("ktij,ktnj->ktni", subject_frame_rotation(item["root_cam"].astype(float)), gt_cam)
         for k in (1, 2, 3, 4):
-            out = model.reconstruct(kp[:k])
-            pr, g = out.joints3d, gt[:k]
-            r = rows.setdefault((det, f"FLEX {k} view{'s' if k > 1 else ''}"), [])
-            r.append([M.mpjpe(pr, g), M.mpjpe_metric(pr, g), M.pa_mpjpe(pr, g), M.accel_error(pr, g),
-                      M.bone_length_error(pr, g)])
+            for refine in ((False,) if a.no_fit else (False, True)):
+                t0 = time.perf_counter()
+                out = model.reconstruct(kp[:k], refine=refine)
+                if refine:
+                    fit_s, fit_n = fit_s + time.perf_counter() - t0, fit_n + k * a.frames
+                name = f"FLEX{' + fit' if refine else ''} {k} view{'s' if k > 1 else ''}"
+                rows.setdefault((det, name), []).append(
+                    scores(out.joints3d, gt[:k], out.to_camera_frame(item["K_cam"][:k]), gt_cam[:k]))
         pr = averaged_monocular(model, kp)
-        rows.setdefault((det, "averaged monocular (4 views)"), []).append(
-            [M.mpjpe(pr, gt), M.mpjpe_metric(pr, gt), M.pa_mpjpe(pr, gt), M.accel_error(pr, gt), M.bone_length_error(pr, gt)])
-    cols = ("MPJPE", "metric MPJPE", "PA-MPJPE", "accel mm/f^2", "bone err")
+        rows.setdefault((det, "averaged monocular (4 views)"), []).append(scores(pr, gt))
     table = {}
     for det in ("gt", "sim"):
         print(f"\n2D: {'exact (GT)' if det == 'gt' else 'simulated detector'}  ({len(rows[(det, 'FLEX 1 view')])} sequences)")
-        print(f"{'method':30s} " + " ".join(f"{c:>13s}" for c in cols))
-        for (d, name), vals in rows.items():
+        print(f"{'method':30s} " + " ".join(f"{c:>15s}" for c in COLS))
+        for (d, name), vals in sorted(rows.items(), key=lambda kv: ("fit" in kv[0][1], "mono" in kv[0][1], kv[0][1])):
             if d != det:
                 continue
             m = np.mean(vals, axis=0)
-            table[f"{det}/{name}"] = dict(zip(cols, [round(float(x), 2) for x in m]))
-            print(f"{name:30s} " + " ".join(f"{x:13.1f}" for x in m))
+            table[f"{det}/{name}"] = dict(zip(COLS, [round(float(x), 2) for x in m]))
+            print(f"{name:30s} " + " ".join(f"{x:15.1f}" for x in m))
+    if fit_n:
+        print(f"\nfit time: {1000 * fit_s / fit_n:.1f} ms per frame and view")
+        table["fit_ms_per_frame_view"] = round(1000 * fit_s / fit_n, 2)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(table, f, indent=1)

@@ -1,12 +1,17 @@
 """Reconstruction methods compared in the report, all on the same tracked detections.
 
 * ``flex``: the bundled FLEX model on all views (no camera parameters).
+* ``flex_fit``: the same, followed by the multi-view 2D fit of :mod:`flex.fit` (still no
+  camera parameters).
 * ``triangulation`` with exact cameras, and with extrinsics perturbed by 3% / 4% (the
   paper's protocol): confidence-weighted DLT (eval.triangulate), not extrinsic-free.
 * ``averaged monocular``: FLEX on each view alone; the K runs' shared rotations and bone
   lengths averaged, each view keeping its own root rotation (the paper's weaker variant).
 
-Every method returns root-relative joints (C, T, 17, 3) metres in each camera's frame.
+Every method returns root-relative joints (C, T, 17, 3) metres. Scoring happens in each
+view's subject-centred frame (:func:`geometry.camera.subject_frame_rotation` of the true
+root): FLEX predicts in it; methods that know the cameras predict in the camera frame and
+are turned by the same rotation as the ground truth (which leaves their errors unchanged).
 """
 from __future__ import annotations
 
@@ -42,6 +47,23 @@ def world_to_camera_root_relative(X_world, R, t):
     """World joints (T, 17, 3) -> root-relative joints (C, T, 17, 3) in each camera frame."""
     Xc = np.einsum("ctij,tnj->ctni", R, X_world) + t[:, :, None, :]
     return Xc - Xc[:, :, :1]
+
+
+def subject_frames(root_world, R, t):
+    """Camera -> subject-centred rotations (C, T, 3, 3) of every camera for a root path
+    (T, 3) world metres (:func:`geometry.camera.subject_frame_rotation`)."""
+    from geometry.camera import subject_frame_rotation
+    return subject_frame_rotation(np.einsum("ctij,tj->cti", R, root_world) + t)
+
+
+def camera_to_subject(J_cam, R_subj):
+    """Root-relative joints (C, T, 17, 3) camera frame -> subject-centred frame."""
+    return np.einsum("ctij,ctnj->ctni", R_subj, J_cam)
+
+
+def subject_to_camera(J_subj, R_subj):
+    """Inverse of :func:`camera_to_subject`."""
+    return np.einsum("ctji,ctnj->ctni", R_subj, J_subj)
 
 
 def triangulated_joints(kp, cams, rel_sigma: float, rng):

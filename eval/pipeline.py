@@ -16,12 +16,14 @@ from synth.detector_sim import DetectorNoise, oracle_detections, simulate_detect
 from synth.io import SequenceData
 
 from . import metrics as M
-from .baselines import averaged_monocular, triangulated_joints, world_to_camera_root_relative
+from .baselines import (averaged_monocular, camera_to_subject, subject_frames, triangulated_joints,
+                        world_to_camera_root_relative)
 from .detection_error import joint_errors
 
 #: report.json method keys -> the labels report.md shows
 METHODS = {
     "flex": "FLEX",
+    "flex_fit": "FLEX + multi-view 2D fit",
     "triangulation_exact": "triangulation (exact cameras)",
     "triangulation_perturbed_3pct": "triangulation (3% perturbed)",
     "triangulation_perturbed_4pct": "triangulation (4% perturbed)",
@@ -59,7 +61,9 @@ def detector_label(detector: str, boxes: str = "tracks") -> str:
 
 @dataclass
 class SubjectResult:
-    """Per reconstructed subject: predictions per method (C, T, 17, 3) and the GT."""
+    """Per reconstructed subject: predictions per method and the GT, (C, T, 17, 3) metres,
+    root-relative, in each view's subject-centred frame (``R_subj`` turns camera-frame
+    vectors into it)."""
 
     true_subject: int
     gt: np.ndarray
@@ -71,6 +75,7 @@ class SubjectResult:
     root_depth_over_focal: np.ndarray = None  # (C, T) FLEX root depth / focal length
     centre_px: np.ndarray = None              # (C, T, 2) detected 2D pelvis
     gt_root_world: np.ndarray = None          # (T, 3) true pelvis trajectory
+    R_subj: np.ndarray = None                 # (C, T, 3, 3) camera -> subject-centred frame
 
 
 @dataclass
@@ -134,23 +139,17 @@ def consistency_score(model, kp):
     3D output projected with a weak-perspective camera fitted to that view's 2D (scale and
     offset, least squares), the confidence-weighted residual relative to the 2D size.
     Lower is better; a wrong cross-view association cannot explain all views at once."""
+    import torch
+    from flex.fit import align_scale_offset
     out = model.reconstruct(kp)
-    P = out.joints3d[..., :2]  # (C, T, 17, 2) (x, y in the camera frame ~ image axes)
-    xy, w = kp[..., :2], np.nan_to_num(kp[..., 2])
-    xy = np.nan_to_num(xy)
-    num, den = 0.0, 0.0
-    for c in range(kp.shape[0]):
-        wc = w[c]
-        if wc.sum() <= 0:
-            continue
-        mp = (P[c] * wc[..., None]).sum(1) / np.maximum(wc.sum(1), 1e-9)[:, None]
-        mx = (xy[c] * wc[..., None]).sum(1) / np.maximum(wc.sum(1), 1e-9)[:, None]
-        p0, x0 = P[c] - mp[:, None], xy[c] - mx[:, None]
-        s = (wc[..., None] * p0 * x0).sum((1, 2)) / np.maximum((wc[..., None] * p0 * p0).sum((1, 2)), 1e-12)
-        r = np.linalg.norm(s[:, None, None] * p0 - x0, axis=-1)
-        size = np.sqrt((wc * (x0 ** 2).sum(-1)).sum(1) / np.maximum(wc.sum(1), 1e-9))
-        num += float((wc * r / np.maximum(size, 1e-6)[:, None]).sum())
-        den += float(wc.sum())
+    xy, w = np.nan_to_num(kp[..., :2]), np.nan_to_num(kp[..., 2])
+    res, _ = align_scale_offset(torch.from_numpy(out.joints3d[..., :2]), torch.from_numpy(xy.astype(float)),
+                                torch.from_numpy(w.astype(float)))
+    r = np.linalg.norm(res.numpy(), axis=-1)  # (C, T, 17)
+    x0 = xy - (xy * w[..., None]).sum(-2, keepdims=True) / np.maximum(w.sum(-1), 1e-9)[..., None, None]
+    size = np.sqrt((w * (x0 ** 2).sum(-1)).sum(-1) / np.maximum(w.sum(-1), 1e-9))  # (C, T) 2D body size
+    num = float((w * r / np.maximum(size, 1e-6)[..., None]).sum())
+    den = float(w.sum())
     return num / max(den, 1e-9)
 
 
@@ -207,18 +206,19 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         # the ground-truth person behind this reconstructed subject
         votes = [track_truth[c, chosen_assign[c, i]] for c in range(C)]
         s_true = int(np.bincount(votes, minlength=S).argmax())
-        g = world_to_camera_root_relative(gt["joints3d_world"][s_true], cams["R"], cams["t"])
+        R_subj = subject_frames(gt["joints3d_world"][s_true, :, 0], cams["R"], cams["t"])
+        g = camera_to_subject(world_to_camera_root_relative(gt["joints3d_world"][s_true], cams["R"], cams["t"]), R_subj)
         out = model.reconstruct(kp)
-        preds = {"flex": out.joints3d}
-        preds["triangulation_exact"] = triangulated_joints(kp, cams, 0.0, rng)[0]
-        preds["triangulation_perturbed_3pct"] = triangulated_joints(kp, cams, 0.03, rng)[0]
-        preds["triangulation_perturbed_4pct"] = triangulated_joints(kp, cams, 0.04, rng)[0]
+        preds = {"flex": out.joints3d, "flex_fit": model.reconstruct(kp, refine=True).joints3d}
+        for key, sigma in (("triangulation_exact", 0.0), ("triangulation_perturbed_3pct", 0.03),
+                           ("triangulation_perturbed_4pct", 0.04)):
+            preds[key] = camera_to_subject(triangulated_joints(kp, cams, sigma, rng)[0], R_subj)
         preds["flex_mono_avg"] = averaged_monocular(model, kp)
         centre = kp[:, :, 0, :2]  # detected 2D pelvis per view (C, T, 2), for the trajectory plot
         subjects.append(SubjectResult(true_subject=s_true, gt=g, preds=preds, present=present,
                                       n_views_visible=(vis[s_true] == 0).sum(0), kp=kp, flex_output=out,
                                       root_depth_over_focal=out.root_depth_over_focal, centre_px=centre,
-                                      gt_root_world=gt["joints3d_world"][s_true, :, 0]))
+                                      gt_root_world=gt["joints3d_world"][s_true, :, 0], R_subj=R_subj))
     res = SequenceResult(name=d.path.name, scene=d.meta["scene"], fps=float(d.meta["fps"]), n_cams=C,
                          subjects=subjects, identity=ident, cameras=cams, seq_dir=d.path,
                          detection_2d=det_err, detector_info=det_info, occlusion=sequence_occlusion(d))

@@ -12,6 +12,7 @@ from geometry.skeleton import H36M_JOINTS
 
 from . import detection_error as DE
 from . import metrics as M
+from .baselines import subject_to_camera
 from .pipeline import METHODS, detector_label, method_metrics
 
 
@@ -174,7 +175,9 @@ def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     scenes = [k for k in next(iter(t1.values())) if k != "mean"]
     lines = ["# Evaluation report", "",
              f"Sequences: {len(rep['sequences'])}; detector: `{rep['config']['detector']}` ({rep['detector']['label']}); association: "
-             f"`{rep['config']['association']}`. MPJPE protocol #1 in mm (17 joints, root-relative, each camera's frame), "
+             f"`{rep['config']['association']}`. MPJPE protocol #1 in mm (17 joints, root-relative, in each view's subject-centred frame: the camera turned "
+             "to look at the subject's root, the frame 2D without intrinsics determines; a rotation of the camera frame, so "
+             "methods that know the cameras score the same in either), "
              "prediction rescaled once per sequence to the ground truth's mean bone length, as the paper evaluated it.", "",
              "## MPJPE by method and scene (cf. the paper's Table 1)", "",
              _md_table(["method"] + scenes + ["mean"], [[METHODS[m]] + [f"{t1[m][s]:.1f}" for s in scenes + ["mean"]] for m in t1]), ""]
@@ -201,8 +204,9 @@ def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     lines += band_md(rep)
     lines += detection_md({rep["config"]["detector"]: rep})
     lines += ["Plots: `mpjpe_vs_views_visible.png`, `mpjpe_by_band.png`, `per_joint.png`, `trajectory_<seq>.png`, `mpjpe_over_time_<seq>.png`. "
-              "Per sequence: `<seq>/<method>/subject<s>.npz` (`joints3d_cam` (C, T, 17, 3) m, root-relative, camera "
-              "frames, NaN where missing), `<seq>/flex/subject<s>.bvh`, and `<seq>/overlay/cam<c>.mp4` for rendered sequences.", ""]
+              "Per sequence: `<seq>/<method>/subject<s>.npz` (`joints3d_subj` (C, T, 17, 3) m, root-relative, "
+              "subject-centred frames, NaN where missing; `joints3d_cam` the same in the camera frames; `R_subj` (C, T, 3, 3) "
+              "camera -> subject-centred), `<seq>/flex/subject<s>.bvh`, and `<seq>/overlay/cam<c>.mp4` for rendered sequences.", ""]
     (out_dir / "report.md").write_text("\n".join(lines))
     return [out_dir / "report.json", out_dir / "report.md"] + _plots(rep, out_dir, results) + write_arrays(results, out_dir)
 
@@ -218,7 +222,9 @@ def write_arrays(results, out_dir: Path) -> list[Path]:
                 d.mkdir(parents=True, exist_ok=True)
                 ok = sr.present & np.isfinite(pred).all(axis=(-1, -2))
                 f = d / f"subject{sr.true_subject}.npz"
-                np.savez_compressed(f, joints3d_cam=np.where(ok[..., None, None], pred, np.nan))
+                pred = np.where(ok[..., None, None], pred, np.nan)
+                np.savez_compressed(f, joints3d_subj=pred, joints3d_cam=subject_to_camera(pred, sr.R_subj),
+                                    R_subj=sr.R_subj)
                 files.append(f)
             f = out_dir / r.name / "flex" / f"subject{sr.true_subject}.bvh"
             sr.flex_output.to_bvh(f, fps=r.fps)
@@ -246,7 +252,7 @@ def _overlay_videos(r, out: Path) -> list[Path]:
         wr = cv2.VideoWriter(str(f), cv2.VideoWriter_fourcc(*"mp4v"), r.fps, (W, H))
         proj = []
         for sr in r.subjects:
-            P = M.scale_to_gt_bones(sr.preds["flex"], sr.gt)[c]  # (T, 17, 3) camera frame, root-relative
+            P = subject_to_camera(M.scale_to_gt_bones(sr.preds["flex"], sr.gt), sr.R_subj)[c]  # (T, 17, 3) camera frame, root-relative
             root = np.einsum("tij,tj->ti", cams["R"][c], sr.gt_root_world) + cams["t"][c]
             X = P + root[:, None]
             uv = np.einsum("tij,tnj->tni", cams["K"][c], X)

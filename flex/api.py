@@ -9,6 +9,7 @@ import torch
 
 from geometry.rotations import matrix_to_quat
 
+from .fit import FitConfig, fit_to_views
 from .model import Flex, FlexConfig
 from .normalize import normalize_views
 
@@ -23,15 +24,21 @@ MAX_VIEWS = 8
 class FlexOutput:
     """A reconstruction (numpy). K views, T frames.
 
-    joints3d: (K, T, 17, 3) metres, root-relative, in each input view's camera frame
-        (OpenCV axes: x right, y down, z forward).
+    joints3d: (K, T, 17, 3) metres, root-relative, in each input view's subject-centred
+        frame: the view's camera (OpenCV axes: x right, y down, z forward) turned, without
+        roll, until its optical axis passes through the subject's root
+        (:func:`geometry.camera.subject_frame_rotation`). Without intrinsics that is the
+        frame 2D can determine; :meth:`to_camera_frame` turns it into the camera frame
+        when the intrinsics are known.
     bones: (10,) metres, the one symmetric skeleton (geometry.skeleton.BONE_NAMES).
     rotations: (T, 20, 4) local rig quaternions wxyz shared by all views; the root entry
-        is the root rotation in view 0's camera frame.
-    root_rotations: (K, T, 4) root rotation in each view's camera frame.
+        is the root rotation in view 0's subject-centred frame.
+    root_rotations: (K, T, 4) root rotation in each view's subject-centred frame.
     root_depth_over_focal: (K, T) root depth divided by the focal length (m / px): with a
         known focal length f (px), depth = f * this.
     contacts: (T, 2) probability that [right, left] foot is planted.
+    root_px: (K, T, 2) the root (pelvis) pixel position each view's 2D put it at.
+    refined: whether the multi-view 2D fit (:mod:`flex.fit`) refined the network's output.
     """
 
     joints3d: np.ndarray
@@ -40,10 +47,29 @@ class FlexOutput:
     root_rotations: np.ndarray
     root_depth_over_focal: np.ndarray
     contacts: np.ndarray
+    root_px: np.ndarray
+    refined: bool = False
+
+    def to_camera_frame(self, K_intrinsics) -> np.ndarray:
+        """joints3d in each view's camera frame (K, T, 17, 3), root-relative, metres, given
+        the intrinsics: (3, 3) for all views or (K, 3, 3) / (K, T, 3, 3). Only the ray
+        through the root pixel is used (nothing is re-estimated)."""
+        from geometry.camera import subject_frame_rotation
+        Kin = np.asarray(K_intrinsics, dtype=float)
+        n_views, n_frames = self.joints3d.shape[:2]
+        try:
+            Kin = np.broadcast_to(Kin if Kin.ndim != 3 else Kin[:, None], (n_views, n_frames, 3, 3))
+        except ValueError:
+            raise ValueError(f"K_intrinsics must be (3, 3), ({n_views}, 3, 3) or ({n_views}, {n_frames}, 3, 3); "
+                             f"got {np.shape(K_intrinsics)}") from None
+        uv1 = np.concatenate([self.root_px, np.ones(self.root_px.shape[:-1] + (1,))], axis=-1)
+        ray = np.einsum("ktij,ktj->kti", np.linalg.inv(Kin), uv1)
+        R_subj = subject_frame_rotation(ray)  # camera -> subject-centred
+        return np.einsum("ktji,ktnj->ktni", R_subj, self.joints3d)
 
     def to_bvh(self, path, fps: float = 25.0, view: int = 0):
         """Export the motion as BVH (our rig; root path at the origin, the root rotation of
-        ``view`` turned from OpenCV camera axes to an upright Z-up world)."""
+        ``view`` turned from the view's (subject-centred, OpenCV) axes to an upright Z-up world)."""
         from geometry.bvh_writer import write_rig_bvh
         from geometry.rotations import quat_to_matrix
         q = self.rotations.copy()
@@ -62,10 +88,13 @@ class FlexReconstructor:
         self.model = model.eval()
         self.facts = facts or {}
 
-    @torch.no_grad()
-    def reconstruct(self, kp2d) -> FlexOutput:
+    def reconstruct(self, kp2d, refine: bool = False, fit: FitConfig | None = None) -> FlexOutput:
         """kp2d: (K, T, 17, 3) pixel x, pixel y, confidence (H36M-17 order). NaN joints
-        and confidence 0 are missing; a view may be missing in some frames."""
+        and confidence 0 are missing; a view may be missing in some frames.
+
+        refine: after the network, fit its output to the 2D of every view (:mod:`flex.fit`;
+        no camera parameters; about 1.5 s per 100 frames and view on one CPU core).
+        Without it the output is the network's alone (the paper's method)."""
         a = np.asarray(kp2d, dtype=np.float32)
         if a.ndim != 4 or a.shape[2:] != (17, 3):
             raise ValueError(f"kp2d must be (K, T, 17, 3) = views, frames, H36M joints, (x px, y px, confidence); got {a.shape}")
@@ -82,7 +111,10 @@ class FlexReconstructor:
             raise ValueError("kp2d has no joint with confidence > 0")
         kp = torch.from_numpy(a)[None]
         nv = normalize_views(kp)
-        out = self.model(nv["x"], nv["log_size"], nv["view_mask"])
+        with torch.no_grad():
+            out = self.model(nv["x"], nv["log_size"], nv["view_mask"])
+        if refine:
+            out = fit_to_views(out, nv["x"], nv["log_scale"], fit or FitConfig())
         log_zf = (out.log_depth - nv["log_scale"][..., None])[0]
         root_q = matrix_to_quat(out.root_rot[0].numpy().astype(np.float64))  # (K, T, 4)
         rot = out.local_quats[0].numpy().astype(np.float64)
@@ -92,7 +124,8 @@ class FlexReconstructor:
                           rotations=rot,
                           root_rotations=root_q,
                           root_depth_over_focal=np.exp(log_zf.numpy()).astype(np.float64),
-                          contacts=torch.sigmoid(out.contact_logits[0]).numpy().astype(np.float64))
+                          contacts=torch.sigmoid(out.contact_logits[0]).numpy().astype(np.float64),
+                          root_px=nv["centre"][0].numpy().astype(np.float64), refined=bool(refine))
 
 
 def load(path=None) -> FlexReconstructor:

@@ -45,26 +45,31 @@ class LossWeights:
 def generator_losses(out: FlexRaw, batch: dict, view_mask, log_scale, disc, w: LossWeights) -> dict:
     """All generator terms (tensors) and their weighted sum under key "total".
 
-    batch: joints_cam (B, K, T, 17, 3), bones (B, 10), log_zf (B, K, T), contact (B, T, 2),
-    root_cam (B, K, T, 3) (metres, camera frame; only for the foot-velocity term)."""
+    batch: joints_subj (B, K, T, 17, 3) root-relative, in each view's subject-centred frame
+    (the frame FLEX predicts in, see geometry.camera.subject_frame_rotation), bones (B, 10),
+    log_zf (B, K, T), contact (B, T, 2), root_quat_subj (B, K, T, 4), rotations (B, T, 20, 4);
+    for the foot-velocity term root_cam (B, K, T, 3) (metres, camera frame) and R_subj
+    (B, K, T, 3, 3) camera -> subject-centred frame (that frame turns with the subject, so
+    velocities are taken in the camera frame)."""
     m = view_mask.float()
-    err = torch.linalg.norm(out.joints3d - batch["joints_cam"], dim=-1).mean(-1)  # (B, K, T) metres
+    err = torch.linalg.norm(out.joints3d - batch["joints_subj"], dim=-1).mean(-1)  # (B, K, T) metres
     L_P = DM * (err * m).sum() / m.sum().clamp_min(1)
     L_S = F.mse_loss(DM * out.bones, DM * batch["bones"])
     target_depth = batch["log_zf"] + log_scale[..., None]  # scale-free log depth
     L_R = (((out.log_depth - target_depth) ** 2) * m).sum() / m.sum().clamp_min(1)
     L_F = F.binary_cross_entropy_with_logits(out.contact_logits, batch["contact"])
     # predicted feet in camera frame: ground-truth root path + predicted root-relative feet
-    feet = out.joints3d[..., [R_ANKLE, L_ANKLE], :] + batch["root_cam"][..., None, :]
+    feet_subj = out.joints3d[..., [R_ANKLE, L_ANKLE], :]
+    feet = torch.einsum("bktji,bktnj->bktni", batch["R_subj"], feet_subj) + batch["root_cam"][..., None, :]
     vel = torch.linalg.norm(feet[:, :, 1:] - feet[:, :, :-1], dim=-1)  # (B, K, T-1, 2)
     c = (batch["contact"][:, 1:] * batch["contact"][:, :-1])[:, None] * (m[:, :, 1:] * m[:, :, :-1])[..., None]
     L_FC = DM * (vel * c).sum() / c.sum().clamp_min(1)
     L_GAN = ((disc(out.local_quats) - 1.0) ** 2).mean()  # not detached: it trains the generator
     L_Q = out.local_quats.new_zeros(())
-    if w.Q > 0 and "rotations" in batch and "root_quat" in batch:
+    if w.Q > 0 and "rotations" in batch and "root_quat_subj" in batch:
         idx = list(PRED_JOINTS)
         dot = (out.local_quats[:, :, idx] * batch["rotations"][:, :, idx]).sum(-1).abs()
-        root_gt = quat_to_matrix(batch["root_quat"])
+        root_gt = quat_to_matrix(batch["root_quat_subj"])
         root_err = ((out.root_rot - root_gt) ** 2).sum((-1, -2))  # (B, K, T)
         L_Q = (1.0 - dot).mean() + (root_err * m).sum() / m.sum().clamp_min(1)
     total = w.P * L_P + w.S * L_S + w.GAN * L_GAN + w.R * L_R + w.F * L_F + w.FC * L_FC + w.Q * L_Q

@@ -15,7 +15,11 @@ exist in which frame. Nothing about cameras is ever given to the network.
   per view and frame, a root rotation and a scale-free log root depth.
 * E_S: one symmetric skeleton (10 bone lengths) per sequence (adaptive max-pool over time).
 * FK: :func:`geometry.kinematics.forward_kinematics` on the rig -> root-relative 3D joints
-  in each view's camera frame.
+  in each view's subject-centred frame: the camera turned to look at the root
+  (:func:`geometry.camera.subject_frame_rotation`). Root-centred 2D (weak perspective, no
+  intrinsics) says how a body is turned relative to the ray that sees it, not relative to
+  the optical axis, so that is the frame FLEX can recover; with intrinsics,
+  :meth:`flex.api.FlexOutput.to_camera_frame` turns it into the camera frame.
 * D: one least-squares discriminator per rotating joint on temporal rotation differences.
 """
 from __future__ import annotations
@@ -107,10 +111,10 @@ class FlexRaw:
     """Network outputs of a batch (torch tensors).
 
     local_quats (B, T, 20, 4) shared local rig rotations (root entry = identity);
-    root_rot (B, K, T, 3, 3) root rotation matrix in each view's camera frame;
+    root_rot (B, K, T, 3, 3) root rotation matrix in each view's subject-centred frame;
     log_depth (B, K, T) scale-free log root depth (see flex.normalize);
     contact_logits (B, T, 2); bones (B, 10) metres; joints3d (B, K, T, 17, 3) metres,
-    root-relative, camera frame of each view.
+    root-relative, subject-centred frame of each view.
     """
 
     local_quats: torch.Tensor
@@ -170,11 +174,17 @@ class Flex(nn.Module):
 
     @staticmethod
     def fk(local_quats, root_rot, bones):
-        """Root-relative H36M joints (B, K, T, 17, 3) in each view's camera frame, from the
+        """Root-relative H36M joints (B, K, T, 17, 3) in each view's frame (the root rotations'
+        frame: for FLEX the subject-centred frame of each view), from the
         shared local quaternions (B, T, 20, 4), per-view root rotation matrices
         (B, K, T, 3, 3) and bone lengths (B, 10)."""
+        return Flex.fk_matrices(quat_to_matrix(local_quats), root_rot, bones)
+
+    @staticmethod
+    def fk_matrices(local_rot, root_rot, bones):
+        """As :meth:`fk` with local rotation matrices (B, T, 20, 3, 3)."""
         B, K, T = root_rot.shape[:3]
-        Rl = quat_to_matrix(local_quats)[:, None].expand(B, K, T, N_RIG, 3, 3)
+        Rl = local_rot[:, None].expand(B, K, T, N_RIG, 3, 3)
         Rl = torch.cat([root_rot[..., None, :, :], Rl[..., 1:, :, :]], dim=-3)
         pos, _ = forward_kinematics_matrices(Rl, bones[:, None, None, :].expand(B, K, T, N_BONES))
         return pos[..., list(RIG_TO_H36M), :]

@@ -79,7 +79,7 @@ def validate(model, val_items) -> dict:
     for det, nv, item in val_items:
         b = to_torch({k: v[None] for k, v in item.items()})
         out, n = forward_batch(model, b)
-        s, r = mpjpe_scaled_mm(out.joints3d, b["joints_cam"], n["view_mask"])
+        s, r = mpjpe_scaled_mm(out.joints3d, b["joints_subj"], n["view_mask"])
         res.setdefault(f"{det}_{nv}v", []).append(s)
         res.setdefault(f"{det}_{nv}v_metric", []).append(r)
     model.train()

@@ -97,3 +97,33 @@ def intrinsics(focal_px, width, height):
     K[..., 1, 2] = height / 2.0
     K[..., 2, 2] = 1.0
     return K
+
+
+def subject_frame_rotation(root_cam):
+    """The rotation from a camera's frame to its *subject-centred* frame: the same camera
+    turned (with no roll) until its optical axis passes through the subject's root.
+
+    A method that sees only root-centred 2D (weak perspective, no intrinsics; FLEX) can
+    recover a body's orientation relative to the ray that views it, not relative to the
+    optical axis: a person 10 deg off-axis looks (to first order) like a person on the axis
+    turned by 10 deg. Expressing root-relative joints in this frame removes that part,
+    which no intrinsic-free method can know; for a method that does know the cameras it is
+    one rigid rotation applied to prediction and ground truth alike, so MPJPE is unchanged.
+
+    root_cam: (..., 3) root position in the camera frame (z > 0).
+    Returns R (..., 3, 3) with ``R @ root_cam`` along +z: the minimal rotation taking the
+    ray direction d to z, ``I + [v]x + [v]x^2 / (1 + c)`` with v = d x z, c = d . z.
+    """
+    d = np.asarray(root_cam, dtype=float)
+    if d.shape[-1] != 3:
+        raise ValueError(f"subject_frame_rotation: root_cam must be (..., 3), got {d.shape}")
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    if np.any(d[..., 2] <= 0):
+        raise ValueError("subject_frame_rotation: a root is not in front of its camera (z <= 0)")
+    v = np.stack([d[..., 1], -d[..., 0], np.zeros_like(d[..., 0])], axis=-1)  # d x (0, 0, 1)
+    c = d[..., 2]
+    vx = np.zeros(d.shape + (3,))
+    vx[..., 0, 1], vx[..., 0, 2] = -v[..., 2], v[..., 1]
+    vx[..., 1, 0], vx[..., 1, 2] = v[..., 2], -v[..., 0]
+    vx[..., 2, 0], vx[..., 2, 1] = -v[..., 1], v[..., 0]
+    return np.eye(3) + vx + (vx @ vx) / (1.0 + c)[..., None, None]

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from geometry.camera import subject_frame_rotation
 from geometry.rotations import matrix_to_quat, quat_to_matrix
 
 from .motion.library import SCENES, Scene, make_scene, scene_rng
@@ -83,8 +84,12 @@ def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_vie
     """One training example (numpy), from a random subject / window / view subset.
 
     Returns kp (V, W, 17, 3) px + confidence; joints_cam (V, W, 17, 3) root-relative metres
-    in each camera frame; root_quat (V, W, 4) root rotation in camera frame; log_zf (V, W)
+    in each camera frame; joints_subj (V, W, 17, 3) the same in each view's subject-centred
+    frame (geometry.camera.subject_frame_rotation: the camera turned to look at the root;
+    FLEX's target frame); R_subj (V, W, 3, 3) camera -> subject-centred frame;
+    root_quat_subj (V, W, 4) root rotation in the subject-centred frame; log_zf (V, W)
     log(root depth / focal length); root_cam (V, W, 3) root position in camera frame (m);
+    K_cam (V, W, 3, 3) intrinsics (for reporting only, never a network input);
     rotations (W, 20, 4); bones (10,); contact (W, 2).
     """
     S, C, T = ps.visibility.shape[:3]
@@ -107,11 +112,14 @@ def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_vie
     root_cam = Xc[:, :, 0].copy()
     joints_cam = Xc - root_cam[:, :, None]
     G0 = quat_to_matrix(ps.rotations[s, sl, 0])  # (W, 3, 3) root orientation in the world
-    root_quat = matrix_to_quat(np.einsum("vwij,wjk->vwik", R, G0))
+    R_subj = subject_frame_rotation(root_cam)  # (V, W, 3, 3)
+    joints_subj = np.einsum("vwij,vwnj->vwni", R_subj, joints_cam)
+    root_quat_subj = matrix_to_quat(np.einsum("vwij,vwjk,wkl->vwil", R_subj, R, G0))
     log_zf = np.log(np.maximum(root_cam[..., 2], 1e-3) / K[..., 0, 0])
     return {"kp": kp.astype(np.float32), "joints_cam": joints_cam.astype(np.float32),
-            "root_quat": root_quat.astype(np.float32), "log_zf": log_zf.astype(np.float32),
-            "root_cam": root_cam.astype(np.float32), "rotations": ps.rotations[s, sl].astype(np.float32),
+            "joints_subj": joints_subj.astype(np.float32), "R_subj": R_subj.astype(np.float32),
+            "root_quat_subj": root_quat_subj.astype(np.float32), "log_zf": log_zf.astype(np.float32),
+            "root_cam": root_cam.astype(np.float32), "K_cam": K.astype(np.float32), "rotations": ps.rotations[s, sl].astype(np.float32),
             "bones": ps.bones[s].astype(np.float32), "contact": ps.contact[s, sl].astype(np.float32)}
 
 

@@ -41,13 +41,18 @@ def test_exact_2d_exact_cameras_triangulation_is_exact(setup, tmp_path):
     assert rep["summary"]["methods"]["triangulation_exact"]["mpjpe_mm"] < 1.0
     ident = rep["sequences"]["boxing_s0"]["identity"]
     assert ident["idf1"] > 0.9 and ident["cross_view_accuracy"] == 1.0 and ident["idsw"] >= 0
-    z = np.load(out / "boxing_s0" / "flex" / "subject0.npz")["joints3d_cam"]
-    assert z.shape == (3, 40, 17, 3)
+    z = np.load(out / "boxing_s0" / "flex" / "subject0.npz")
+    assert z["joints3d_subj"].shape == (3, 40, 17, 3) and z["R_subj"].shape == (3, 40, 3, 3)
+    ok = np.isfinite(z["joints3d_subj"]).all(axis=(-1, -2))
+    assert ok.mean() > 0.9  # exact 2D: every subject is present in nearly every view-frame
+    # the two frames differ by R_subj: joints3d_subj = R_subj @ joints3d_cam
+    np.testing.assert_allclose(np.einsum("ctij,ctnj->ctni", z["R_subj"], z["joints3d_cam"])[ok],
+                               z["joints3d_subj"][ok], atol=1e-9)
     assert (out / "boxing_s0" / "flex" / "subject1.bvh").is_file()
     for f in ("report.md", "per_joint.png", "mpjpe_vs_views_visible.png", "mpjpe_over_time_boxing_s0.png"):
         assert (out / f).is_file()
     md = (out / "report.md").read_text()
-    assert "| FLEX |" in md and "triangulation (3% perturbed)" in md
+    assert "| FLEX |" in md and "| FLEX + multi-view 2D fit |" in md and "triangulation (3% perturbed)" in md
     e2 = rep["detection_2d_error"]["gt"]  # the 2D error table, computed for every detector
     assert e2["visible"]["median_px"] == 0.0 and e2["other_occluded"]["detection_rate"] == 1.0
     assert "## 2D detections vs the ground-truth 2D" in md

@@ -12,7 +12,9 @@ from geometry.skeleton import MEAN_BONES_1P75, N_RIG
 torch.manual_seed(0)
 B, K, T = 2, 3, 24
 #: measured on the shipped weights (see assets/flex_default.md), with ~25% headroom
-BUNDLED_BOUND_MM = 110.0  # measured 84.8 mm with the 24,000-step weights (19,000: 83.7; 7,000: 115.1; untrained: ~300)
+BUNDLED_BOUND_MM = 100.0  # measured 77.5 mm with the 30,000-step weights (subject-centred frame; untrained: ~300)
+#: the same with the multi-view 2D fit (flex.fit): measured 10.8 mm
+BUNDLED_FIT_BOUND_MM = 20.0
 
 
 def _inputs(b=B, k=K, t=T):
@@ -61,7 +63,8 @@ def _fake_batch(b=B, k=K, t=T):
     rot = torch.tensor(quat_identity((b, t, N_RIG)), dtype=torch.float32)
     rot[:, :, list(PRED_JOINTS)] += 0.1 * torch.randn(b, t, len(PRED_JOINTS), 4, generator=g)
     rot = rot / rot.norm(dim=-1, keepdim=True)
-    return {"joints_cam": 0.3 * torch.randn(b, k, t, 17, 3, generator=g), "bones": torch.full((b, 10), 0.25),
+    return {"joints_subj": 0.3 * torch.randn(b, k, t, 17, 3, generator=g), "bones": torch.full((b, 10), 0.25),
+            "R_subj": torch.eye(3).expand(b, k, t, 3, 3),
             "log_zf": torch.full((b, k, t), -5.0), "contact": (torch.rand(b, t, 2, generator=g) > 0.5).float(),
             "root_cam": torch.randn(b, k, t, 3, generator=g), "rotations": rot}
 
@@ -127,16 +130,20 @@ def test_reconstruct_validates_input():
 def test_bundled_weights_reconstruct_a_held_out_sequence():
     """flex.load() works offline with assets/flex_default.pt and reconstructs a held-out
     synthetic sequence (seed 20002, never used in training; exact 2D, 4 moving views):
-    MPJPE (paper rescale) below BUNDLED_BOUND_MM; see the model card for how it was measured."""
+    MPJPE (paper rescale, subject-centred frames) below BUNDLED_BOUND_MM, and below
+    BUNDLED_FIT_BOUND_MM with the multi-view 2D fit; see the model card for how it was measured."""
     from eval import metrics as M
     from synth.training import generate, sample_window
     model = load()
     ps = generate("dance", 20002, 64, 4)
     item = sample_window(ps, np.random.default_rng(0), 64, 4, detector="gt", subject=0, start=0, views=[0, 1, 2, 3])
     out = model.reconstruct(item["kp"])
-    err = M.mpjpe(out.joints3d, item["joints_cam"].astype(float))
+    err = M.mpjpe(out.joints3d, item["joints_subj"].astype(float))
     assert err < BUNDLED_BOUND_MM
     assert 0.1 < out.bones[1] < 0.7  # a human thigh, metres: metric size comes from the 2D alone
+    fitted = model.reconstruct(item["kp"], refine=True)
+    assert fitted.refined and M.mpjpe(fitted.joints3d, item["joints_subj"].astype(float)) < BUNDLED_FIT_BOUND_MM
+    assert fitted.bones.mean() == pytest.approx(out.bones.mean(), rel=0.05)  # the fit keeps the network's size
 
 
 def test_training_pool_rig_knobs():

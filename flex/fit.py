@@ -1,0 +1,132 @@
+"""Multi-view 2D fit: refine a FLEX reconstruction against the 2D it was given.
+
+FLEX (the network) lifts 2D to motion in one pass; it never checks that its answer
+re-projects onto the input. This optional second stage does, still without any camera
+parameter: it optimises the network's own output (shared local rotations, one skeleton,
+each view's root rotation) so that, in every view, the skeleton projects onto that view's
+2D joints, while staying smooth in time. With two or more views the views' depth
+ambiguities cancel and the fit removes most of the network's error (measured numbers:
+``benchmarks/flex_quality.py`` and the model card); with one view it only sharpens the 2D
+alignment.
+
+Projection model, per view and frame, in the view's subject-centred frame (the frame FLEX
+predicts in; see :func:`geometry.camera.subject_frame_rotation`): a pinhole looking at the
+root, ``p = a * X_xy / (1 + X_z / d) + o``. The scale ``a`` and offset ``o`` are solved in
+closed form (confidence-weighted least squares) at every step, so neither the focal length
+nor the position of the person in the image is needed. The root distance ``d`` is
+``f_k / (a * s_k)`` with one unknown focal length ``f_k`` per view (s_k the view's pixel
+scale), initialised from a guessed subject distance (``depth_guess_m``) and fitted:
+perspective is a small correction (about 10 mm of 2D misfit at 5 m for weak perspective
+on this generator's data, 1-3 mm with the distance known) and a rough ``f_k`` captures most
+of it.
+
+Loss: confidence-weighted Geman-McClure on the 2D residual (robust to detector outliers:
+swaps, snaps to the other person), in units of the view's 2D body size; squared joint
+acceleration; small pulls toward the network's rotations, bone lengths and the focal guess.
+Adam on the 6D rotation representation.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+
+from geometry.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
+
+from .model import PRED_JOINTS, Flex, FlexRaw
+
+
+@dataclass
+class FitConfig:
+    """Settings of the fit (defaults chosen on held-out seeds 20000-20002, see the model card)."""
+
+    iters: int = 600             #: Adam steps
+    lr: float = 0.02             #: Adam learning rate (6D rotations, log bones, log focal)
+    robust_scale: float = 0.2    #: Geman-McClure scale, in units of the view's RMS 2D body size
+    w_smooth: float = 0.1        #: joint acceleration term (per view, (m / frame^2)^2 x 1e4), 2+ views
+    w_smooth_one_view: float = 0.3  #: the same for a single view, where nothing else constrains depth
+    w_prior: float = 0.01        #: squared 6D distance from the network's local rotations
+    w_bones: float = 0.1         #: squared log change of each bone length (proportions; the size is the network's)
+    w_focal: float = 0.01        #: squared log change of each view's focal length from its guess
+    depth_guess_m: float = 5.0   #: subject distance that initialises each view's focal length
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def align_scale_offset(P, x, w):
+    """Closed-form 2D similarity without rotation: the scale a and offset o minimising
+    sum_j w_j |a P_j + o - x_j|^2 over the joints of each view-frame.
+
+    P, x: (..., J, 2); w: (..., J) >= 0. Returns the residual a P + o - x (..., J, 2) and
+    a (...,). View-frames with no weight get a = 0 and a zero residual."""
+    ws = w.sum(-1, keepdim=True).clamp_min(1e-6)
+    Pc = P - (w[..., None] * P).sum(-2, keepdim=True) / ws[..., None]
+    xc = x - (w[..., None] * x).sum(-2, keepdim=True) / ws[..., None]
+    a = (w * (Pc * xc).sum(-1)).sum(-1) / (w * (Pc ** 2).sum(-1)).sum(-1).clamp_min(1e-6)
+    seen = (w.sum(-1) > 0)[..., None, None]
+    return torch.where(seen, a[..., None, None] * Pc - xc, torch.zeros_like(xc)), a
+
+
+def fit_to_views(raw: FlexRaw, x, log_scale, cfg: FitConfig = FitConfig()) -> FlexRaw:
+    """Refine one network output (batch size 1) against its normalised 2D.
+
+    raw: the network's output for (1, K, T); x: (1, K, T, 17, 3) normalised 2D + confidence
+    and log_scale (1, K) from :func:`flex.normalize.normalize_views`.
+    Returns a FlexRaw with fitted local_quats, root_rot, bones and joints3d (log_depth and
+    contact_logits are the network's)."""
+    if raw.joints3d.shape[0] != 1:
+        raise ValueError(f"fit_to_views refines one sequence at a time; got a batch of {raw.joints3d.shape[0]}")
+    xy, w = x[0, ..., :2].detach(), x[0, ..., 2].detach()  # (K, T, 17, 2), (K, T, 17)
+    K, T = xy.shape[:2]
+    s = torch.exp(log_scale[0]).detach()[:, None]  # (K, 1) pixels per normalised unit
+    seen = w.sum(-1) > 0  # (K, T)
+    idx = list(PRED_JOINTS)
+    with torch.no_grad():
+        local0 = matrix_to_rot6d(quat_to_matrix(raw.local_quats[0, :, idx]))  # (T, 14, 6)
+        root0 = matrix_to_rot6d(raw.root_rot[0])  # (K, T, 6)
+        bones0 = raw.bones[0]
+    local6 = local0.clone().requires_grad_(True)
+    root6 = root0.clone().requires_grad_(True)
+    log_bones = torch.zeros_like(bones0, requires_grad=True)
+    log_focal = torch.zeros(K, 1, requires_grad=True)
+    opt = torch.optim.Adam([local6, root6, log_bones, log_focal], lr=cfg.lr)
+    eye = torch.eye(3).expand(T, 20, 3, 3)
+
+    def pose():
+        local = eye.clone()
+        local[:, idx] = rot6d_to_matrix(local6)
+        # 2D fixes proportions, not size (the closed-form scale absorbs it): the fit keeps
+        # the network's overall size (mean log change 0) and changes proportions only
+        bones = bones0 * torch.exp(log_bones - log_bones.mean())
+        return Flex.fk_matrices(local[None], rot6d_to_matrix(root6)[None], bones[None])[0], local, bones
+
+    focal0 = None
+    w_smooth = cfg.w_smooth if K > 1 else cfg.w_smooth_one_view
+    sig2 = cfg.robust_scale ** 2
+    for _ in range(cfg.iters):
+        X, _, _ = pose()  # (K, T, 17, 3) metres, subject-centred frames
+        _, a = align_scale_offset(X[..., :2], xy, w)  # weak perspective first: a (K, T) units / metre
+        a = a.detach().clamp_min(1e-3)
+        if focal0 is None:  # focal length (px) that puts the subject at depth_guess_m
+            a_seen = torch.where(seen, a * s, torch.full_like(a, float("nan")))
+            focal0 = (cfg.depth_guess_m * torch.nanmedian(a_seen, dim=1).values)[:, None]
+            focal0 = torch.where(torch.isfinite(focal0), focal0, torch.ones_like(focal0))
+        depth = (focal0 * torch.exp(log_focal) / (a * s)).clamp(0.5, 100.0)  # (K, T) metres
+        persp = (1.0 + X[..., 2] / depth[..., None]).clamp_min(0.2)
+        res, _ = align_scale_offset(X[..., :2] / persp[..., None], xy, w)
+        r2 = (res ** 2).sum(-1)
+        loss_2d = 100.0 * (w * sig2 * r2 / (r2 + sig2)).sum() / w.sum().clamp_min(1e-6)
+        acc = X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2]
+        loss = (loss_2d + w_smooth * 1e4 * (acc ** 2).sum(-1).mean()
+                + cfg.w_prior * ((local6 - local0) ** 2).sum(-1).mean()
+                + cfg.w_bones * ((log_bones - log_bones.mean()) ** 2).sum() + cfg.w_focal * (log_focal ** 2).sum())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        X, local, bones = pose()
+        q = torch.from_numpy(matrix_to_quat(local.double().numpy())).to(raw.local_quats.dtype)
+    return FlexRaw(local_quats=q[None], root_rot=rot6d_to_matrix(root6.detach())[None], log_depth=raw.log_depth,
+                   contact_logits=raw.contact_logits, bones=bones[None], joints3d=X[None])
+
