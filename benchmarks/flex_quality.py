@@ -1,6 +1,6 @@
 """Quality of the bundled FLEX model on a fixed held-out synthetic set.
 
-    python benchmarks/flex_quality.py [--weights assets/flex_default.pt] [--frames 96] [--no-fit]
+    python benchmarks/flex_quality.py [--weights assets/flex_default.pt] [--frames 96] [--no-fit] [--seeds 20000 4]
 
 Held-out set: every motion-library scene x seeds 20000-20003 (never used in training,
 whose seeds are < 10,000), 4 moving cameras, both subjects, the first ``--frames`` frames.
@@ -29,15 +29,15 @@ from eval import metrics as M
 from eval.baselines import averaged_monocular
 from geometry.camera import subject_frame_rotation
 
-SEEDS = range(20000, 20004)
+SEEDS = range(20000, 20004)  #: the held-out set the tables in assets/flex_default.md use
 COLS = ("MPJPE", "metric MPJPE", "PA-MPJPE", "accel mm/f^2", "bone err", "MPJPE cam frame")
 
 
-def held_out(frames: int):
+def held_out(frames: int, seeds=SEEDS):
     from synth.motion.library import SCENES
     from synth.training import generate, sample_window
     for scene in sorted(SCENES):
-        for seed in SEEDS:
+        for seed in seeds:
             ps = generate(scene, seed, frames, 4)
             for s in range(2):
                 for det in ("gt", "sim"):
@@ -58,12 +58,17 @@ def main():
     p.add_argument("--weights", default=None)
     p.add_argument("--frames", type=int, default=96)
     p.add_argument("--no-fit", action="store_true", help="network only (skip the multi-view 2D fit rows)")
+    p.add_argument("--seeds", type=int, nargs=2, default=(SEEDS.start, len(SEEDS)), metavar=("FIRST", "COUNT"),
+                   help="held-out seeds (default 20000 4; the training seeds are < 10,000)")
     p.add_argument("--json", default=None, help="also write the table as JSON here")
     a = p.parse_args()
+    if a.seeds[0] < 10_000 or a.seeds[1] < 1:
+        p.error(f"--seeds FIRST COUNT: FIRST must be >= 10000 (training uses seeds < 10,000) and COUNT >= 1; got {a.seeds}")
+    seeds = range(a.seeds[0], a.seeds[0] + a.seeds[1])
     model = flex.load(a.weights)
     rows, fit_s, fit_n = {}, 0.0, 0
     from synth.motion.library import SCENES
-    for scene, det, item in tqdm(held_out(a.frames), total=len(SCENES) * len(SEEDS) * 4, desc="held-out windows"):
+    for scene, det, item in tqdm(held_out(a.frames, seeds), total=len(SCENES) * len(seeds) * 4, desc="held-out windows"):
         kp, gt_cam = item["kp"], item["joints_cam"].astype(float)
         gt = np.einsum("ktij,ktnj->ktni", subject_frame_rotation(item["root_cam"].astype(float)), gt_cam)
         for k in (1, 2, 3, 4):
