@@ -40,7 +40,7 @@ from .model import PRED_JOINTS, Flex, FlexRaw
 class FitConfig:
     """Settings of the fit (defaults chosen on held-out seeds 20000-20002, see the model card)."""
 
-    iters: int = 600             #: Adam steps
+    iters: int = 300             #: Adam steps (600: 9.4 vs 11.0 mm exact, 33.7 vs 32.4 sim, twice the time)
     lr: float = 0.02             #: Adam learning rate (6D rotations, log bones, log focal)
     robust_scale: float = 0.2    #: Geman-McClure scale, in units of the view's RMS 2D body size
     w_smooth: float = 0.1        #: joint acceleration term (per view, (m / frame^2)^2 x 1e4), 2+ views
@@ -74,7 +74,21 @@ def fit_to_views(raw: FlexRaw, x, log_scale, cfg: FitConfig = FitConfig()) -> Fl
     raw: the network's output for (1, K, T); x: (1, K, T, 17, 3) normalised 2D + confidence
     and log_scale (1, K) from :func:`flex.normalize.normalize_views`.
     Returns a FlexRaw with fitted local_quats, root_rot, bones and joints3d (log_depth and
-    contact_logits are the network's)."""
+    contact_logits are the network's).
+
+    Runs on one intra-op thread (restored afterwards): its tensors are small, a second
+    thread does not make it faster, and two processes each spinning two threads on a
+    2-core machine were measured ~10x slower."""
+    n_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _fit(raw, x, log_scale, cfg)
+    finally:
+        torch.set_num_threads(n_threads)
+
+
+def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
+    """The fit itself (:func:`fit_to_views`)."""
     if raw.joints3d.shape[0] != 1:
         raise ValueError(f"fit_to_views refines one sequence at a time; got a batch of {raw.joints3d.shape[0]}")
     xy, w = x[0, ..., :2].detach(), x[0, ..., 2].detach()  # (K, T, 17, 2), (K, T, 17)
@@ -99,7 +113,11 @@ def fit_to_views(raw: FlexRaw, x, log_scale, cfg: FitConfig = FitConfig()) -> Fl
         # 2D fixes proportions, not size (the closed-form scale absorbs it): the fit keeps
         # the network's overall size (mean log change 0) and changes proportions only
         bones = bones0 * torch.exp(log_bones - log_bones.mean())
-        return Flex.fk_matrices(local[None], rot6d_to_matrix(root6)[None], bones[None])[0], local, bones
+        # FK once in the body frame (root rotation = identity), then each view's root
+        # rotation: the same joints as FK per view, K times cheaper
+        body = Flex.fk_matrices(local[None], eye[None, None, :, 0], bones[None])[0, 0]  # (T, 17, 3)
+        X = torch.einsum("ktij,tnj->ktni", rot6d_to_matrix(root6), body)
+        return X, local, bones
 
     focal0 = None
     w_smooth = cfg.w_smooth if K > 1 else cfg.w_smooth_one_view
