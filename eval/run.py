@@ -6,8 +6,10 @@ FLEX trains with, ``gt`` = exact 2D, ``mediapipe`` = MediaPipe BlazePose on the 
 views, optional extra, person boxes ``--boxes tracks`` or ``oracle`` from the renderer's
 masks), naive nearest-pose tracking per view, cross-view association without cameras
 (``flex`` = keep the view-to-view assignment FLEX explains best, ``oracle`` for ablation),
-FLEX reconstruction per subject, and the baselines on the same detections (DLT
-triangulation with exact / 3% / 4% perturbed extrinsics, averaged monocular FLEX). Writes
+FLEX reconstruction per subject (the network alone, and followed by the multi-view 2D fit
+of flex.fit), and the baselines on the same detections (DLT triangulation with exact / 3% /
+4% perturbed extrinsics, averaged monocular FLEX), all scored in each view's
+subject-centred frame (geometry.camera.subject_frame_rotation). Writes
 OUT/report.json, OUT/report.md and plots, with a 2D error table of the detector.
 
 ``--detector sim,gt,mediapipe`` runs the whole evaluation once per detector (each full
