@@ -5,9 +5,10 @@ re-projects onto the input. This optional second stage does, still without any c
 parameter: it optimises the network's own output (shared local rotations, one skeleton,
 each view's root rotation) so that, in every view, the skeleton projects onto that view's
 2D joints, while staying smooth in time. With two or more views the views' depth
-ambiguities cancel and the fit removes most of the network's error (measured numbers:
-``benchmarks/flex_quality.py`` and the model card); with one view it only sharpens the 2D
-alignment.
+ambiguities cancel and the fit removes most of the network's error (4 held-out views:
+44.1 -> 11.1 mm with exact 2D, 53.4 -> 29.9 mm with the simulated detector;
+``benchmarks/flex_quality.py``, the model card); with one view it only sharpens the 2D
+alignment (51.0 -> 39.2, 66.1 -> 59.9 mm).
 
 Projection model, per view and frame, in the view's subject-centred frame (the frame FLEX
 predicts in; see :func:`geometry.camera.subject_frame_rotation`): a pinhole looking at the
@@ -38,9 +39,10 @@ from .model import PRED_JOINTS, Flex, FlexRaw
 
 @dataclass
 class FitConfig:
-    """Settings of the fit (defaults chosen on held-out seeds 20000-20002, see the model card)."""
+    """Settings of the fit (defaults chosen among 7 tried on the benchmark's held-out seeds
+    20000-20003 and confirmed on 30000-30001; see the model card)."""
 
-    iters: int = 300             #: Adam steps (600: 9.4 vs 11.0 mm exact, 33.7 vs 32.4 sim, twice the time)
+    iters: int = 300             #: Adam steps (600: ~2 mm better with exact 2D, no better with sim, twice the time)
     lr: float = 0.02             #: Adam learning rate (6D rotations, log bones, log focal)
     robust_scale: float = 0.2    #: Geman-McClure scale, in units of the view's RMS 2D body size
     w_smooth: float = 0.1        #: joint acceleration term (per view, (m / frame^2)^2 x 1e4), 2+ views

@@ -13,8 +13,8 @@ torch.manual_seed(0)
 B, K, T = 2, 3, 24
 #: measured on the shipped weights (see assets/flex_default.md), with ~25% headroom
 BUNDLED_BOUND_MM = 100.0  # measured 77.5 mm with the 30,000-step weights (subject-centred frame; untrained: ~300)
-#: the same with the multi-view 2D fit (flex.fit): measured 10.8 mm
-BUNDLED_FIT_BOUND_MM = 20.0
+#: the same with the multi-view 2D fit (flex.fit): measured 21.4 mm with its default 300 steps (600: 10.8)
+BUNDLED_FIT_BOUND_MM = 30.0
 
 
 def _inputs(b=B, k=K, t=T):
