@@ -1,6 +1,7 @@
 """Quality of the bundled FLEX model on a fixed held-out synthetic set.
 
     python benchmarks/flex_quality.py [--weights assets/flex_default.pt] [--frames 96] [--no-fit] [--seeds 20000 4]
+                                      [--json table.json] [--plot mpjpe_vs_views.png]
 
 Held-out set: every motion-library scene x seeds 20000-20003 (never used in training,
 whose seeds are < 10,000), 4 moving cameras, both subjects, the first ``--frames`` frames.
@@ -51,6 +52,32 @@ def scores(pred, gt, pred_cam=None, gt_cam=None) -> list[float]:
             M.bone_length_error(pred, gt), cam]
 
 
+def plot_views(table: dict, path) -> None:
+    """MPJPE against the number of views, network vs network + fit, both 2D sources."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    ks = (1, 2, 3, 4)
+    for det, style in (("gt", "-"), ("sim", "--")):
+        for fit, colour in (("", "tab:blue"), (" + fit", "tab:red")):
+            ys = [table.get(f"{det}/FLEX{fit} {k} view{'s' if k > 1 else ''}", {}).get("MPJPE") for k in ks]
+            if any(y is None for y in ys):
+                continue
+            ax.plot(ks, ys, style, marker="o", color=colour,
+                    label=f"FLEX{fit}, {'exact' if det == 'gt' else 'simulated'} 2D")
+    ax.set_xticks(ks)
+    ax.set_xlabel("views")
+    ax.set_ylabel("MPJPE (mm, bone-rescaled)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("held-out synthetic set, subject-centred frames", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main():
     import flex
     from tqdm import tqdm
@@ -61,6 +88,7 @@ def main():
     p.add_argument("--seeds", type=int, nargs=2, default=(SEEDS.start, len(SEEDS)), metavar=("FIRST", "COUNT"),
                    help="held-out seeds (default 20000 4; the training seeds are < 10,000)")
     p.add_argument("--json", default=None, help="also write the table as JSON here")
+    p.add_argument("--plot", default=None, help="also plot MPJPE against the number of views here (PNG)")
     a = p.parse_args()
     if a.seeds[0] < 10_000 or a.seeds[1] < 1:
         p.error(f"--seeds FIRST COUNT: FIRST must be >= 10000 (training uses seeds < 10,000) and COUNT >= 1; got {a.seeds}")
@@ -98,6 +126,9 @@ def main():
     if a.json:
         with open(a.json, "w") as f:
             json.dump(table, f, indent=1)
+    if a.plot:
+        plot_views(table, a.plot)
+        print(f"wrote {a.plot}")
 
 
 if __name__ == "__main__":
