@@ -4,8 +4,8 @@
 
 A 250-frame, 4-camera boxing sequence (labels only), the simulated detector, tracking,
 FLEX-consistency association (2^3 hypotheses), FLEX, FLEX + the multi-view 2D fit, the
-three triangulation baselines, averaged monocular, the views ablation, and the report. Goal (issue 5): under 30 s on the
-2-core machine. Prints the wall time of each stage.
+three triangulation baselines, averaged monocular, the views ablation, and the report.
+Goal (issue 5): under 30 s on the 2-core machine. Prints the wall time of each stage.
 """
 from __future__ import annotations
 

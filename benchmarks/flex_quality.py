@@ -28,7 +28,7 @@ import numpy as np
 
 from eval import metrics as M
 from eval.baselines import averaged_monocular
-from geometry.camera import subject_frame_rotation
+from geometry.camera import camera_to_subject, subject_frame_rotation
 
 SEEDS = range(20000, 20004)  #: the held-out set the tables in assets/flex_default.md use
 COLS = ("MPJPE", "metric MPJPE", "PA-MPJPE", "accel mm/f^2", "bone err", "MPJPE cam frame")
@@ -98,7 +98,7 @@ def main():
     from synth.motion.library import SCENES
     for scene, det, item in tqdm(held_out(a.frames, seeds), total=len(SCENES) * len(seeds) * 4, desc="held-out windows"):
         kp, gt_cam = item["kp"], item["joints_cam"].astype(float)
-        gt = np.einsum("ktij,ktnj->ktni", subject_frame_rotation(item["root_cam"].astype(float)), gt_cam)
+        gt = camera_to_subject(gt_cam, subject_frame_rotation(item["root_cam"].astype(float)))
         for k in (1, 2, 3, 4):
             for refine in ((False,) if a.no_fit else (False, True)):
                 t0 = time.perf_counter()

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from geometry.camera import subject_frame_rotation, world_to_cam
 from geometry.rotations import quat_normalize, quat_to_matrix
 
 
@@ -52,18 +53,7 @@ def world_to_camera_root_relative(X_world, R, t):
 def subject_frames(root_world, R, t):
     """Camera -> subject-centred rotations (C, T, 3, 3) of every camera for a root path
     (T, 3) world metres (:func:`geometry.camera.subject_frame_rotation`)."""
-    from geometry.camera import subject_frame_rotation
-    return subject_frame_rotation(np.einsum("ctij,tj->cti", R, root_world) + t)
-
-
-def camera_to_subject(J_cam, R_subj):
-    """Root-relative joints (C, T, 17, 3) camera frame -> subject-centred frame."""
-    return np.einsum("ctij,ctnj->ctni", R_subj, J_cam)
-
-
-def subject_to_camera(J_subj, R_subj):
-    """Inverse of :func:`camera_to_subject`."""
-    return np.einsum("ctji,ctnj->ctni", R_subj, J_subj)
+    return subject_frame_rotation(world_to_cam(root_world[:, None], R, t)[..., 0, :])
 
 
 def triangulated_joints(kp, cams, rel_sigma: float, rng):

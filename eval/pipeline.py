@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from geometry.camera import camera_to_subject
 from synth.detector_sim import DetectorNoise, oracle_detections, simulate_detections
 from synth.io import SequenceData
 
 from . import metrics as M
-from .baselines import (averaged_monocular, camera_to_subject, subject_frames, triangulated_joints,
-                        world_to_camera_root_relative)
+from .baselines import averaged_monocular, subject_frames, triangulated_joints, world_to_camera_root_relative
 from .detection_error import joint_errors
 
 #: report.json method keys -> the labels report.md shows

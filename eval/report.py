@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
+from geometry.camera import subject_to_camera
 from geometry.skeleton import H36M_JOINTS
 
 from . import detection_error as DE
 from . import metrics as M
-from .baselines import subject_to_camera
 from .pipeline import METHODS, detector_label, method_metrics
 
 

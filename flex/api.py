@@ -54,7 +54,7 @@ class FlexOutput:
         """joints3d in each view's camera frame (K, T, 17, 3), root-relative, metres, given
         the intrinsics: (3, 3) for all views or (K, 3, 3) / (K, T, 3, 3). Only the ray
         through the root pixel is used (nothing is re-estimated)."""
-        from geometry.camera import subject_frame_rotation
+        from geometry.camera import subject_frame_rotation, subject_to_camera
         Kin = np.asarray(K_intrinsics, dtype=float)
         n_views, n_frames = self.joints3d.shape[:2]
         try:
@@ -64,8 +64,7 @@ class FlexOutput:
                              f"got {np.shape(K_intrinsics)}") from None
         uv1 = np.concatenate([self.root_px, np.ones(self.root_px.shape[:-1] + (1,))], axis=-1)
         ray = np.einsum("ktij,ktj->kti", np.linalg.inv(Kin), uv1)
-        R_subj = subject_frame_rotation(ray)  # camera -> subject-centred
-        return np.einsum("ktji,ktnj->ktni", R_subj, self.joints3d)
+        return subject_to_camera(self.joints3d, subject_frame_rotation(ray))
 
     def to_bvh(self, path, fps: float = 25.0, view: int = 0):
         """Export the motion as BVH (our rig; root path at the origin, the root rotation of
@@ -93,7 +92,7 @@ class FlexReconstructor:
         and confidence 0 are missing; a view may be missing in some frames.
 
         refine: after the network, fit its output to the 2D of every view (:mod:`flex.fit`;
-        no camera parameters; about 1.5 s per 100 frames and view on one CPU core).
+        no camera parameters; about 0.9 s per 100 frames and view on one CPU core).
         Without it the output is the network's alone (the paper's method)."""
         a = np.asarray(kp2d, dtype=np.float32)
         if a.ndim != 4 or a.shape[2:] != (17, 3):

@@ -28,7 +28,7 @@ Adam on the 6D rotation representation.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import torch
 
@@ -51,9 +51,6 @@ class FitConfig:
     w_bones: float = 0.1         #: squared log change of each bone length (proportions; the size is the network's)
     w_focal: float = 0.01        #: squared log change of each view's focal length from its guess
     depth_guess_m: float = 5.0   #: subject distance that initialises each view's focal length
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def align_scale_offset(P, x, w):
@@ -149,4 +146,3 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
         q = torch.from_numpy(matrix_to_quat(local.double().numpy())).to(raw.local_quats.dtype)
     return FlexRaw(local_quats=q[None], root_rot=rot6d_to_matrix(root6.detach())[None], log_depth=raw.log_depth,
                    contact_logits=raw.contact_logits, bones=bones[None], joints3d=X[None])
-

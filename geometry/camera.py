@@ -127,3 +127,14 @@ def subject_frame_rotation(root_cam):
     vx[..., 1, 0], vx[..., 1, 2] = v[..., 2], -v[..., 0]
     vx[..., 2, 0], vx[..., 2, 1] = -v[..., 1], v[..., 0]
     return np.eye(3) + vx + (vx @ vx) / (1.0 + c)[..., None, None]
+
+
+def camera_to_subject(points_cam, R_subj):
+    """Root-relative points (..., N, 3) in a camera frame -> the subject-centred frame,
+    with R_subj (..., 3, 3) from :func:`subject_frame_rotation`."""
+    return np.einsum("...ij,...nj->...ni", R_subj, points_cam)
+
+
+def subject_to_camera(points_subj, R_subj):
+    """Inverse of :func:`camera_to_subject`."""
+    return np.einsum("...ji,...nj->...ni", R_subj, points_subj)

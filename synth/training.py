@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from geometry.camera import subject_frame_rotation
+from geometry.camera import camera_to_subject, subject_frame_rotation
 from geometry.rotations import matrix_to_quat, quat_to_matrix
 
 from .motion.library import SCENES, Scene, make_scene, scene_rng
@@ -113,7 +113,7 @@ def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_vie
     joints_cam = Xc - root_cam[:, :, None]
     G0 = quat_to_matrix(ps.rotations[s, sl, 0])  # (W, 3, 3) root orientation in the world
     R_subj = subject_frame_rotation(root_cam)  # (V, W, 3, 3)
-    joints_subj = np.einsum("vwij,vwnj->vwni", R_subj, joints_cam)
+    joints_subj = camera_to_subject(joints_cam, R_subj)
     root_quat_subj = matrix_to_quat(np.einsum("vwij,vwjk,wkl->vwil", R_subj, R, G0))
     log_zf = np.log(np.maximum(root_cam[..., 2], 1e-3) / K[..., 0, 0])
     return {"kp": kp.astype(np.float32), "joints_cam": joints_cam.astype(np.float32),
