@@ -20,7 +20,7 @@ __all__ = [
     "quat_identity", "quat_mul", "quat_conj", "quat_normalize", "quat_rotate",
     "quat_to_matrix", "matrix_to_quat", "axis_angle_to_quat", "quat_to_axis_angle",
     "euler_to_quat", "quat_to_euler", "rot6d_to_matrix", "matrix_to_rot6d",
-    "quat_slerp", "quat_canonical", "quat_angle",
+    "quat_slerp", "quat_canonical", "quat_angle", "rotation_between",
 ]
 
 
@@ -206,3 +206,27 @@ def matrix_to_rot6d(R):
         import torch
         return torch.cat(cols, dim=-1)
     return np.concatenate(cols, axis=-1)
+
+
+def rotation_between(a, b) -> np.ndarray:
+    """Smallest rotation matrices (..., 3, 3) turning directions a (..., 3) onto b (..., 3)
+    (any non-zero lengths). Antiparallel pairs turn by pi about an axis perpendicular to a.
+    numpy."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    _check_last(a, 3, "rotation_between a")
+    _check_last(b, 3, "rotation_between b")
+    na, nb = np.linalg.norm(a, axis=-1, keepdims=True), np.linalg.norm(b, axis=-1, keepdims=True)
+    if np.any(na < 1e-12) or np.any(nb < 1e-12):
+        raise ValueError("rotation_between: zero-length direction")
+    a, b = np.broadcast_arrays(a / na, b / nb)
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis, axis=-1)
+    c = np.sum(a * b, axis=-1)
+    # antiparallel: any axis perpendicular to a
+    helper = np.where(np.abs(a[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    perp = np.cross(a, helper)
+    perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
+    axis = np.where((s < 1e-12)[..., None], perp, axis / np.maximum(s, 1e-300)[..., None])
+    angle = np.arctan2(s, c)
+    return quat_to_matrix(axis_angle_to_quat(axis, angle))

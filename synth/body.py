@@ -70,7 +70,7 @@ SEGMENT_JOINTS: tuple[tuple[int, ...], ...] = tuple(
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BodySpec:
     """A subject's body.
 
@@ -81,6 +81,11 @@ class BodySpec:
         ankle_height_m: ankle joint above the floor when standing, metres.
         foot_length_m: ankle-to-toe horizontal distance, metres.
         skin_rgb, shirt_rgb, trousers_rgb: colours in [0, 1] for the renderer.
+        mesh: the realistic body (:class:`synth.human.HumanMesh`) or None for the capsule
+            mannequin; with a mesh, labels and renders use the mesh and the capsules
+            (fitted to it, ``capsule_radii``) only serve the motion library's contact checks.
+        capsule_radii: (M,) radii fitted to the mesh, metres; None = from height and build.
+        look: the realistic body's seeded outfit (see synth.human.sample_look).
     """
 
     height_m: float
@@ -91,10 +96,20 @@ class BodySpec:
     skin_rgb: tuple = (0.8, 0.6, 0.5)
     shirt_rgb: tuple = (0.2, 0.3, 0.8)
     trousers_rgb: tuple = (0.15, 0.15, 0.2)
+    mesh: object = None
+    capsule_radii: tuple | None = None
+    look: dict | None = None
+
+    @property
+    def kind(self) -> str:
+        """"human" (a realistic mesh) or "capsule" (the mannequin)."""
+        return "capsule" if self.mesh is None else "human"
 
     @property
     def radii(self) -> np.ndarray:
         """(M,) capsule radii in metres, in SEGMENT_NAMES order."""
+        if self.capsule_radii is not None:
+            return np.asarray(self.capsule_radii, dtype=float)
         s = self.height_m / 1.75
         return np.array([r for *_, r in _SEGMENTS]) * s * self.build
 

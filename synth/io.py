@@ -48,7 +48,8 @@ def sequence_meta(seq, command: str) -> dict:
         "subjects": [
             {"id": k, "name": f"{s.name}_{k}", "height_m": round(float(b.height_m), 4),
              "build": round(float(b.build), 4), "motion": s.clips[k].name,
-             "skin_rgb": list(b.skin_rgb), "shirt_rgb": list(b.shirt_rgb), "trousers_rgb": list(b.trousers_rgb)}
+             "skin_rgb": list(b.skin_rgb), "shirt_rgb": list(b.shirt_rgb), "trousers_rgb": list(b.trousers_rgb),
+             "body": b.kind, **_human_meta(b)}
             for k, b in enumerate(s.bodies)
         ],
         "cameras": [{"id": c, "trajectory": kind} for c, kind in enumerate(seq.cameras.kinds)],
@@ -63,6 +64,16 @@ def sequence_meta(seq, command: str) -> dict:
         "occlusion": occlusion_meta(seq),
         "command": command,
     }
+
+
+def _human_meta(body) -> dict:
+    """A realistic body's phenotype and outfit (nothing for the capsule mannequin)."""
+    if body.mesh is None:
+        return {}
+    from dataclasses import asdict
+    return {"phenotype": {k: round(float(v), 6) for k, v in asdict(body.mesh.phenotype).items()},
+            "look": _jsonable(body.look), "mesh": {"vertices": body.mesh.n_vertices,
+                                                  "triangles": int(len(body.mesh.faces))}}
 
 
 def occlusion_meta(seq) -> dict:

@@ -11,6 +11,7 @@ import numpy as np
 
 from .body import body_capsules
 from .cameras import CameraRig, make_rig
+from .mesh_visibility import compute_mesh_visibility, skin_vertices
 from .motion.library import Scene, scene_rng
 from .visibility import compute_visibility
 
@@ -23,7 +24,9 @@ class Sequence:
     visibility (S, C, T, 17) uint8 (0 visible, 1 self-occluded, 2 other person, 3 out of
     frame); rotations (S, T, 20, 4) local rig quaternions wxyz; root_pos (S, T, 3) m;
     bone_lengths (S, 10) m; foot_contact (S, T, 2) bool [right, left]; bbox (S, C, T, 4)
-    px xyxy of the body's capsules clipped to the image (NaN where no part is in view).
+    px xyxy of the body (its mesh's vertices, or its capsules for the mannequin) clipped
+    to the image (NaN where no part is in view). With realistic bodies visibility comes
+    from rays cast against the skinned meshes (synth.mesh_visibility), else the capsules.
     """
 
     scene: Scene
@@ -61,6 +64,15 @@ class Sequence:
     def foot_contact(self) -> np.ndarray:
         return np.stack([c.foot_contact for c in self.scene.clips])
 
+    @property
+    def has_meshes(self) -> bool:
+        """Every subject has a realistic mesh (labels come from mesh ray casts)."""
+        return all(b.mesh is not None for b in self.scene.bodies)
+
+    def posed_vertices(self, s: int, t0: int = 0, t1: int | None = None) -> np.ndarray:
+        """(t1 - t0, V, 3) world metres: subject s's skinned mesh over frames t0..t1-1."""
+        return posed_vertices(self.scene, s, t0, t1)
+
     def capsules(self):
         """Per subject (a (T, M, 3), b (T, M, 3), radius (M,)) of the posed bodies."""
         return [body_capsules(self.joints3d_world[s], clip.foot_forward(), body)
@@ -90,6 +102,17 @@ def body_bbox(caps, rig: CameraRig) -> np.ndarray:
     return box
 
 
+def posed_vertices(scene: Scene, s: int, t0: int = 0, t1: int | None = None) -> np.ndarray:
+    """(t1 - t0, V, 3) world metres: subject s's mesh skinned by its clip (linear blend
+    skinning relative to the bind pose, synth.human)."""
+    mesh, clip = scene.bodies[s].mesh, scene.clips[s]
+    if mesh is None:
+        raise ValueError(f"subject {s} has no mesh (capsule body)")
+    f = slice(t0, clip.n_frames if t1 is None else t1)
+    A = mesh.skinning_matrices(clip.rotations[f], clip.root_pos[f])
+    return skin_vertices(mesh.vertices_bind, mesh.weights, A)
+
+
 #: scenes whose rig puts one camera on the line through the pair (over-the-shoulder)
 OVER_THE_SHOULDER = {"boxing"}
 
@@ -109,6 +132,13 @@ def build_sequence(scene: Scene, n_cams: int, image_size=(640, 480), distortion:
     joints2d = np.moveaxis(uv, 0, 1)
     seq = Sequence(scene=scene, cameras=rig, joints3d_world=joints, joints2d=joints2d,
                    visibility=np.zeros(joints2d.shape[:-1], np.uint8), bbox=np.zeros(joints2d.shape[:3] + (4,)))
+    if seq.has_meshes:
+        S = len(scene.bodies)
+        skin = [lambda t0, t1, s=s: posed_vertices(scene, s, t0, t1) for s in range(S)]
+        seq.visibility, seq.bbox = compute_mesh_visibility(
+            joints, skin, [b.mesh.faces for b in scene.bodies], rig.K, rig.R, rig.t, rig.dist, rig.image_size,
+            with_bbox=True)
+        return seq
     caps = seq.capsules()
     seq.visibility = compute_visibility(joints, caps, rig.K, rig.R, rig.t, rig.dist, rig.image_size)
     seq.bbox = np.stack([body_bbox(c, rig) for c in caps])

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..body import BodySpec, sample_body
+from ..human import sample_human_body
 from . import boxing, crossing, dance
 from .clip import MotionClip
 
@@ -16,6 +17,10 @@ SCENES = {
     "dance": dance.generate,
     "crossing": crossing.generate,
 }
+
+
+#: body models: realistic anny meshes (default) or the capsule mannequin
+BODIES = ("human", "capsule")
 
 
 class SceneError(ValueError):
@@ -45,8 +50,12 @@ class Scene:
         return self.clips[0].n_frames
 
 
-def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str | Path] | None = None) -> Scene:
+def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str | Path] | None = None,
+               body: str = "human") -> Scene:
     """Generate scene ``scene`` with ``seed``.
+
+    body: "human" (realistic anny bodies, synth.human) or "capsule" (the mannequin; the
+    same bytes as before realistic bodies existed).
 
     bvh: up to two BVH files; file k replaces subject k's procedural motion (retargeted
     onto that subject's body, resampled to ``fps``, trimmed or padded by holding the last
@@ -61,7 +70,13 @@ def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str |
     bvh = list(bvh or [])
     if len(bvh) > 2:
         raise SceneError(f"at most two BVH files (one per subject), got {len(bvh)}")
-    bodies = _distinct_looks([sample_body(scene_rng(scene, seed, "body", k)) for k in range(2)])
+    if body not in BODIES:
+        raise SceneError(f"unknown body {body!r}; choose one of: {', '.join(BODIES)}")
+    if body == "capsule":
+        bodies = [sample_body(scene_rng(scene, seed, "body", k)) for k in range(2)]
+    else:
+        bodies = [sample_human_body(scene_rng(scene, seed, "human", k), scene) for k in range(2)]
+    bodies = _distinct_looks(bodies)
     clips, info = SCENES[scene](scene_rng(scene, seed, "motion"), bodies, n_frames, float(fps))
     retargeted = {}
     for k, path in enumerate(bvh):
@@ -90,7 +105,9 @@ def _distinct_looks(bodies: list[BodySpec]) -> list[BodySpec]:
         b = np.clip(1.0 - a, 0.05, 0.95)
         if np.linalg.norm(a - b) < 0.5:  # a mid-grey first shirt: go dark or light
             b = np.full(3, 0.1 if a.mean() > 0.5 else 0.9)
-        bodies = [bodies[0], replace(bodies[1], shirt_rgb=tuple(float(v) for v in b))]
+        b = tuple(float(v) for v in b)
+        look = None if bodies[1].look is None else {**bodies[1].look, "shirt_rgb": b}
+        bodies = [bodies[0], replace(bodies[1], shirt_rgb=b, look=look)]
     return bodies
 
 

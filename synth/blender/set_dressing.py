@@ -1,0 +1,350 @@
+"""Set dressing for the studio: textured floors and backdrop walls per scene, varied
+lights, and a Cycles quality preset.
+
+Flat single-colour floors make every frame of a scene look alike and give a detector
+nothing to tell the ground from a shadow; the textures here are generated procedurally
+in numpy from the scene's generator (same seed -> byte-identical PNGs), written into
+``tex_dir`` and packed into the .blend, so a saved studio is self-contained.
+
+Geometry is unchanged from the bare studio, on purpose: the floor top stays at z = 0 m
+(the people stand on it) and nothing rises above the floor nearer than the 14 m
+backdrop walls, so no set object ever stands between a camera (within ~10 m) and the
+people. That is also why a boxing ring gets no corner posts or ropes: the visibility
+labels (:mod:`synth.visibility`) know only the bodies, and a post hiding a boxer's joint
+from one camera would make them wrong.
+
+Every material carries (a) ``diffuse_color`` = the texture's mean colour (linear), which
+Workbench shows with ``color_type = 'MATERIAL'``, and (b) a UV-mapped Image Texture node
+feeding the Principled BSDF Base Color (and set active), which Cycles and Workbench with
+``color_type = 'TEXTURE'`` show.
+"""
+from __future__ import annotations
+
+import os
+
+import cv2
+import numpy as np
+
+import bpy  # this package is the only place that imports bpy
+from mathutils import Vector
+
+SCENES = ("boxing", "dance", "crossing")
+WALL_DISTANCE_M = 14.0  #: backdrop walls: further from the origin than any camera
+WALL_SIZE_M = 28.0
+FLOOR_SIZE_M = 40.0  #: the concrete ground around the set
+#: Cycles samples per pixel that keep a 640x480 view-frame of the full studio within the
+#: 2.5 s budget on a 2-core CPU with OpenImageDenoise (see configure_cycles_quality)
+DEFAULT_CYCLES_SAMPLES = 16
+
+
+# ----------------------------------------------------------------------------------------
+# procedural textures: (H, W, 3) float sRGB in [0, 1], tileable unless said otherwise
+
+def _noise(rng, shape, beta: float = 2.0, stretch_x: float = 1.0, cutoff_px: float | None = None):
+    """Zero-mean, unit-std noise (H, W) with power spectrum ~ f^-beta, periodic in both
+    axes (made in the Fourier domain, so a REPEAT texture shows no seams).
+    ``stretch_x`` > 1 elongates features along x (wood grain); ``cutoff_px`` removes
+    features smaller than that many pixels."""
+    h, w = shape
+    fy = np.fft.fftfreq(h)[:, None]
+    fx = np.fft.rfftfreq(w)[None, :] * stretch_x
+    f = np.sqrt(fx * fx + fy * fy)
+    f[0, 0] = 1.0
+    amp = f ** (-beta / 2.0)
+    if cutoff_px is not None:
+        amp = amp * np.exp(-(f * cutoff_px) ** 2)
+    amp[0, 0] = 0.0
+    n = np.fft.irfft2(np.fft.rfft2(rng.standard_normal(shape)) * amp, s=shape)
+    return (n - n.mean()) / max(n.std(), 1e-12)
+
+
+def _tex_concrete(rng, px: int, tile_m: float):
+    """Grey concrete with mottling, fine aggregate and a saw-cut joint at the tile edge."""
+    grey = rng.uniform(0.42, 0.56)
+    tint = rng.uniform(-0.02, 0.02, size=3)
+    v = grey + 0.05 * _noise(rng, (px, px), 2.4) + 0.025 * _noise(rng, (px, px), 0.6)
+    img = np.clip(v[..., None] + tint, 0, 1)
+    joint = max(2, int(round(0.008 / tile_m * px)))  # 8 mm cut
+    img[:joint] *= 0.6
+    img[:, :joint] *= 0.6
+    return img
+
+
+def _tex_canvas(rng, px: int, size_m: float):
+    """A ring canvas covering the whole ``size_m`` square (one tile): a seeded blue/red/grey
+    canvas with weave and scuffs, a white border stripe 3.0-3.2 m from the centre and a
+    faint centre circle."""
+    base = {"blue": (0.16, 0.27, 0.58), "red": (0.62, 0.13, 0.13), "grey": (0.52, 0.53, 0.55)}
+    name = ("blue", "red", "grey")[rng.integers(3)]
+    rgb = np.clip(np.array(base[name]) + rng.uniform(-0.04, 0.04, size=3), 0, 1)
+    x = (np.arange(px) + 0.5) / px * size_m - size_m / 2  # metres from the centre
+    X, Y = np.meshgrid(x, x)
+    weave = 0.5 + 0.5 * np.sin(2 * np.pi * X / 0.006) * np.sin(2 * np.pi * Y / 0.006)
+    shade = (1.0 + 0.05 * _noise(rng, (px, px), 2.6) + 0.03 * _noise(rng, (px, px), 0.5)
+             - 0.04 * weave)
+    r = np.hypot(X, Y)
+    wear = np.exp(-(r / 2.0) ** 2) * np.clip(_noise(rng, (px, px), 2.0), 0, None)
+    shade = shade - rng.uniform(0.04, 0.1) * wear  # footwork scuffs, most near the centre
+    img = rgb * shade[..., None]
+    ring = np.abs(r - rng.uniform(0.8, 1.1)) < 0.04
+    img[ring] = img[ring] * 0.6 + 0.4 * np.array([0.9, 0.9, 0.9])
+    edge = np.maximum(np.abs(X), np.abs(Y))
+    stripe = (edge >= 3.0) & (edge <= 3.2)
+    white = 0.9 + 0.03 * _noise(rng, (px, px), 1.5)
+    img[stripe] = np.clip(white[stripe], 0, 1)[:, None] * np.array([1.0, 1.0, 0.98])
+    return np.clip(img, 0, 1)
+
+
+def _tex_wood(rng, px: int, tile_m: float):
+    """Planks along x (width 0.125 m, staggered butt joints) with grain and per-plank tone."""
+    woods = ((0.66, 0.47, 0.29), (0.76, 0.60, 0.42), (0.45, 0.30, 0.18), (0.60, 0.38, 0.22))
+    rgb = np.array(woods[rng.integers(len(woods))]) * rng.uniform(0.92, 1.05)
+    n_rows = int(round(tile_m / 0.125))
+    row_px = px / n_rows
+    grain = _noise(rng, (px, px), 2.0, stretch_x=25.0)
+    fine = _noise(rng, (px, px), 1.0, stretch_x=40.0)
+    yy, xx = np.mgrid[0:px, 0:px]
+    row = (yy / row_px).astype(int)
+    v_in_row = (yy - row * row_px) / row_px  # 0..1 across the plank
+    plank_id = np.zeros((px, px), int)
+    joint = np.zeros((px, px), bool)
+    jw = max(1, px // 1500)
+    for i in range(n_rows):  # butt joints at seeded positions, wrapping at the tile edge
+        cuts = np.sort(rng.uniform(0, px, size=rng.integers(1, 3)))
+        band = row == i
+        plank_id[band] = i * 4 + np.searchsorted(cuts, xx[band]) % len(cuts)
+        for c in cuts:
+            joint[band & (np.abs(((xx - c + px / 2) % px) - px / 2) < jw)] = True
+    tone = rng.uniform(0.82, 1.12, size=n_rows * 4)[plank_id]
+    phase = rng.uniform(0, 2 * np.pi, size=n_rows * 4)[plank_id]
+    rings = 0.5 + 0.5 * np.sin(2 * np.pi * 6 * v_in_row + 3.0 * grain + phase)
+    shade = tone * (1.0 - 0.16 * rings ** 3 + 0.04 * fine)
+    img = rgb * shade[..., None]
+    img[(v_in_row * row_px < jw) | joint] *= 0.45  # the gaps between boards
+    return np.clip(img, 0, 1)
+
+
+def _tex_paving(rng, px: int, tile_m: float):
+    """Square grey paving slabs in a half bond with dark joints, per-slab tone and speckle."""
+    slab_m = (0.4, 0.5)[rng.integers(2)]  # both give an even row count per tile
+    n = int(round(tile_m / slab_m))
+    s = px / n
+    grey = rng.uniform(0.5, 0.64)
+    tint = rng.uniform(-0.025, 0.025, size=3)
+    yy, xx = np.mgrid[0:px, 0:px].astype(float)
+    row = (yy // s).astype(int)
+    xs = (xx + (row % 2) * s / 2) % px
+    col = (xs // s).astype(int)
+    tone = rng.uniform(0.85, 1.1, size=(n, n))
+    tone[rng.random((n, n)) < 0.05] *= rng.uniform(0.75, 0.9)  # a few replaced slabs
+    d_edge = np.minimum(np.minimum(yy % s, s - yy % s), np.minimum(xs % s, s - xs % s))
+    joint_px = 0.008 / slab_m * s
+    v = grey * tone[row, col] * (1 + 0.06 * _noise(rng, (px, px), 2.2) + 0.05 * _noise(rng, (px, px), 0.2))
+    v = v * (1 - 0.12 * np.exp(-np.maximum(d_edge - joint_px, 0) / (0.3 * joint_px + 1)))  # worn edges
+    img = np.clip(v[..., None] + tint, 0, 1)
+    img[d_edge < joint_px] = np.array([0.2, 0.2, 0.19]) + 0.03 * rng.standard_normal(3)
+    return np.clip(img, 0, 1)
+
+
+def _tex_wall(rng, px: int, kind: str):
+    """Backdrop: 'plaster' (painted, mottled), 'brick' (running bond, 2 m tile) or
+    'curtain' (vertical folds, 2 m tile)."""
+    if kind == "plaster":
+        rgb = rng.uniform([0.45, 0.42, 0.38], [0.85, 0.82, 0.78])
+        v = 1 + 0.04 * _noise(rng, (px, px), 2.6) + 0.015 * _noise(rng, (px, px), 0.8)
+        return np.clip(rgb * v[..., None], 0, 1)
+    yy, xx = np.mgrid[0:px, 0:px].astype(float)
+    if kind == "brick":  # 26 courses of 77 mm and 9 bricks of 222 mm per 2 m tile
+        rgb = rng.uniform([0.45, 0.2, 0.13], [0.62, 0.32, 0.22])
+        ch, cw = px / 26, px / 9
+        course = (yy // ch).astype(int)
+        xs = (xx + (course % 2) * cw / 2) % px
+        brick = (xs // cw).astype(int)
+        tone = rng.uniform(0.8, 1.15, size=(26, 9))[course, brick]
+        v = tone * (1 + 0.07 * _noise(rng, (px, px), 1.2))
+        img = rgb * v[..., None]
+        mortar = ((yy % ch) < ch * 0.13) | ((xs % cw) < ch * 0.13)
+        img[mortar] = rng.uniform(0.55, 0.7) * np.array([1.0, 0.97, 0.92])
+        return np.clip(img, 0, 1)
+    if kind != "curtain":
+        raise ValueError(f"unknown wall kind {kind!r}; choose one of: plaster, brick, curtain")
+    rgb = (np.array([(0.35, 0.05, 0.07), (0.08, 0.1, 0.3), (0.12, 0.12, 0.13), (0.55, 0.48, 0.38)])
+           [rng.integers(4)])
+    folds = rng.integers(9, 14)  # per 2 m tile
+    wobble = 1.5 * _noise(rng, (px, px), 3.5)  # folds drift slowly across the wall
+    v = 0.75 + 0.25 * np.cos(2 * np.pi * folds * xx / px + wobble)
+    v = v * (1 + 0.03 * _noise(rng, (px, px), 1.0, stretch_x=0.05))
+    return np.clip(rgb * v[..., None], 0, 1)
+
+
+# ----------------------------------------------------------------------------------------
+# Blender objects
+
+def _srgb_to_linear(c):
+    c = np.asarray(c, float)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _textured_material(name: str, img_srgb: np.ndarray, tex_dir: str, roughness: float):
+    """Write ``img_srgb`` (H, W, 3) in [0, 1] as ``tex_dir/name.png``, pack it, and return a
+    material showing it in Cycles / Workbench TEXTURE and its mean in Workbench MATERIAL."""
+    img8 = np.round(np.clip(img_srgb, 0, 1) * 255).astype(np.uint8)
+    path = os.path.join(tex_dir, f"{name}.png")
+    if not cv2.imwrite(path, np.ascontiguousarray(img8[::-1, :, ::-1])):  # Blender's v runs up
+        raise OSError(f"could not write texture {path}; check that tex_dir {tex_dir!r} is writable")
+    image = bpy.data.images.load(path)
+    image.pack()  # a saved .blend carries its textures
+    mean_lin = _srgb_to_linear(img8.reshape(-1, 3) / 255.0).mean(0)
+    m = bpy.data.materials.new(name)
+    m.diffuse_color = (*mean_lin, 1.0)
+    m.roughness = roughness
+    if m.node_tree is None:  # Blender < 5 creates material node trees on request
+        m.use_nodes = True
+    nt = m.node_tree
+    bsdf = nt.nodes.get("Principled BSDF")
+    uv = nt.nodes.new("ShaderNodeTexCoord")
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image, tex.extension, tex.interpolation = image, "REPEAT", "Linear"
+    nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    bsdf.inputs["Roughness"].default_value = roughness
+    nt.nodes.active = tex  # the node Workbench's TEXTURE colour type shows
+    return m
+
+
+def _plane(name: str, size_m: float, loc, rot, tile_m: float, material, collection):
+    """A square plane with a UV map repeating the texture every ``tile_m`` metres."""
+    me = bpy.data.meshes.new(name)
+    h = size_m / 2
+    corners = [(-h, -h), (h, -h), (h, h), (-h, h)]
+    me.from_pydata([(x, y, 0.0) for x, y in corners], [], [(0, 1, 2, 3)])
+    uv = me.uv_layers.new(name="UVMap")
+    for loop in me.loops:  # from_pydata makes no UVs; u, v in tiles from the plane's centre
+        x, y = corners[loop.vertex_index]
+        uv.data[loop.index].uv = ((x + h) / tile_m, (y + h) / tile_m)
+    me.materials.append(material)
+    ob = bpy.data.objects.new(name, me)
+    ob.location, ob.rotation_euler = loc, rot
+    collection.objects.link(ob)
+    return ob
+
+
+def build_set(scene_name: str, rng: np.random.Generator, collection, tex_dir: str) -> list:
+    """Floor, scene set and backdrop walls for ``scene_name``, linked into ``collection``.
+
+    boxing: a 6.4 m ring canvas (white stripe 3.0-3.2 m from the centre); dance: a 7 m
+    wooden dance floor; crossing: a 10 m strip of paving slabs. Around it a 40 m concrete
+    ground (2 mm lower, so it never shows through the set), and four walls (plaster,
+    brick or curtains) at 14 m. The set's top is at z = 0 m. Textures (PNG) go into
+    ``tex_dir`` and are packed; every draw comes from ``rng``. Returns the objects.
+    """
+    if scene_name not in SCENES:
+        raise ValueError(f"unknown scene {scene_name!r}; choose one of: {', '.join(SCENES)}")
+    os.makedirs(tex_dir, exist_ok=True)
+    objs = []
+    mat = _textured_material("ground", _tex_concrete(rng, 1024, 4.0), tex_dir, 0.9)
+    objs.append(_plane("floor", FLOOR_SIZE_M, (0, 0, -0.002), (0, 0, 0), 4.0, mat, collection))
+    if scene_name == "boxing":
+        size, tile, img, rough = 6.4, 6.4, _tex_canvas(rng, 2048, 6.4), 0.85
+    elif scene_name == "dance":
+        size, tile, img, rough = 7.0, 3.5, _tex_wood(rng, 2048, 3.5), 0.35
+    else:
+        size, tile, img, rough = 10.0, 4.0, _tex_paving(rng, 2048, 4.0), 0.9
+    name = {"boxing": "ring_canvas", "dance": "dance_floor", "crossing": "pavement"}[scene_name]
+    mat = _textured_material(name, img, tex_dir, rough)
+    objs.append(_plane(name, size, (0, 0, 0.0), (0, 0, 0), tile, mat, collection))
+    kinds = {"boxing": ("curtain", "plaster"), "dance": ("curtain", "plaster", "brick"),
+             "crossing": ("brick", "plaster")}[scene_name]
+    kind = kinds[rng.integers(len(kinds))]
+    tile = 4.0 if kind == "plaster" else 2.0
+    mat = _textured_material(f"wall_{kind}", _tex_wall(rng, 1024, kind), tex_dir, 0.9)
+    for i in range(4):  # at 14 m: further than any camera, never between camera and people
+        a = i * np.pi / 2
+        loc = (WALL_DISTANCE_M * np.cos(a), WALL_DISTANCE_M * np.sin(a), WALL_SIZE_M / 2 - 8.0)
+        objs.append(_plane(f"wall_{i}", WALL_SIZE_M, loc, (np.pi / 2, 0.0, a + np.pi / 2), tile, mat,
+                           collection))
+    return objs
+
+
+def add_lights(collection, rng: np.random.Generator, scene_name: str) -> list:
+    """A sun (elevation 35-70 deg, any azimuth) and 2-3 area lights around the set at
+    seeded azimuths, energies, sizes and colour temperatures, plus a seeded world
+    background (``world.color`` and the Background node). crossing is outdoors (a
+    stronger, whiter sun and a bluish sky), boxing and dance indoors. Only Cycles shows
+    these; Workbench lights with its studio light. Returns the light objects."""
+    if scene_name not in SCENES:
+        raise ValueError(f"unknown scene {scene_name!r}; choose one of: {', '.join(SCENES)}")
+    outdoor = scene_name == "crossing"
+    objs = []
+    sun = bpy.data.lights.new("sun", "SUN")
+    sun.energy = rng.uniform(3.0, 5.0) if outdoor else rng.uniform(1.0, 2.5)
+    sun.use_temperature = True
+    sun.temperature = rng.uniform(5200, 6500) if outdoor else rng.uniform(4200, 5800)
+    sun.angle = np.radians(rng.uniform(0.5, 3.0))  # soft shadow edge
+    ob = bpy.data.objects.new("sun", sun)
+    elevation_deg = rng.uniform(35.0, 70.0)
+    ob.rotation_euler = (np.radians(90.0 - elevation_deg), 0.0, rng.uniform(0, 2 * np.pi))
+    collection.objects.link(ob)
+    objs.append(ob)
+    n_area = int(rng.integers(2, 4))
+    az0 = rng.uniform(0, 2 * np.pi)
+    for i in range(n_area):
+        a = bpy.data.lights.new(f"area{i}", "AREA")
+        a.energy = rng.uniform(450.0, 750.0) * (0.6 if outdoor else 1.0)
+        a.size = rng.uniform(3.0, 5.0)
+        a.use_temperature = True
+        a.temperature = rng.uniform(4000, 6500)
+        o = bpy.data.objects.new(f"area{i}", a)
+        ang = az0 + 2 * np.pi * i / n_area + rng.uniform(-0.3, 0.3)
+        r_m, z_m = rng.uniform(5.0, 7.0), rng.uniform(4.0, 6.0)
+        o.location = (r_m * np.cos(ang), r_m * np.sin(ang), z_m)
+        o.rotation_mode = "QUATERNION"  # -Z (the emitting side) toward the set's centre
+        o.rotation_quaternion = (Vector((0.0, 0.0, 1.0)) - Vector(o.location)).to_track_quat("-Z", "Y")
+        collection.objects.link(o)
+        objs.append(o)
+    sc = bpy.context.scene
+    if sc.world is None:
+        sc.world = bpy.data.worlds.new("world")
+    if outdoor:
+        rgb = rng.uniform([0.35, 0.42, 0.52], [0.5, 0.58, 0.72])
+    else:
+        rgb = rng.uniform(0.15, 0.35) * rng.uniform(0.9, 1.1, size=3)
+    sc.world.color = tuple(rgb)
+    if sc.world.node_tree is None:
+        sc.world.use_nodes = True
+    bg = sc.world.node_tree.nodes.get("Background")
+    if bg is not None:
+        bg.inputs["Color"].default_value = (*rgb, 1.0)
+        bg.inputs["Strength"].default_value = rng.uniform(0.6, 1.2)
+    return objs
+
+
+def configure_cycles_quality(scene, samples: int = DEFAULT_CYCLES_SAMPLES):
+    """Cycles on the CPU at ``samples`` spp with OpenImageDenoise (CPU), adaptive sampling,
+    few bounces and persistent data (the scene is built once, rendered many times).
+
+    The default, 16 spp, was chosen from 640x480 timings on a 2-core CPU (see the
+    module's tests and the report that added it): 8/16/32 spp of a set with two
+    stand-in bodies took ~1.2/1.6/2.5 s per frame; 16 spp with the denoiser is clean and
+    leaves headroom for the real bodies within the 2.5 s per view-frame budget.
+    """
+    if int(samples) < 1:
+        raise ValueError(f"samples must be >= 1 per pixel, got {samples!r}")
+    scene.render.engine = "CYCLES"
+    cy = scene.cycles
+    cy.device = "CPU"
+    cy.samples = int(samples)
+    cy.use_adaptive_sampling = True
+    cy.adaptive_threshold = 0.05  # noise level the denoiser cleans up anyway
+    cy.adaptive_min_samples = min(4, int(samples))
+    cy.use_denoising = True
+    cy.denoiser = "OPENIMAGEDENOISE"
+    cy.denoising_use_gpu = False
+    cy.denoising_input_passes = "RGB_ALBEDO_NORMAL"  # albedo keeps the floor texture sharp
+    cy.denoising_prefilter = "ACCURATE"
+    # matte bodies and floors under soft lights: two diffuse bounces carry nearly all of it
+    cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces = 4, 2, 1
+    cy.transmission_bounces = cy.volume_bounces = cy.transparent_max_bounces = 0
+    cy.caustics_reflective = cy.caustics_refractive = False
+    cy.sample_clamp_indirect = 10.0  # fireflies at few samples
+    scene.render.use_persistent_data = True
