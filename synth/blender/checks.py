@@ -73,6 +73,55 @@ def raycast_visibility(studio, margin: float = 0.01, frames=None) -> np.ndarray:
     return out
 
 
+def raycast_visibility_mesh(studio, margin: float = 0.01, frames=None, max_hits: int = 32) -> np.ndarray:
+    """Visibility codes (S, C, T, 17) of realistic bodies recomputed with Blender's own ray
+    casts against the evaluated (armature-deformed) meshes, with the labels' rule
+    (synth.mesh_visibility): every crossing of a body's surface between the camera and the
+    joint is collected by stepping along the ray; when the joint's own surface is crossed an
+    odd number of times the last such crossing (the skin over the joint) is looked through;
+    the nearest remaining crossing in front of the joint decides 1 (own body) or 2 (other).
+    Frames not in ``frames`` are left as 255."""
+    seq = studio.seq
+    S, C, T, J = seq.visibility.shape
+    frames = range(T) if frames is None else frames
+    owner = {ob.name: k for k, ob in enumerate(studio.bodies)}
+    out = np.full((S, C, T, J), 255, np.uint8)
+    centres = seq.cameras.centres()
+    for t in frames:
+        studio.scene.frame_set(int(t))
+        dg = bpy.context.evaluated_depsgraph_get()
+        for c in range(C):
+            o = centres[c, t]
+            for s in range(S):
+                for j in range(J):
+                    if seq.visibility[s, c, t, j] == OUT_OF_FRAME:
+                        out[s, c, t, j] = OUT_OF_FRAME
+                        continue
+                    p = seq.joints3d_world[s, t, j]
+                    d = p - o
+                    dist = float(np.linalg.norm(d))
+                    d /= dist
+                    hits = []  # (distance from the camera, owner subject)
+                    start = o.copy()
+                    for _ in range(max_hits):
+                        remaining = dist - float(np.dot(start - o, d))
+                        if remaining <= 0:
+                            break
+                        hit, loc, _, _, obj, _ = studio.scene.ray_cast(dg, Vector(start), Vector(d), distance=remaining)
+                        if not hit:
+                            break
+                        loc = np.array(loc)
+                        k = owner.get(obj.name)
+                        if k is not None:
+                            hits.append((float(np.dot(loc - o, d)), k))
+                        start = loc + d * 1e-5
+                    own = [h for h in hits if h[1] == s]
+                    skip = max(own) if len(own) % 2 == 1 else None
+                    block = sorted(h for h in hits if h != skip and h[0] < dist - margin)
+                    out[s, c, t, j] = VISIBLE if not block else (SELF_OCCLUDED if block[0][1] == s else OTHER_OCCLUDED)
+    return out
+
+
 # joint -> the segments SEGMENT_JOINTS lists as containing it (looked through, as in the labels)
 SEGMENT_JOINTS_IDX = {j: tuple(m for m, js in enumerate(SEGMENT_JOINTS) if j in js) for j in range(17)}
 

@@ -40,31 +40,39 @@ DEFAULT_CYCLES_SAMPLES = 16
 # ----------------------------------------------------------------------------------------
 # procedural textures: (H, W, 3) float sRGB in [0, 1], tileable unless said otherwise
 
-def _noise(rng, shape, beta: float = 2.0, stretch_x: float = 1.0, cutoff_px: float | None = None):
-    """Zero-mean, unit-std noise (H, W) with power spectrum ~ f^-beta, periodic in both
-    axes (made in the Fourier domain, so a REPEAT texture shows no seams).
-    ``stretch_x`` > 1 elongates features along x (wood grain); ``cutoff_px`` removes
-    features smaller than that many pixels."""
-    h, w = shape
-    fy = np.fft.fftfreq(h)[:, None]
-    fx = np.fft.rfftfreq(w)[None, :] * stretch_x
+def _noise(rng, px: int, beta: float = 2.0, stretch_x: float = 1.0, max_px: int = 1024):
+    """Zero-mean, unit-std noise (px, px) float32 with power spectrum ~ f^-beta, periodic
+    in both axes (made in the Fourier domain, so a REPEAT texture shows no seams).
+    ``stretch_x`` > 1 elongates features along x (wood grain), < 1 along y. Above
+    ``max_px`` it is made at max_px and upsampled (wrap-padded, so still periodic): a
+    2048^2 FFT costs ~9x a 1024^2 one and the lost octave is sub-millimetre detail."""
+    n = min(px, max_px)
+    fy = np.fft.fftfreq(n)[:, None]
+    fx = np.fft.rfftfreq(n)[None, :] * stretch_x
     f = np.sqrt(fx * fx + fy * fy)
     f[0, 0] = 1.0
     amp = f ** (-beta / 2.0)
-    if cutoff_px is not None:
-        amp = amp * np.exp(-(f * cutoff_px) ** 2)
     amp[0, 0] = 0.0
-    n = np.fft.irfft2(np.fft.rfft2(rng.standard_normal(shape)) * amp, s=shape)
-    return (n - n.mean()) / max(n.std(), 1e-12)
+    z = np.fft.irfft2(np.fft.rfft2(rng.standard_normal((n, n))) * amp, s=(n, n)).astype(np.float32)
+    z = (z - z.mean()) / max(float(z.std()), 1e-12)
+    if n < px:
+        k = px // n
+        z = cv2.resize(np.pad(z, 1, mode="wrap"), None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)[k:-k, k:-k]
+    return z
+
+
+def _coords(px: int, tile_m: float):
+    """Pixel-centre coordinates (px,) in metres across one tile."""
+    return ((np.arange(px, dtype=np.float32) + 0.5) * (tile_m / px))
 
 
 def _tex_concrete(rng, px: int, tile_m: float):
     """Grey concrete with mottling, fine aggregate and a saw-cut joint at the tile edge."""
-    grey = rng.uniform(0.42, 0.56)
-    tint = rng.uniform(-0.02, 0.02, size=3)
-    v = grey + 0.05 * _noise(rng, (px, px), 2.4) + 0.025 * _noise(rng, (px, px), 0.6)
+    grey = rng.uniform(0.5, 0.62)
+    tint = rng.uniform(-0.02, 0.02, size=3).astype(np.float32)
+    v = grey * (1 + 0.1 * _noise(rng, px, 2.4) + 0.05 * _noise(rng, px, 0.6))
     img = np.clip(v[..., None] + tint, 0, 1)
-    joint = max(2, int(round(0.008 / tile_m * px)))  # 8 mm cut
+    joint = max(2, int(round(0.008 / tile_m * px)))  # 8 mm cut every tile
     img[:joint] *= 0.6
     img[:, :joint] *= 0.6
     return img
@@ -72,55 +80,51 @@ def _tex_concrete(rng, px: int, tile_m: float):
 
 def _tex_canvas(rng, px: int, size_m: float):
     """A ring canvas covering the whole ``size_m`` square (one tile): a seeded blue/red/grey
-    canvas with weave and scuffs, a white border stripe 3.0-3.2 m from the centre and a
-    faint centre circle."""
-    base = {"blue": (0.16, 0.27, 0.58), "red": (0.62, 0.13, 0.13), "grey": (0.52, 0.53, 0.55)}
+    canvas with weave noise and scuffs, a white border stripe 3.0-3.2 m from the centre
+    and a faint centre circle."""
+    base = {"blue": (0.18, 0.3, 0.62), "red": (0.66, 0.14, 0.14), "grey": (0.56, 0.57, 0.59)}
     name = ("blue", "red", "grey")[rng.integers(3)]
-    rgb = np.clip(np.array(base[name]) + rng.uniform(-0.04, 0.04, size=3), 0, 1)
-    x = (np.arange(px) + 0.5) / px * size_m - size_m / 2  # metres from the centre
-    X, Y = np.meshgrid(x, x)
-    weave = 0.5 + 0.5 * np.sin(2 * np.pi * X / 0.006) * np.sin(2 * np.pi * Y / 0.006)
-    shade = (1.0 + 0.05 * _noise(rng, (px, px), 2.6) + 0.03 * _noise(rng, (px, px), 0.5)
-             - 0.04 * weave)
-    r = np.hypot(X, Y)
-    wear = np.exp(-(r / 2.0) ** 2) * np.clip(_noise(rng, (px, px), 2.0), 0, None)
-    shade = shade - rng.uniform(0.04, 0.1) * wear  # footwork scuffs, most near the centre
+    rgb = np.clip(np.array(base[name]) + rng.uniform(-0.04, 0.04, size=3), 0, 1).astype(np.float32)
+    x = _coords(px, size_m) - size_m / 2  # metres from the centre
+    r = np.hypot(x[None, :], x[:, None])
+    shade = 1.0 + 0.06 * _noise(rng, px, 2.6) + 0.04 * _noise(rng, px, 0.3)  # stains, weave
+    wear = np.exp(-(r / 2.0) ** 2) * np.clip(_noise(rng, px, 2.0), 0, None)
+    shade -= rng.uniform(0.04, 0.1) * wear  # footwork scuffs, most near the centre
     img = rgb * shade[..., None]
     ring = np.abs(r - rng.uniform(0.8, 1.1)) < 0.04
-    img[ring] = img[ring] * 0.6 + 0.4 * np.array([0.9, 0.9, 0.9])
-    edge = np.maximum(np.abs(X), np.abs(Y))
+    img[ring] = img[ring] * 0.6 + 0.36
+    edge = np.maximum(np.abs(x)[None, :], np.abs(x)[:, None])
     stripe = (edge >= 3.0) & (edge <= 3.2)
-    white = 0.9 + 0.03 * _noise(rng, (px, px), 1.5)
-    img[stripe] = np.clip(white[stripe], 0, 1)[:, None] * np.array([1.0, 1.0, 0.98])
+    img[stripe] = (0.9 + 0.03 * shade[stripe] - 0.03)[:, None] * np.array([1.0, 1.0, 0.98], np.float32)
     return np.clip(img, 0, 1)
 
 
 def _tex_wood(rng, px: int, tile_m: float):
-    """Planks along x (width 0.125 m, staggered butt joints) with grain and per-plank tone."""
-    woods = ((0.66, 0.47, 0.29), (0.76, 0.60, 0.42), (0.45, 0.30, 0.18), (0.60, 0.38, 0.22))
-    rgb = np.array(woods[rng.integers(len(woods))]) * rng.uniform(0.92, 1.05)
+    """Boards along x (0.125 m wide, staggered butt joints) with grain and per-board tone."""
+    woods = ((0.72, 0.52, 0.32), (0.80, 0.64, 0.45), (0.62, 0.42, 0.26), (0.70, 0.46, 0.28))
+    rgb = (np.array(woods[rng.integers(len(woods))]) * rng.uniform(0.95, 1.05)).astype(np.float32)
     n_rows = int(round(tile_m / 0.125))
-    row_px = px / n_rows
-    grain = _noise(rng, (px, px), 2.0, stretch_x=25.0)
-    fine = _noise(rng, (px, px), 1.0, stretch_x=40.0)
-    yy, xx = np.mgrid[0:px, 0:px]
-    row = (yy / row_px).astype(int)
-    v_in_row = (yy - row * row_px) / row_px  # 0..1 across the plank
-    plank_id = np.zeros((px, px), int)
-    joint = np.zeros((px, px), bool)
-    jw = max(1, px // 1500)
-    for i in range(n_rows):  # butt joints at seeded positions, wrapping at the tile edge
-        cuts = np.sort(rng.uniform(0, px, size=rng.integers(1, 3)))
-        band = row == i
-        plank_id[band] = i * 4 + np.searchsorted(cuts, xx[band]) % len(cuts)
-        for c in cuts:
-            joint[band & (np.abs(((xx - c + px / 2) % px) - px / 2) < jw)] = True
-    tone = rng.uniform(0.82, 1.12, size=n_rows * 4)[plank_id]
-    phase = rng.uniform(0, 2 * np.pi, size=n_rows * 4)[plank_id]
-    rings = 0.5 + 0.5 * np.sin(2 * np.pi * 6 * v_in_row + 3.0 * grain + phase)
-    shade = tone * (1.0 - 0.16 * rings ** 3 + 0.04 * fine)
-    img = rgb * shade[..., None]
-    img[(v_in_row * row_px < jw) | joint] *= 0.45  # the gaps between boards
+    grain = _noise(rng, px, 2.0, stretch_x=25.0)
+    figure = _noise(rng, px, 3.0, stretch_x=4.0)  # slow darker/lighter figure across boards
+    fine = _noise(rng, px, 1.0, stretch_x=40.0)
+    img = np.empty((px, px, 3), np.float32)
+    edges = np.round(np.arange(n_rows + 1) * px / n_rows).astype(int)
+    xx = np.arange(px)
+    jw = max(1, px // 1500)  # ~2 mm gaps
+    for i in range(n_rows):
+        y0, y1 = edges[i], edges[i + 1]
+        cuts = np.sort(rng.uniform(0, px, size=rng.integers(1, 3)))  # butt joints, wrapping
+        board = np.searchsorted(cuts, xx) % len(cuts)  # (px,) which board along the row
+        tone = rng.uniform(0.8, 1.12, size=len(cuts)).astype(np.float32)[board]
+        phase = rng.uniform(0, 2 * np.pi, size=len(cuts)).astype(np.float32)[board]
+        v = (np.arange(y1 - y0, dtype=np.float32) / (y1 - y0))[:, None]  # 0..1 across the board
+        rings = 0.5 + 0.5 * np.sin(2 * np.pi * 6 * v + 3.0 * grain[y0:y1] + phase)
+        shade = tone * (1.0 - 0.16 * rings ** 3 + 0.04 * fine[y0:y1] + 0.05 * figure[y0:y1])
+        band = rgb * shade[..., None]
+        gap = np.min(np.abs(((xx[:, None] - cuts[None, :] + px / 2) % px) - px / 2), axis=1) < jw
+        band[:, gap] *= 0.45
+        band[:jw] *= 0.45
+        img[y0:y1] = band
     return np.clip(img, 0, 1)
 
 
@@ -129,51 +133,53 @@ def _tex_paving(rng, px: int, tile_m: float):
     slab_m = (0.4, 0.5)[rng.integers(2)]  # both give an even row count per tile
     n = int(round(tile_m / slab_m))
     s = px / n
-    grey = rng.uniform(0.5, 0.64)
-    tint = rng.uniform(-0.025, 0.025, size=3)
-    yy, xx = np.mgrid[0:px, 0:px].astype(float)
-    row = (yy // s).astype(int)
-    xs = (xx + (row % 2) * s / 2) % px
-    col = (xs // s).astype(int)
+    grey = rng.uniform(0.52, 0.66)
+    tint = rng.uniform(-0.025, 0.025, size=3).astype(np.float32)
+    y = np.arange(px, dtype=np.float32) + 0.5
+    row = (y // s).astype(int)  # (px,)
+    xs = np.stack([y % px, (y + s / 2) % px])  # (2, px): x within the bond of even/odd rows
+    col = (xs // s).astype(int)[row % 2]  # (px, px)
     tone = rng.uniform(0.85, 1.1, size=(n, n))
     tone[rng.random((n, n)) < 0.05] *= rng.uniform(0.75, 0.9)  # a few replaced slabs
-    d_edge = np.minimum(np.minimum(yy % s, s - yy % s), np.minimum(xs % s, s - xs % s))
-    joint_px = 0.008 / slab_m * s
-    v = grey * tone[row, col] * (1 + 0.06 * _noise(rng, (px, px), 2.2) + 0.05 * _noise(rng, (px, px), 0.2))
-    v = v * (1 - 0.12 * np.exp(-np.maximum(d_edge - joint_px, 0) / (0.3 * joint_px + 1)))  # worn edges
+    dy = np.minimum(y % s, s - y % s)[:, None]
+    dx = np.minimum(xs % s, s - xs % s)[row % 2]
+    d_edge = np.minimum(dx, dy)  # pixels to the nearest joint centre line
+    joint_px = 0.005 / slab_m * s
+    v = grey * tone[row[:, None], col].astype(np.float32)
+    v = v * (1 + 0.06 * _noise(rng, px, 2.2) + 0.06 * _noise(rng, px, 0.2))
+    v = v * (1 - 0.12 * np.exp(-np.maximum(d_edge - joint_px, 0) / (0.5 * joint_px + 1)))  # worn edges
     img = np.clip(v[..., None] + tint, 0, 1)
-    img[d_edge < joint_px] = np.array([0.2, 0.2, 0.19]) + 0.03 * rng.standard_normal(3)
+    img[d_edge < joint_px] = (np.array([0.22, 0.22, 0.21]) + 0.03 * rng.standard_normal(3)).astype(np.float32)
     return np.clip(img, 0, 1)
 
 
 def _tex_wall(rng, px: int, kind: str):
-    """Backdrop: 'plaster' (painted, mottled), 'brick' (running bond, 2 m tile) or
-    'curtain' (vertical folds, 2 m tile)."""
+    """Backdrop: 'plaster' (painted, mottled; 4 m tile), 'brick' (running bond) or
+    'curtain' (vertical folds), both 2 m tiles."""
     if kind == "plaster":
-        rgb = rng.uniform([0.45, 0.42, 0.38], [0.85, 0.82, 0.78])
-        v = 1 + 0.04 * _noise(rng, (px, px), 2.6) + 0.015 * _noise(rng, (px, px), 0.8)
+        rgb = rng.uniform([0.45, 0.42, 0.38], [0.85, 0.82, 0.78]).astype(np.float32)
+        v = 1 + 0.05 * _noise(rng, px, 2.6) + 0.02 * _noise(rng, px, 0.8)
         return np.clip(rgb * v[..., None], 0, 1)
-    yy, xx = np.mgrid[0:px, 0:px].astype(float)
+    y = np.arange(px, dtype=np.float32) + 0.5
     if kind == "brick":  # 26 courses of 77 mm and 9 bricks of 222 mm per 2 m tile
-        rgb = rng.uniform([0.45, 0.2, 0.13], [0.62, 0.32, 0.22])
+        rgb = rng.uniform([0.5, 0.22, 0.14], [0.66, 0.34, 0.24]).astype(np.float32)
         ch, cw = px / 26, px / 9
-        course = (yy // ch).astype(int)
-        xs = (xx + (course % 2) * cw / 2) % px
+        course = (y // ch).astype(int)
+        xs = np.stack([y % px, (y + cw / 2) % px])[course % 2]  # (px, px)
         brick = (xs // cw).astype(int)
-        tone = rng.uniform(0.8, 1.15, size=(26, 9))[course, brick]
-        v = tone * (1 + 0.07 * _noise(rng, (px, px), 1.2))
-        img = rgb * v[..., None]
-        mortar = ((yy % ch) < ch * 0.13) | ((xs % cw) < ch * 0.13)
-        img[mortar] = rng.uniform(0.55, 0.7) * np.array([1.0, 0.97, 0.92])
+        tone = rng.uniform(0.8, 1.15, size=(26, 9)).astype(np.float32)[course[:, None], brick]
+        img = rgb * (tone * (1 + 0.07 * _noise(rng, px, 1.2)))[..., None]
+        mortar = ((y % ch) < ch * 0.13)[:, None] | ((xs % cw) < ch * 0.13)
+        img[mortar] = rng.uniform(0.55, 0.7) * np.array([1.0, 0.97, 0.92], np.float32)
         return np.clip(img, 0, 1)
     if kind != "curtain":
         raise ValueError(f"unknown wall kind {kind!r}; choose one of: plaster, brick, curtain")
-    rgb = (np.array([(0.35, 0.05, 0.07), (0.08, 0.1, 0.3), (0.12, 0.12, 0.13), (0.55, 0.48, 0.38)])
-           [rng.integers(4)])
-    folds = rng.integers(9, 14)  # per 2 m tile
-    wobble = 1.5 * _noise(rng, (px, px), 3.5)  # folds drift slowly across the wall
-    v = 0.75 + 0.25 * np.cos(2 * np.pi * folds * xx / px + wobble)
-    v = v * (1 + 0.03 * _noise(rng, (px, px), 1.0, stretch_x=0.05))
+    rgb = np.array([(0.42, 0.07, 0.09), (0.1, 0.13, 0.36), (0.2, 0.2, 0.22), (0.6, 0.52, 0.42)],
+                   np.float32)[rng.integers(4)]
+    folds = int(rng.integers(6, 9))  # per 2 m tile: 0.22-0.33 m a fold
+    wobble = 0.35 * _noise(rng, px, 4.0)  # folds drift slowly across the wall
+    v = 0.72 + 0.28 * np.cos(2 * np.pi * folds * y[None, :] / px + wobble)
+    v = v * (1 + 0.03 * _noise(rng, px, 1.0, stretch_x=0.05))  # vertical streaks
     return np.clip(rgb * v[..., None], 0, 1)
 
 

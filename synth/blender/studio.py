@@ -25,6 +25,7 @@ from geometry.rotations import matrix_to_quat, quat_identity
 from geometry.skeleton import N_RIG, RIG_JOINTS, RIG_PARENTS
 
 from ..body import SEGMENT_GARMENT, SEGMENT_NAMES, SEGMENT_RIG_BONE, body_capsules
+from ..outfit import face_garments, paint_texture
 
 ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES"}
 MASK_COLOURS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  # subject 0, 1, 2 in mask renders
@@ -110,11 +111,14 @@ def _capsule_mesh(a, b, r):
     return v, np.asarray(m.faces)
 
 
-def _build_character(k: int, body, clip, collection):
-    """Armature + capsule body of subject k, keyed over the whole clip. Returns
-    (armature object, mesh object, face -> segment index array)."""
-    T = clip.n_frames
-    rest_pos = forward_kinematics(quat_identity((N_RIG,)), body.bone_lengths)  # (R, 3)
+def _build_armature(k: int, bone_lengths, clip, collection, bind_transforms=None):
+    """Armature of subject k keyed over the whole clip. Its rest pose is our rig's rest
+    pose, or the bind pose ``bind_transforms`` (R, 4, 4) M_j(bind) of a realistic body, so
+    that each bone deforms its vertices by M_j(t) M_j(bind)^-1 (as synth.human skins them)."""
+    if bind_transforms is None:
+        bind_transforms = rigid_matrix(np.tile(np.eye(3), (N_RIG, 1, 1)),
+                                       forward_kinematics(quat_identity((N_RIG,)), bone_lengths))
+    head_pos = bind_transforms[:, :3, 3]
     arm_data = bpy.data.armatures.new(f"rig_{k}")
     arm = bpy.data.objects.new(f"subject_{k}_rig", arm_data)
     collection.objects.link(arm)
@@ -123,8 +127,8 @@ def _build_character(k: int, body, clip, collection):
     ebones = []
     for j, name in enumerate(RIG_JOINTS):
         eb = arm_data.edit_bones.new(name)
-        eb.head = rest_pos[j]
-        eb.tail = rest_pos[j] + np.array([0.0, 0.0, 0.08])
+        eb.head = head_pos[j]
+        eb.tail = head_pos[j] + np.array([0.0, 0.0, 0.08])
         eb.roll = 0.0
         ebones.append(eb)
     for j, p in enumerate(RIG_PARENTS):
@@ -134,11 +138,12 @@ def _build_character(k: int, body, clip, collection):
     bpy.ops.object.mode_set(mode="OBJECT")
     ML = np.array([np.array(arm_data.bones[n].matrix_local) for n in RIG_JOINTS])  # (R, 4, 4)
 
-    # pose: armature-space target of bone j = [G_j @ R_rest_j | p_j]; Blender composes
-    # pose_j = pose_parent @ (ML_parent^-1 @ ML_j) @ basis_j, so solve for basis_j
+    # pose: a bone's deform matrix is P_j ML_j^-1 (P_j its armature-space pose matrix); we
+    # want M_j(t) M_j(bind)^-1, so P_j = M_j(t) M_j(bind)^-1 ML_j. Blender composes
+    # P_j = P_parent @ (ML_parent^-1 @ ML_j) @ basis_j, so solve for basis_j
     pos, G = forward_kinematics_global(clip.rotations, clip.bone_lengths, clip.root_pos)
-    M = rigid_matrix(G @ ML[None, :, :3, :3], pos)  # (T, R, 4, 4)
     inv = np.linalg.inv
+    M = rigid_matrix(G, pos) @ (inv(bind_transforms) @ ML)[None]  # (T, R, 4, 4)
     basis = np.empty_like(M)
     for j, p in enumerate(RIG_PARENTS):
         if p < 0:
@@ -153,6 +158,14 @@ def _build_character(k: int, body, clip, collection):
         q[1:] = np.where(np.sum(q[1:] * q[:-1], -1, keepdims=True) < 0, -q[1:], q[1:])  # no sign flips
         _key(cb, f'pose.bones["{name}"].location', basis[:, j, :3, 3], group=name)
         _key(cb, f'pose.bones["{name}"].rotation_quaternion', q, group=name)
+    return arm
+
+
+def _build_character(k: int, body, clip, collection):
+    """Armature + capsule body of subject k, keyed over the whole clip. Returns
+    (armature object, mesh object, face -> segment index array)."""
+    arm = _build_armature(k, body.bone_lengths, clip, collection)
+    rest_pos = forward_kinematics(quat_identity((N_RIG,)), body.bone_lengths)  # (R, 3)
 
     # body: the capsule model in rest pose, each capsule bound to the bone that carries it
     rest17 = rest_pos[[RIG_JOINTS.index(n) for n in (
@@ -191,6 +204,54 @@ def _build_character(k: int, body, clip, collection):
     obj.parent = arm
     obj["subject_id"] = k
     return arm, obj, np.concatenate(face_seg)
+
+
+def _texture_material(name: str, rgb_image: np.ndarray, tex_dir: str):
+    """A material showing ``rgb_image`` (H, W, 3) uint8 through the mesh's UVs, in Cycles and
+    in Workbench's TEXTURE colour mode; its flat colour (masks, MATERIAL mode) is the mean."""
+    import cv2
+    path = os.path.join(tex_dir, f"{name}.png")
+    cv2.imwrite(path, rgb_image[..., ::-1])
+    img = bpy.data.images.load(path)
+    img.pack()
+    m = _material(name, tuple(float(c) for c in rgb_image.reshape(-1, 3).mean(0) / 255.0), roughness=0.7)
+    nt = m.node_tree
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = img
+    tex.interpolation = "Linear"
+    nt.links.new(tex.outputs["Color"], nt.nodes["Principled BSDF"].inputs["Base Color"])
+    nt.nodes.active = tex
+    return m
+
+
+def _build_human(k: int, body, clip, collection, tex_dir: str):
+    """Armature (rest = the body's bind pose) + the realistic mesh of subject k, skinned
+    with the body's weights on our rig joints and textured with its outfit. Returns
+    (armature object, mesh object, face -> garment label)."""
+    mesh = body.mesh
+    arm = _build_armature(k, mesh.bone_lengths, clip, collection, bind_transforms=mesh.bind_transforms())
+    me = bpy.data.meshes.new(f"subject_{k}_body")
+    me.from_pydata(mesh.vertices_bind.tolist(), [], mesh.faces.tolist())
+    me.update()
+    uv_layer = me.uv_layers.new(name="UVMap")
+    uv_layer.data.foreach_set("uv", mesh.uv.reshape(-1).astype(np.float32))
+    me.polygons.foreach_set("use_smooth", np.ones(len(me.polygons), dtype=bool))
+    me.materials.append(_texture_material(f"subject_{k}_skin", paint_texture(mesh, body.look), tex_dir))
+    obj = bpy.data.objects.new(f"subject_{k}", me)
+    collection.objects.link(obj)
+    W = mesh.weights
+    for j, name in enumerate(RIG_JOINTS):
+        idx = np.nonzero(W[:, j] > 0)[0]
+        if len(idx) == 0:
+            continue
+        vg = obj.vertex_groups.new(name=name)
+        for w in np.unique(W[idx, j]):   # one call per distinct weight (few thousand, not 13k)
+            vg.add(idx[W[idx, j] == w].tolist(), float(w), "REPLACE")
+    mod = obj.modifiers.new("rig", "ARMATURE")
+    mod.object = arm
+    obj.parent = arm
+    obj["subject_id"] = k
+    return arm, obj, face_garments(mesh, body.look)
 
 
 def _build_set(scene_name: str, rng: np.random.Generator, collection):
@@ -275,6 +336,7 @@ class Studio:
             from .character import as_character_spec
             spec = as_character_spec(character)  # checks paths and map before any work
         t0 = time.perf_counter()
+        self.tex_dir = tempfile.mkdtemp(prefix="studio-tex-")
         bpy.ops.wm.read_factory_settings(use_empty=True)
         self.seq = seq
         self.scene = sc = bpy.context.scene
@@ -297,7 +359,10 @@ class Studio:
         self.rigs, self.bodies, self.face_segment, self.rig_bones = [], [], [], []
         self.characters = []  # synth.blender.character.BuiltCharacter per subject (user characters)
         for k, (body, clip) in enumerate(zip(seq.scene.bodies, seq.scene.clips)):
-            if spec is None:
+            if spec is None and body.mesh is not None:
+                arm, obj, fs = _build_human(k, body, clip, coll, self.tex_dir)
+                bones = list(RIG_JOINTS)
+            elif spec is None:
                 arm, obj, fs = _build_character(k, body, clip, coll)
                 bones = list(RIG_JOINTS)
             else:
@@ -364,7 +429,7 @@ class Studio:
         if mode == "workbench":
             sh = sc.display.shading
             sh.light = "STUDIO"
-            sh.color_type = "MATERIAL"
+            sh.color_type = "TEXTURE"   # image textures where a material has one, else its colour
             sh.show_shadows = True
             sh.shadow_intensity = 0.4
             sh.show_cavity = False
