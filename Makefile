@@ -7,14 +7,15 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test install clean
 
-# The [detector] extra (mediapipe, for `eval.run --detector mediapipe`) is installed with
-# --no-deps, the list read from pyproject.toml: see the note there.
+# The [detector] extra (mediapipe, for `eval.run --detector mediapipe`) and the [bodies]
+# extra (anny, the realistic bodies) are installed with --no-deps, the lists read from
+# pyproject.toml: see the notes there.
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || { echo "error: $(PY) not found; this project needs Python 3.11 (set PY=/path/to/python3.11)"; exit 2; }
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[dev]"
-	$(BIN)/python -m pip install --quiet --no-deps $$($(BIN)/python -c 'import tomllib; print(" ".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["optional-dependencies"]["detector"]))')
+	$(BIN)/python -m pip install --quiet --no-deps $$($(BIN)/python -c 'import tomllib; d = tomllib.load(open("pyproject.toml", "rb"))["project"]["optional-dependencies"]; print(" ".join(d["detector"] + d["bodies"]))')
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -18,6 +18,7 @@ A spec (YAML) is the cross product of its list-valued axes; every entry becomes 
     samples: 16                   # Cycles samples
     distortion: false             # labels only
     occlusion_tries: 12
+    body: human                   # human (realistic bodies) or capsule (the mannequin)
 
 The output root gets ``dataset.json`` (the resolved spec, the job list with each job's
 exact ``synth.render`` command, per-sequence occlusion statistics, a per-band summary,
@@ -53,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from .io import COMPLETE_MARKER, check_writable
-from .motion.library import SCENES
+from .motion.library import BODIES, SCENES
 from .occlusion import BANDS, Difficulty
 from .render import ENGINES, CliError, parse_config, run
 
@@ -61,9 +62,9 @@ DATASET_FILE = "dataset.json"
 DATASET_FORMAT = 1
 ENGINE_CHOICES = ("labels",) + ENGINES
 SPEC_KEYS = {"name", "scenes", "seeds", "cams", "occlusion", "engine", "frames", "fps", "resolution", "samples",
-             "distortion", "occlusion_tries"}
+             "distortion", "occlusion_tries", "body"}
 DEFAULTS = {"name": "", "cams": 4, "occlusion": None, "engine": "labels", "frames": 150, "fps": 25.0,
-            "resolution": "640x480", "samples": 16, "distortion": False, "occlusion_tries": 12}
+            "resolution": "640x480", "samples": 16, "distortion": False, "occlusion_tries": 12, "body": "human"}
 
 
 class SpecError(ValueError):
@@ -154,13 +155,15 @@ def resolve_spec(raw, source: str = "spec") -> dict:
         raise SpecError(f"{source}: resolution must look like 640x480, got {s['resolution']!r}") from None
     if not (16 <= w <= 8192 and 16 <= h <= 8192):
         raise SpecError(f"{source}: resolution sides must be in 16..8192, got {s['resolution']!r}")
+    if s["body"] not in BODIES:
+        raise SpecError(f"{source}: body must be one of {', '.join(BODIES)}, got {s['body']!r}")
     if not isinstance(s["distortion"], bool):
         raise SpecError(f"{source}: distortion must be true or false, got {s['distortion']!r}")
     if s["distortion"] and any(e != "labels" for e in engines):
         raise SpecError(f"{source}: distortion cannot be rendered; use engine: labels")
     return {"name": str(s["name"]), "scenes": scenes, "seeds": seeds, "cams": cams, "occlusion": occl,
             "engine": engines, "frames": s["frames"], "fps": fps, "resolution": f"{w}x{h}", "samples": s["samples"],
-            "distortion": s["distortion"], "occlusion_tries": s["occlusion_tries"]}
+            "distortion": s["distortion"], "occlusion_tries": s["occlusion_tries"], "body": s["body"]}
 
 
 def job_name(scene, seed, cams, occlusion, engine, many_engines: bool) -> str:
@@ -179,6 +182,7 @@ def expand_jobs(spec: dict, out_root) -> list[dict]:
                 "--fps", f"{spec['fps']:g}", "--res", spec["resolution"]]
         argv += ["--labels-only"] if eng == "labels" else ["--engine", eng] + (["--samples", str(spec["samples"])] if eng == "cycles" else [])
         argv += ["--distortion"] if spec["distortion"] else []
+        argv += ["--body", spec.get("body", "human")]
         argv += ["--occlusion", occl, "--occlusion-tries", str(spec["occlusion_tries"])] if occl else []
         argv += ["--name", name, "--out", str(Path(out_root))]
         # the job's config is what synth.render makes of its command: one mapping, one validation

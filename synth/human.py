@@ -461,7 +461,8 @@ def fit_capsule_radii(mesh: HumanMesh) -> np.ndarray:
     vertex goes to the nearest segment carried by its dominant rig joint, and a segment's
     radius is the 95th percentile of its vertices' distances to the segment axis (the
     motion library's contact checks stay close to the surface without the torso's
-    flat-front corners inflating every capsule)."""
+    flat-front corners inflating every capsule); hands take the 60th percentile, as the
+    fingers reach past the wrist-to-knuckles segment."""
     rest = mesh.rest_vertices()
     joints = rig_to_h36m(forward_kinematics_global(np.tile([1.0, 0.0, 0.0, 0.0], (N_RIG, 1)), mesh.bone_lengths)[0])
     proto = BodySpec(height_m=mesh.height_m, bone_lengths=mesh.bone_lengths, build=1.0,
@@ -478,7 +479,7 @@ def fit_capsule_radii(mesh: HumanMesh) -> np.ndarray:
     for m in range(len(SEGMENT_NAMES)):
         sel = has & (seg == m)
         if sel.sum() >= 10:
-            radii[m] = float(np.percentile(d[sel, m], 95))
+            radii[m] = float(np.percentile(d[sel, m], 60 if SEGMENT_NAMES[m].endswith("hand") else 95))
     return radii
 
 

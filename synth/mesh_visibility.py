@@ -4,10 +4,17 @@ For each subject, camera, frame and H36M joint the code is (as :mod:`synth.visib
 ``OUT_OF_FRAME`` (3) when behind the camera or outside the image, else the segment camera
 centre -> joint is intersected with every triangle of every body:
 
-* the joint lies inside its own closed surface, so the ray crosses that surface an odd
-  number of times before the joint; the *last* of those crossings is the skin over the
-  joint (where the ray enters the limb the joint is in) and never blocks it. With an even
-  count (a joint outside its surface, e.g. a deformation artefact) every own crossing counts;
+* the joint lies inside its own closed surface (outward-facing triangles). Walking from
+  the camera, each crossing of that surface is an entry (+1) or an exit (-1); the running
+  sum is the winding number, >= 1 inside the body even where a strongly bent limb's skin
+  overlaps itself (where plain crossing parity would say "outside"). The last entry from
+  outside (winding 0 -> 1) is where the ray enters the body for good: it is the skin over
+  the joint and does not block it when it lies within the joint's skin depth
+  (``depth_limits``: a multiple of the radius of the body parts around the joint,
+  :func:`joint_depth_limits`); farther away the ray has run through the body to reach the
+  joint (a shoulder seen through the chest, all one closed surface) and the entry blocks.
+  Own crossings after it are internal folds and never block; own crossings before it do.
+  A joint outside its own surface (winding 0, a skinning artefact) is blocked by any;
 * every other crossing at a distance ``< |joint - centre| - margin`` blocks; the nearest
   blocker decides ``SELF_OCCLUDED`` (1, own body) or ``OTHER_OCCLUDED`` (2); none: ``VISIBLE``.
 
@@ -28,9 +35,12 @@ from numba import njit, prange
 import warnings
 
 from geometry.camera import camera_centre, project_points
+from .body import SEGMENT_JOINTS
 from .visibility import OUT_OF_FRAME, _in_frame
 
 N_JOINTS = 17
+#: skin depth of a joint = this x the largest fitted capsule radius of the body parts it is in
+DEPTH_FACTOR = 1.25
 _GRID = 32          # cells per side of the culling grid over the joints' projections
 _MAX_HITS = 64      # crossings kept per ray (a ray through two bodies crosses <= ~12)
 DEFAULT_MARGIN_M = 0.01
@@ -78,7 +88,7 @@ def skin_vertices(vertices_bind, weights, skinning_matrices) -> np.ndarray:
 
 
 @njit(parallel=True, cache=True)
-def _cast_kernel(verts, faces, tri_owner, targets, target_owner, O, R, tr, in_frame, margin,
+def _cast_kernel(verts, faces, tri_owner, targets, target_owner, depth, O, R, tr, in_frame, margin,
                  codes):  # pragma: no cover - compiled
     C, F = O.shape[0], O.shape[1]
     N = targets.shape[1]
@@ -179,6 +189,7 @@ def _cast_kernel(verts, faces, tri_owner, targets, target_owner, O, R, tr, in_fr
         o = O[c, f]
         hit_t = np.empty(_MAX_HITS)
         hit_own = np.empty(_MAX_HITS, np.bool_)
+        hit_sign = np.empty(_MAX_HITS, np.int64)
         for n in range(N):
             if not in_frame[c, f, n]:
                 continue
@@ -221,21 +232,32 @@ def _cast_kernel(verts, faces, tri_owner, targets, target_owner, O, R, tr, in_fr
                 if nh < _MAX_HITS:
                     hit_t[nh] = tt
                     hit_own[nh] = tri_owner[tri] == target_owner[n]
+                    hit_sign[nh] = 1 if det > 0.0 else -1   # det > 0: against the outward normal
                     nh += 1
-            # the skin over the joint: the last own crossing when there is an odd number
-            n_own = 0
-            last_own = -1
-            for h in range(nh):
+            # own crossings in order along the ray: the winding number (entries +1, exits -1)
+            # says whether the joint is inside its body, robustly where a bent limb's skin
+            # overlaps itself; the final entry from outside is the skin over the joint
+            order = np.argsort(hit_t[:nh])
+            wind = 0
+            entry_t = -1.0
+            for q in range(nh):
+                h = order[q]
                 if hit_own[h]:
-                    n_own += 1
-                    if last_own < 0 or hit_t[h] > hit_t[last_own]:
-                        last_own = h
-            skip = last_own if n_own % 2 == 1 else -1
+                    wind += hit_sign[h]
+                    if hit_sign[h] > 0 and wind == 1:
+                        entry_t = hit_t[h]
+            inside = wind >= 1 and entry_t >= 0.0
+            seen_through = inside and L - entry_t <= depth[n]
             best = np.inf
             code = 0
             for h in range(nh):
-                if h == skip or hit_t[h] >= L - margin:
+                if hit_t[h] >= L - margin:
                     continue
+                if hit_own[h] and inside:
+                    # crossings after the final entry are internal folds; the entry itself
+                    # blocks only when the joint lies deeper than its skin depth
+                    if hit_t[h] > entry_t or (hit_t[h] == entry_t and seen_through):
+                        continue
                 if hit_t[h] < best:
                     best = hit_t[h]
                     code = 1 if hit_own[h] else 2
@@ -271,7 +293,19 @@ def _bbox_kernel(verts, vert_owner, n_subjects, K, R, tr, out):  # pragma: no co
             out[s, c, f, 3] = max(out[s, c, f, 3], w)
 
 
-def compute_mesh_visibility(joints3d, vertices, faces, K, R, t, dist, image_size, *,
+def joint_depth_limits(radii) -> np.ndarray:
+    """(17,) metres: how deep under its own skin a joint may lie and still be seen through
+    it, ``DEPTH_FACTOR`` x the largest radius (M,) of the capsule segments that contain the
+    joint (synth.body.SEGMENT_JOINTS; the capsules fitted to a realistic body)."""
+    r = np.asarray(radii, dtype=float)
+    out = np.zeros(N_JOINTS)
+    for m, joints in enumerate(SEGMENT_JOINTS):
+        for j in joints:
+            out[j] = max(out[j], r[m])
+    return DEPTH_FACTOR * out
+
+
+def compute_mesh_visibility(joints3d, vertices, faces, K, R, t, dist, image_size, *, depth_limits,
                             margin: float = DEFAULT_MARGIN_M, chunk: int = 50, with_bbox: bool = False):
     """Visibility code of every joint of every subject in every camera and frame (and, with
     ``with_bbox``, each body's pixel box: the bounds of its projected vertices).
@@ -285,6 +319,7 @@ def compute_mesh_visibility(joints3d, vertices, faces, K, R, t, dist, image_size
         K, R, t: (C, T, 3, 3), (C, T, 3, 3), (C, T, 3) per-frame cameras (OpenCV).
         dist: (C, 5) OpenCV distortion (k1, k2, p1, p2, k3) (only decides out-of-frame).
         image_size: (width, height) pixels.
+        depth_limits: (S, 17) metres, each joint's skin depth (:func:`joint_depth_limits`).
         margin: metres; a crossing must lie this far in front of the joint to block it.
 
     Returns:
@@ -320,6 +355,10 @@ def compute_mesh_visibility(joints3d, vertices, faces, K, R, t, dist, image_size
     tris = np.ascontiguousarray(np.concatenate(tris))
     owner = np.concatenate(owner)
     target_owner = np.repeat(np.arange(S), N_JOINTS).astype(np.int64)
+    depth = np.asarray(depth_limits, dtype=float)
+    if depth.shape != (S, N_JOINTS):
+        raise ValueError(f"depth_limits: expected ({S}, {N_JOINTS}), got {depth.shape}")
+    depth = np.ascontiguousarray(depth.reshape(-1))
     O = camera_centre(R, t)                                      # (C, T, 3)
     codes = np.full((C, T, N), OUT_OF_FRAME, np.uint8)
     vert_owner = np.repeat(np.arange(S), sizes).astype(np.int64)
@@ -333,7 +372,7 @@ def compute_mesh_visibility(joints3d, vertices, faces, K, R, t, dist, image_size
                                  f"got {v.shape}")
         verts = np.ascontiguousarray(np.concatenate(vs, axis=1), dtype=np.float64)
         out = np.full((C, t1 - t0, N), OUT_OF_FRAME, np.uint8)
-        _cast_kernel(verts, tris, owner, np.ascontiguousarray(P[t0:t1]), target_owner,
+        _cast_kernel(verts, tris, owner, np.ascontiguousarray(P[t0:t1]), target_owner, depth,
                      np.ascontiguousarray(O[:, t0:t1]), np.ascontiguousarray(R[:, t0:t1]),
                      np.ascontiguousarray(t[:, t0:t1]), np.ascontiguousarray(in_frame[:, t0:t1]),
                      float(margin), out)

@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .motion.library import SCENES
+from .motion.library import BODIES, SCENES
 
 ENGINES = ("workbench", "cycles")
 
@@ -38,6 +38,7 @@ class RenderConfig:
     fps: float = 25.0              #: frames per second
     res: tuple = (640, 480)        #: image size (width, height) in pixels
     seed: int = 0                  #: seed of motion, bodies and cameras
+    body: str = "human"            #: realistic anny bodies ("human") or the capsule mannequin ("capsule")
     out: str = "synth_out"         #: output root; the sequence goes to OUT/<scene>_s<seed>/
     bvh: tuple = ()                #: up to two BVH files replacing subject 0 (and 1) motion
     labels_only: bool = False      #: write ground truth only, no images
@@ -76,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=d.fps, help=f"frames per second (default {d.fps:g})")
     p.add_argument("--res", type=_res, default=d.res, help="image size WxH in pixels (default 640x480)")
     p.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default {d.seed})")
+    p.add_argument("--body", default=d.body,
+                   help=f"body model: {', '.join(BODIES)} (default {d.body}: realistic parametric humans, "
+                        "labels from their skinned meshes; capsule = the mannequin of earlier versions)")
     p.add_argument("--out", default=d.out, help=f"output root folder (default {d.out}/)")
     p.add_argument("--bvh", nargs="+", default=[], metavar="FILE.bvh",
                    help="one or two BVH files replacing the motion of subject 0 (and 1)")
@@ -109,6 +113,8 @@ def parse_config(argv) -> RenderConfig:
     a = build_parser().parse_args(argv)
     if a.scene not in SCENES:
         raise CliError(f"unknown scene {a.scene!r}; choose one of: {', '.join(SCENES)}")
+    if a.body not in BODIES:
+        raise CliError(f"unknown --body {a.body!r}; choose one of: {', '.join(BODIES)}")
     if not 1 <= a.cams <= 16:
         raise CliError(f"--cams must be between 1 and 16, got {a.cams}")
     if a.frames < 2:
@@ -156,7 +162,7 @@ def parse_config(argv) -> RenderConfig:
             character_spec(a.character, character_map)
         except ValueError as e:
             raise CliError(str(e)) from None
-    return RenderConfig(scene=a.scene, cams=a.cams, frames=a.frames, fps=a.fps, res=a.res, seed=a.seed,
+    return RenderConfig(scene=a.scene, cams=a.cams, frames=a.frames, fps=a.fps, res=a.res, seed=a.seed, body=a.body,
                         out=a.out, bvh=tuple(a.bvh), labels_only=a.labels_only, engine=a.engine,
                         samples=a.samples, distortion=a.distortion, png=a.png, overlay=a.overlay, blend=a.blend,
                         character=tuple(a.character), character_map=character_map, occlusion=a.occlusion,
@@ -176,7 +182,7 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
         from .blender.character import character_spec
         character = character_spec(cfg.character, cfg.character_map)  # ValueError: one line
     check_writable(Path(cfg.out))  # fail before any work is done
-    scene = make_scene(cfg.scene, cfg.seed, cfg.frames, cfg.fps, bvh=list(cfg.bvh))
+    scene = make_scene(cfg.scene, cfg.seed, cfg.frames, cfg.fps, bvh=list(cfg.bvh), body=cfg.body)
     if cfg.occlusion:
         from .difficulty import search_sequence
         seq = search_sequence(scene, cfg.cams, cfg.occlusion, image_size=cfg.res, distortion=cfg.distortion,
@@ -219,7 +225,8 @@ def _run_many(cfg: RenderConfig) -> int:
                          "seeds": {"start": cfg.seed, "count": cfg.sequences}, "cams": cfg.cams,
                          "occlusion": cfg.occlusion or None, "engine": "labels" if cfg.labels_only else cfg.engine,
                          "frames": cfg.frames, "fps": cfg.fps, "resolution": f"{cfg.res[0]}x{cfg.res[1]}",
-                         "samples": cfg.samples, "distortion": cfg.distortion, "occlusion_tries": cfg.occlusion_tries})
+                         "samples": cfg.samples, "distortion": cfg.distortion, "occlusion_tries": cfg.occlusion_tries,
+                         "body": cfg.body})
     command = "python -m synth.render " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     ds = generate(spec, cfg.out, workers=cfg.workers or os.cpu_count() or 1, command=command)
     r = ds["this_run"]

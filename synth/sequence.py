@@ -11,7 +11,7 @@ import numpy as np
 
 from .body import body_capsules
 from .cameras import CameraRig, make_rig
-from .mesh_visibility import compute_mesh_visibility, skin_vertices
+from .mesh_visibility import compute_mesh_visibility, joint_depth_limits, skin_vertices
 from .motion.library import Scene, scene_rng
 from .visibility import compute_visibility
 
@@ -68,6 +68,10 @@ class Sequence:
     def has_meshes(self) -> bool:
         """Every subject has a realistic mesh (labels come from mesh ray casts)."""
         return all(b.mesh is not None for b in self.scene.bodies)
+
+    def depth_limits(self) -> np.ndarray:
+        """(S, 17) metres: each joint's skin depth for the mesh visibility rule."""
+        return np.stack([joint_depth_limits(b.radii) for b in self.scene.bodies])
 
     def posed_vertices(self, s: int, t0: int = 0, t1: int | None = None) -> np.ndarray:
         """(t1 - t0, V, 3) world metres: subject s's skinned mesh over frames t0..t1-1."""
@@ -137,7 +141,7 @@ def build_sequence(scene: Scene, n_cams: int, image_size=(640, 480), distortion:
         skin = [lambda t0, t1, s=s: posed_vertices(scene, s, t0, t1) for s in range(S)]
         seq.visibility, seq.bbox = compute_mesh_visibility(
             joints, skin, [b.mesh.faces for b in scene.bodies], rig.K, rig.R, rig.t, rig.dist, rig.image_size,
-            with_bbox=True)
+            depth_limits=seq.depth_limits(), with_bbox=True)
         return seq
     caps = seq.capsules()
     seq.visibility = compute_visibility(joints, caps, rig.K, rig.R, rig.t, rig.dist, rig.image_size)

@@ -38,18 +38,22 @@ class PoolSequence:
 
 
 def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.0,
-             bvh: str | Path | None = None, rig_knobs: bool = False) -> PoolSequence:
+             bvh: str | Path | None = None, rig_knobs: bool = False, body: str = "capsule") -> PoolSequence:
     """One pool sequence; with ``bvh`` subject 0 performs that clip (random start).
+
+    body: the bodies' model (synth.motion.library.BODIES). FLEX's pool uses the capsule
+    bodies by default: the shipped weights were trained on their proportions, and the pool
+    only needs joints and visibility (mesh ray casts would cost ~2 s per sequence).
 
     rig_knobs: half of the sequences get random occlusion knobs of the rig
     (``make_rig``'s ``difficulty`` and ``axis_pull``, uniform in [-1, 1], seeded by
     (scene, seed)), so the model also sees the high, loosely framed and the eye-level,
     tightly framed rigs the occlusion bands of ``synth.difficulty`` use."""
     if bvh is None:
-        sc = make_scene(scene, seed, n_frames, fps)
+        sc = make_scene(scene, seed, n_frames, fps, body=body)
     else:
         from .motion.bvh import retarget
-        base = make_scene(scene, seed, n_frames, fps)
+        base = make_scene(scene, seed, n_frames, fps, body=body)
         rng = scene_rng(scene, seed, "bvh-offset")
         clip = retarget(bvh, base.bodies[0].bone_lengths, fps=fps, ankle_height=base.bodies[0].ankle_height_m,
                         name=f"bvh:{Path(bvh).name}")

@@ -63,8 +63,35 @@ def test_joint_limits(scene):
 
 
 def test_bodies_never_interpenetrate(scene):
+    """The capsules fitted to both bodies (what the motion library avoids) keep a clearance
+    > -5 mm (gloves may touch, not pass through)."""
     caps = [body_capsules(c.joints3d(), c.foot_forward(), b) for c, b in zip(scene.clips, scene.bodies)]
-    assert capsule_clearance(*caps).min() > -0.005  # metres; gloves may touch, not pass through
+    assert capsule_clearance(*caps).min() > -0.005  # metres
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SCENES)
+def test_meshes_never_interpenetrate(name):
+    """The realistic meshes themselves: at most 0.5% of frames x vertices of one body lie
+    inside the other (issue goal; measured 0 on seeds 0-2 of every scene, every 5th frame)."""
+    from synth.mesh_checks import vertices_inside_other
+    from synth.sequence import posed_vertices
+    s = make_scene(name, 1, 150, FPS)
+    va, vb = (posed_vertices(s, k)[::5] for k in range(2))
+    n = vertices_inside_other(va, s.bodies[0].mesh.faces, vb, s.bodies[1].mesh.faces)
+    assert n.sum() / (len(n) * (va.shape[1] + vb.shape[1])) <= 0.005
+
+
+def test_vertices_inside_other_sees_an_overlap():
+    """The interpenetration check is not blind: a body moved 10 cm into a copy of itself
+    has thousands of vertices inside the copy."""
+    from synth.mesh_checks import vertices_inside_other
+    from synth.sequence import posed_vertices
+    s = make_scene("crossing", 0, 2, FPS)
+    va = posed_vertices(s, 0)
+    vb = va + np.array([0.10, 0.0, 0.0])
+    f = s.bodies[0].mesh.faces
+    assert vertices_inside_other(va, f, vb, f).min() > 1000
 
 
 def test_motion_is_continuous(scene):
@@ -83,8 +110,10 @@ def test_seeded_reproducible_and_distinct():
 
 def test_boxing_punches_reach_the_partner():
     """Punches end on the partner (mostly on its guard): each boxer's gloves touch the
-    partner's body model (< 5 cm gap) at some point, and a wrist comes within 0.5 m of
-    the partner's head/neck/thorax line (the guard distance is ~0.9-1.1 m)."""
+    partner's body model (< 5 cm gap) at some point, and a wrist comes within 0.6 m of
+    the partner's head/neck/thorax line (the guard distance is ~0.9-1.1 m; the realistic
+    bodies' capsules, fitted to their meshes, are thicker than the mannequin's, so a punch
+    stops on the guard farther out: measured 0.51 m for seed 0, 0.45 m with mannequins)."""
     s = make_scene("boxing", 0, T, FPS)
     assert min(len(e) for e in s.info["events"]) >= 4  # ~1-2 actions per second each
     caps = [body_capsules(c.joints3d(), c.foot_forward(), b) for c, b in zip(s.clips, s.bodies)]
@@ -96,7 +125,7 @@ def test_boxing_punches_reach_the_partner():
         j0, j1 = s.clips[i].joints3d(), s.clips[1 - i].joints3d()
         centre = j1[:, [H["head"], H["neck"], H["thorax"]]]
         d = np.linalg.norm(j0[:, [H["r_wrist"], H["l_wrist"]]][:, :, None] - centre[:, None], axis=-1)
-        assert d.min() < 0.5
+        assert d.min() < 0.6
 
 
 def test_dance_turns_a_quarter_each_cycle_and_one_passes_behind():

@@ -77,14 +77,17 @@ def raycast_visibility_mesh(studio, margin: float = 0.01, frames=None, max_hits:
     """Visibility codes (S, C, T, 17) of realistic bodies recomputed with Blender's own ray
     casts against the evaluated (armature-deformed) meshes, with the labels' rule
     (synth.mesh_visibility): every crossing of a body's surface between the camera and the
-    joint is collected by stepping along the ray; when the joint's own surface is crossed an
-    odd number of times the last such crossing (the skin over the joint) is looked through;
-    the nearest remaining crossing in front of the joint decides 1 (own body) or 2 (other).
+    joint is collected by stepping along the ray, as an entry or exit by the face normal;
+    the own body's winding number says whether the joint is inside, the final entry (the
+    skin over the joint) is looked through when within the joint's skin depth
+    (``Sequence.depth_limits``), later own crossings are internal folds; the nearest
+    remaining crossing in front of the joint decides 1 (own body) or 2 (other).
     Frames not in ``frames`` are left as 255."""
     seq = studio.seq
     S, C, T, J = seq.visibility.shape
     frames = range(T) if frames is None else frames
     owner = {ob.name: k for k, ob in enumerate(studio.bodies)}
+    depth = seq.depth_limits()
     out = np.full((S, C, T, J), 255, np.uint8)
     centres = seq.cameras.centres()
     for t in frames:
@@ -101,23 +104,31 @@ def raycast_visibility_mesh(studio, margin: float = 0.01, frames=None, max_hits:
                     d = p - o
                     dist = float(np.linalg.norm(d))
                     d /= dist
-                    hits = []  # (distance from the camera, owner subject)
+                    hits = []  # (distance from the camera, owner subject, +1 entry / -1 exit)
                     start = o.copy()
                     for _ in range(max_hits):
                         remaining = dist - float(np.dot(start - o, d))
                         if remaining <= 0:
                             break
-                        hit, loc, _, _, obj, _ = studio.scene.ray_cast(dg, Vector(start), Vector(d), distance=remaining)
+                        hit, loc, normal, _, obj, _ = studio.scene.ray_cast(dg, Vector(start), Vector(d),
+                                                                             distance=remaining)
                         if not hit:
                             break
                         loc = np.array(loc)
                         k = owner.get(obj.name)
                         if k is not None:
-                            hits.append((float(np.dot(loc - o, d)), k))
+                            hits.append((float(np.dot(loc - o, d)), k, 1 if np.dot(np.array(normal), d) < 0 else -1))
                         start = loc + d * 1e-5
-                    own = [h for h in hits if h[1] == s]
-                    skip = max(own) if len(own) % 2 == 1 else None
-                    block = sorted(h for h in hits if h != skip and h[0] < dist - margin)
+                    wind, entry = 0, None
+                    for h in hits:  # already in order along the ray
+                        if h[1] == s:
+                            wind += h[2]
+                            if h[2] > 0 and wind == 1:
+                                entry = h[0]
+                    inside = wind >= 1 and entry is not None
+                    seen_through = inside and dist - entry <= depth[s, j]
+                    block = [h for h in hits if h[0] < dist - margin and not (
+                        h[1] == s and inside and (h[0] > entry or (h[0] == entry and seen_through)))]
                     out[s, c, t, j] = VISIBLE if not block else (SELF_OCCLUDED if block[0][1] == s else OTHER_OCCLUDED)
     return out
 

@@ -115,7 +115,7 @@ def _tex_wood(rng, px: int, tile_m: float):
         y0, y1 = edges[i], edges[i + 1]
         cuts = np.sort(rng.uniform(0, px, size=rng.integers(1, 3)))  # butt joints, wrapping
         board = np.searchsorted(cuts, xx) % len(cuts)  # (px,) which board along the row
-        tone = rng.uniform(0.8, 1.12, size=len(cuts)).astype(np.float32)[board]
+        tone = rng.uniform(0.75, 1.15, size=len(cuts)).astype(np.float32)[board]
         phase = rng.uniform(0, 2 * np.pi, size=len(cuts)).astype(np.float32)[board]
         v = (np.arange(y1 - y0, dtype=np.float32) / (y1 - y0))[:, None]  # 0..1 across the board
         rings = 0.5 + 0.5 * np.sin(2 * np.pi * 6 * v + 3.0 * grain[y0:y1] + phase)
@@ -347,9 +347,12 @@ def configure_cycles_quality(scene, samples: int = DEFAULT_CYCLES_SAMPLES):
     cy.denoiser = "OPENIMAGEDENOISE"
     cy.denoising_use_gpu = False
     cy.denoising_input_passes = "RGB_ALBEDO_NORMAL"  # albedo keeps the floor texture sharp
-    cy.denoising_prefilter = "ACCURATE"
+    # ACCURATE prefiltering of albedo/normal cost ~5 s a 640x480 frame on 2 cores, for
+    # no visible gain on matte floors and bodies
+    cy.denoising_prefilter = "FAST"
+    cy.use_light_tree = False  # 3-4 lights: the tree's overhead (~20 %) buys nothing
     # matte bodies and floors under soft lights: two diffuse bounces carry nearly all of it
-    cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces = 4, 2, 1
+    cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces = 3, 2, 1
     cy.transmission_bounces = cy.volume_bounces = cy.transparent_max_bounces = 0
     cy.caustics_reflective = cy.caustics_refractive = False
     cy.sample_clamp_indirect = 10.0  # fireflies at few samples
