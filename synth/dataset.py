@@ -15,7 +15,7 @@ A spec (YAML) is the cross product of its list-valued axes; every entry becomes 
     frames: 150
     fps: 25
     resolution: 640x480
-    samples: 16                   # Cycles samples
+    samples: 4                    # Cycles samples (denoised)
     distortion: false             # labels only
     occlusion_tries: 12
     body: human                   # human (realistic bodies) or capsule (the mannequin)
@@ -64,7 +64,7 @@ ENGINE_CHOICES = ("labels",) + ENGINES
 SPEC_KEYS = {"name", "scenes", "seeds", "cams", "occlusion", "engine", "frames", "fps", "resolution", "samples",
              "distortion", "occlusion_tries", "body"}
 DEFAULTS = {"name": "", "cams": 4, "occlusion": None, "engine": "labels", "frames": 150, "fps": 25.0,
-            "resolution": "640x480", "samples": 16, "distortion": False, "occlusion_tries": 12, "body": "human"}
+            "resolution": "640x480", "samples": 4, "distortion": False, "occlusion_tries": 12, "body": "human"}
 
 
 class SpecError(ValueError):

@@ -43,7 +43,7 @@ class RenderConfig:
     bvh: tuple = ()                #: up to two BVH files replacing subject 0 (and 1) motion
     labels_only: bool = False      #: write ground truth only, no images
     engine: str = "workbench"      #: Blender engine when rendering
-    samples: int = 16              #: Cycles samples per pixel
+    samples: int = 4               #: Cycles samples per pixel (denoised; synth.blender.set_dressing)
     distortion: bool = False       #: give cameras small lens distortion (labels only)
     png: bool = False              #: also write every rendered frame as PNG
     overlay: bool = False          #: draw the 2D ground truth over the rendered views

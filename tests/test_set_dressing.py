@@ -58,9 +58,10 @@ def test_set_is_textured_placed_and_renders_texture(scene_name, tmp_path):
     """Every set object: a packed image texture feeding Base Color through a UV map, a
     diffuse_color equal to the texture's linear mean; the floor top at z = 0 m; nothing
     above the floor nearer than 12 m horizontally (walls at 14 m). The Workbench
-    TEXTURE render's floor varies: lower-half std measured 18-33 (0-255) across the
-    scenes against 0.6-1.5 for the same view in MATERIAL (flat mean colour) mode, so > 6
-    means the texture is shown."""
+    TEXTURE render's floor varies: lower-half std measured 6.5-27 (0-255) over the three
+    scenes x seeds 0-2, against 0.5-2.0 for the same views in MATERIAL mode (each
+    material's flat mean colour; the residue is shading and the set's edges), so the
+    threshold 4 separates "texture shown" from "flat colour" with margin on both sides."""
     sc, objs = _build(scene_name, 0, tmp_path / "tex")
     assert len(objs) == 6  # ground, the scene's floor, four walls
     top_z = []

@@ -34,7 +34,7 @@ WALL_SIZE_M = 28.0
 FLOOR_SIZE_M = 40.0  #: the concrete ground around the set
 #: Cycles samples per pixel that keep a 640x480 view-frame of the full studio within the
 #: 2.5 s budget on a 2-core CPU with OpenImageDenoise (see configure_cycles_quality)
-DEFAULT_CYCLES_SAMPLES = 16
+DEFAULT_CYCLES_SAMPLES = 4
 
 
 # ----------------------------------------------------------------------------------------
@@ -57,7 +57,8 @@ def _noise(rng, px: int, beta: float = 2.0, stretch_x: float = 1.0, max_px: int 
     z = (z - z.mean()) / max(float(z.std()), 1e-12)
     if n < px:
         k = px // n
-        z = cv2.resize(np.pad(z, 1, mode="wrap"), None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)[k:-k, k:-k]
+        z = cv2.resize(np.pad(z, 1, mode="wrap"), None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)
+        z = z[k:-k, k:-k]
     return z
 
 
@@ -191,9 +192,10 @@ def _srgb_to_linear(c):
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def _textured_material(name: str, img_srgb: np.ndarray, tex_dir: str, roughness: float):
-    """Write ``img_srgb`` (H, W, 3) in [0, 1] as ``tex_dir/name.png``, pack it, and return a
-    material showing it in Cycles / Workbench TEXTURE and its mean in Workbench MATERIAL."""
+def textured_material(name: str, img_srgb: np.ndarray, tex_dir: str, roughness: float):
+    """Write ``img_srgb`` (H, W, 3) sRGB in [0, 1], row 0 at v = 0, as ``tex_dir/name.png``,
+    pack it, and return a material showing it through the object's UVs in Cycles and
+    Workbench TEXTURE, and its mean (linear) as the flat colour of Workbench MATERIAL and masks."""
     img8 = np.round(np.clip(img_srgb, 0, 1) * 255).astype(np.uint8)
     path = os.path.join(tex_dir, f"{name}.png")
     if not cv2.imwrite(path, np.ascontiguousarray(img8[::-1, :, ::-1])):  # Blender's v runs up
@@ -225,7 +227,7 @@ def _plane(name: str, size_m: float, loc, rot, tile_m: float, material, collecti
     corners = [(-h, -h), (h, -h), (h, h), (-h, h)]
     me.from_pydata([(x, y, 0.0) for x, y in corners], [], [(0, 1, 2, 3)])
     uv = me.uv_layers.new(name="UVMap")
-    for loop in me.loops:  # from_pydata makes no UVs; u, v in tiles from the plane's centre
+    for loop in me.loops:  # from_pydata makes no UVs; u, v in tiles from the (-h, -h) corner
         x, y = corners[loop.vertex_index]
         uv.data[loop.index].uv = ((x + h) / tile_m, (y + h) / tile_m)
     me.materials.append(material)
@@ -248,7 +250,7 @@ def build_set(scene_name: str, rng: np.random.Generator, collection, tex_dir: st
         raise ValueError(f"unknown scene {scene_name!r}; choose one of: {', '.join(SCENES)}")
     os.makedirs(tex_dir, exist_ok=True)
     objs = []
-    mat = _textured_material("ground", _tex_concrete(rng, 1024, 4.0), tex_dir, 0.9)
+    mat = textured_material("ground", _tex_concrete(rng, 1024, 4.0), tex_dir, 0.9)
     objs.append(_plane("floor", FLOOR_SIZE_M, (0, 0, -0.002), (0, 0, 0), 4.0, mat, collection))
     if scene_name == "boxing":
         size, tile, img, rough = 6.4, 6.4, _tex_canvas(rng, 2048, 6.4), 0.85
@@ -257,16 +259,16 @@ def build_set(scene_name: str, rng: np.random.Generator, collection, tex_dir: st
     else:
         size, tile, img, rough = 10.0, 4.0, _tex_paving(rng, 2048, 4.0), 0.9
     name = {"boxing": "ring_canvas", "dance": "dance_floor", "crossing": "pavement"}[scene_name]
-    mat = _textured_material(name, img, tex_dir, rough)
+    mat = textured_material(name, img, tex_dir, rough)
     objs.append(_plane(name, size, (0, 0, 0.0), (0, 0, 0), tile, mat, collection))
     kinds = {"boxing": ("curtain", "plaster"), "dance": ("curtain", "plaster", "brick"),
              "crossing": ("brick", "plaster")}[scene_name]
     kind = kinds[rng.integers(len(kinds))]
     tile = 4.0 if kind == "plaster" else 2.0
-    mat = _textured_material(f"wall_{kind}", _tex_wall(rng, 1024, kind), tex_dir, 0.9)
+    mat = textured_material(f"wall_{kind}", _tex_wall(rng, 1024, kind), tex_dir, 0.9)
     for i in range(4):  # at 14 m: further than any camera, never between camera and people
         a = i * np.pi / 2
-        loc = (WALL_DISTANCE_M * np.cos(a), WALL_DISTANCE_M * np.sin(a), WALL_SIZE_M / 2 - 8.0)
+        loc = (WALL_DISTANCE_M * np.cos(a), WALL_DISTANCE_M * np.sin(a), 6.0)  # z -8..20 m
         objs.append(_plane(f"wall_{i}", WALL_SIZE_M, loc, (np.pi / 2, 0.0, a + np.pi / 2), tile, mat,
                            collection))
     return objs
@@ -277,7 +279,8 @@ def add_lights(collection, rng: np.random.Generator, scene_name: str) -> list:
     seeded azimuths, energies, sizes and colour temperatures, plus a seeded world
     background (``world.color`` and the Background node). crossing is outdoors (a
     stronger, whiter sun and a bluish sky), boxing and dance indoors. Only Cycles shows
-    these; Workbench lights with its studio light. Returns the light objects."""
+    these; Workbench lights with its studio light. The world is ``bpy.context.scene``'s
+    (made if missing). Returns the light objects."""
     if scene_name not in SCENES:
         raise ValueError(f"unknown scene {scene_name!r}; choose one of: {', '.join(SCENES)}")
     outdoor = scene_name == "crossing"
@@ -326,13 +329,16 @@ def add_lights(collection, rng: np.random.Generator, scene_name: str) -> list:
 
 
 def configure_cycles_quality(scene, samples: int = DEFAULT_CYCLES_SAMPLES):
-    """Cycles on the CPU at ``samples`` spp with OpenImageDenoise (CPU), adaptive sampling,
-    few bounces and persistent data (the scene is built once, rendered many times).
+    """Cycles on the CPU at ``samples`` spp with OpenImageDenoise (CPU, albedo + normal
+    guides), adaptive sampling, few bounces and persistent data (the scene is built
+    once, rendered many times).
 
-    The default, 16 spp, was chosen from 640x480 timings on a 2-core CPU (see the
-    module's tests and the report that added it): 8/16/32 spp of a set with two
-    stand-in bodies took ~1.2/1.6/2.5 s per frame; 16 spp with the denoiser is clean and
-    leaves headroom for the real bodies within the 2.5 s per view-frame budget.
+    The default, 4 spp, is what meets the 2.5 s per view-frame budget: on a 2-core CPU a
+    640x480 frame of a full set (dance floor, walls, lights) with two 2 m cubes standing
+    in for people took 2.2 / 3.6 / 6.7 s at 4 / 8 / 16 spp (the bare two-cube scene:
+    2.1 / 3.5 / 6.2 s at 8 / 16 / 32 spp). About 0.4 s of each frame is fixed and 0.4 s
+    is the denoiser; with albedo and normal guides 4 spp already denoises to a clean
+    image of matte floors and bodies.
     """
     if int(samples) < 1:
         raise ValueError(f"samples must be >= 1 per pixel, got {samples!r}")

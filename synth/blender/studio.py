@@ -26,6 +26,7 @@ from geometry.skeleton import N_RIG, RIG_JOINTS, RIG_PARENTS
 
 from ..body import SEGMENT_GARMENT, SEGMENT_NAMES, SEGMENT_RIG_BONE, body_capsules
 from ..outfit import face_garments, paint_texture
+from .set_dressing import DEFAULT_CYCLES_SAMPLES, add_lights, build_set, configure_cycles_quality, textured_material
 
 ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES"}
 MASK_COLOURS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  # subject 0, 1, 2 in mask renders
@@ -206,24 +207,6 @@ def _build_character(k: int, body, clip, collection):
     return arm, obj, np.concatenate(face_seg)
 
 
-def _texture_material(name: str, rgb_image: np.ndarray, tex_dir: str):
-    """A material showing ``rgb_image`` (H, W, 3) uint8 through the mesh's UVs, in Cycles and
-    in Workbench's TEXTURE colour mode; its flat colour (masks, MATERIAL mode) is the mean."""
-    import cv2
-    path = os.path.join(tex_dir, f"{name}.png")
-    cv2.imwrite(path, rgb_image[..., ::-1])
-    img = bpy.data.images.load(path)
-    img.pack()
-    m = _material(name, tuple(float(c) for c in rgb_image.reshape(-1, 3).mean(0) / 255.0), roughness=0.7)
-    nt = m.node_tree
-    tex = nt.nodes.new("ShaderNodeTexImage")
-    tex.image = img
-    tex.interpolation = "Linear"
-    nt.links.new(tex.outputs["Color"], nt.nodes["Principled BSDF"].inputs["Base Color"])
-    nt.nodes.active = tex
-    return m
-
-
 def _build_human(k: int, body, clip, collection, tex_dir: str):
     """Armature (rest = the body's bind pose) + the realistic mesh of subject k, skinned
     with the body's weights on our rig joints and textured with its outfit. Returns
@@ -236,7 +219,9 @@ def _build_human(k: int, body, clip, collection, tex_dir: str):
     uv_layer = me.uv_layers.new(name="UVMap")
     uv_layer.data.foreach_set("uv", mesh.uv.reshape(-1).astype(np.float32))
     me.polygons.foreach_set("use_smooth", np.ones(len(me.polygons), dtype=bool))
-    me.materials.append(_texture_material(f"subject_{k}_skin", paint_texture(mesh, body.look), tex_dir))
+    # paint_texture's row 0 is the top of the image (v = 1); textured_material's is v = 0
+    me.materials.append(textured_material(f"subject_{k}_skin", paint_texture(mesh, body.look)[::-1] / 255.0,
+                                          tex_dir, roughness=0.7))
     obj = bpy.data.objects.new(f"subject_{k}", me)
     collection.objects.link(obj)
     W = mesh.weights
@@ -252,38 +237,6 @@ def _build_human(k: int, body, clip, collection, tex_dir: str):
     obj.parent = arm
     obj["subject_id"] = k
     return arm, obj, face_garments(mesh, body.look)
-
-
-def _build_set(scene_name: str, rng: np.random.Generator, collection):
-    """Floor and a simple setting per scene; far backdrop walls (beyond every camera)."""
-    objs = []
-
-    def plane(name, size, loc, rgb, rot=(0.0, 0.0, 0.0)):
-        me = bpy.data.meshes.new(name)
-        h = size / 2
-        me.from_pydata([(-h, -h, 0), (h, -h, 0), (h, h, 0), (-h, h, 0)], [], [(0, 1, 2, 3)])
-        ob = bpy.data.objects.new(name, me)
-        ob.location = loc
-        ob.rotation_euler = rot
-        me.materials.append(_material(name + "_mat", rgb, 0.8))
-        collection.objects.link(ob)
-        objs.append(ob)
-        return ob
-
-    base = rng.uniform(0.25, 0.55, size=3)
-    plane("floor", 40.0, (0, 0, -0.002), tuple(base * 0.6))
-    if scene_name == "boxing":  # ring canvas with a white border
-        plane("ring_border", 6.4, (0, 0, -0.001), (0.9, 0.9, 0.9))
-        plane("ring_canvas", 6.0, (0, 0, 0.0), tuple(rng.uniform([0.05, 0.1, 0.35], [0.15, 0.25, 0.6])))
-    elif scene_name == "dance":  # a wooden stage
-        plane("stage", 7.0, (0, 0, 0.0), tuple(rng.uniform([0.45, 0.28, 0.12], [0.6, 0.38, 0.2])))
-    else:  # a walkway
-        plane("walkway", 10.0, (0, 0, 0.0), tuple(rng.uniform(0.5, 0.7, size=3)))
-    wall = tuple(rng.uniform(0.35, 0.75, size=3))
-    for i in range(4):  # backdrop at 14 m: further than any camera, never between camera and people
-        a = i * np.pi / 2
-        plane(f"wall_{i}", 28.0, (14 * np.cos(a), 14 * np.sin(a), 6.0), wall, rot=(np.pi / 2, 0.0, a + np.pi / 2))
-    return objs
 
 
 def _build_cameras(rig, collection):
@@ -321,7 +274,7 @@ def _build_cameras(rig, collection):
 class Studio:
     """A built Blender scene for one sequence."""
 
-    def __init__(self, seq, engine: str = "workbench", samples: int = 16, seed_look: int | None = None,
+    def __init__(self, seq, engine: str = "workbench", samples: int = DEFAULT_CYCLES_SAMPLES, seed_look: int | None = None,
                  character=None):
         """``character``: None (the built-in capsule bodies) or a user's rigged character:
         a :class:`synth.blender.character.CharacterSpec` (see ``character_spec``), or a
@@ -351,9 +304,8 @@ class Studio:
         world = bpy.data.worlds.new("world")
         sc.world = world
         rng = np.random.default_rng(seq.scene.seed if seed_look is None else seed_look)
-        world.color = tuple(rng.uniform(0.3, 0.6, size=3))
         coll = sc.collection
-        self.set_objects = _build_set(seq.scene.name, rng, coll)
+        self.set_objects = build_set(seq.scene.name, rng, coll, self.tex_dir)
         # per subject: armature, its mesh (one object), face -> capsule segment, and the bone
         # standing for each of our rig joints (None: not pinned to a bone)
         self.rigs, self.bodies, self.face_segment, self.rig_bones = [], [], [], []
@@ -380,28 +332,11 @@ class Studio:
             sc.render.fps_base = 1.0
             sc.frame_start, sc.frame_end = 0, seq.scene.n_frames - 1
         self.cameras = _build_cameras(seq.cameras, coll)
-        self._lights(coll, rng)
+        add_lights(coll, rng, seq.scene.name)
         self.engine = engine
         self.samples = samples
         self._configure(engine)
         self.build_s = time.perf_counter() - t0
-
-    def _lights(self, coll, rng):
-        sun = bpy.data.lights.new("sun", "SUN")
-        sun.energy = 3.0
-        ob = bpy.data.objects.new("sun", sun)
-        ob.rotation_euler = (np.radians(rng.uniform(30, 50)), 0.0, rng.uniform(0, 2 * np.pi))
-        coll.objects.link(ob)
-        for i in range(3):
-            a = bpy.data.lights.new(f"area{i}", "AREA")
-            a.energy, a.size = 600.0, 4.0
-            o = bpy.data.objects.new(f"area{i}", a)
-            ang = 2 * np.pi * i / 3 + rng.uniform(0, 1)
-            o.location = (6 * np.cos(ang), 6 * np.sin(ang), 5.0)
-            o.rotation_mode = "QUATERNION"
-            d = -np.array(o.location) / np.linalg.norm(o.location)
-            o.rotation_quaternion = _quat_to_look(d)
-            coll.objects.link(o)
 
     def _configure(self, mode: str):
         """mode: 'workbench' / 'cycles' colour render, or 'mask' (flat object colours)."""
@@ -433,21 +368,11 @@ class Studio:
             sh.show_shadows = True
             sh.shadow_intensity = 0.4
             sh.show_cavity = False
-            sc.display.render_aa = "5"
+            # measured at 640x480 with two 27k-triangle bodies: shadows + 5-sample AA 0.93 s,
+            # shadows + FXAA 0.29 s, no shadows + 5 samples 0.40 s; shadows ground the people
+            sc.display.render_aa = "FXAA"
         else:
-            cy = sc.cycles
-            cy.samples = int(self.samples)
-            cy.use_denoising = False
-            cy.device = "CPU"
-            # a lit studio of matte bodies needs few bounces; this keeps 8-16 spp at ~1-3 s
-            cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces = 3, 2, 1
-            cy.transmission_bounces = cy.volume_bounces = cy.transparent_max_bounces = 0
-            cy.use_adaptive_sampling = True
-            sc.render.use_persistent_data = True
-            sc.world.use_nodes = True if hasattr(sc.world, "use_nodes") else None
-            bg = sc.world.node_tree.nodes.get("Background") if sc.world.node_tree else None
-            if bg is not None:
-                bg.inputs["Color"].default_value = (*sc.world.color, 1.0)
+            configure_cycles_quality(sc, self.samples)
 
     def set_frame(self, t: int, cam: int):
         self.scene.frame_set(int(t))
@@ -571,7 +496,7 @@ def _quat_to_look(d):
     return tuple(matrix_to_quat(np.stack([x, y, z], axis=1)))
 
 
-def render_views(seq, out_dir, engine: str = "workbench", samples: int = 16, png: bool = False,
+def render_views(seq, out_dir, engine: str = "workbench", samples: int = DEFAULT_CYCLES_SAMPLES, png: bool = False,
                  progress: bool = True, blend: bool = False, character=None) -> RenderStats:
     """Build the studio for ``seq`` and render all views into ``out_dir`` (see Studio;
     ``character``: None = built-in bodies, else a user's rigged character)."""
