@@ -82,21 +82,54 @@ def face_garments(mesh: HumanMesh, look: dict) -> np.ndarray:
     return np.argmax(counts, 1).astype(np.int8)
 
 
+def _rasterize_labels(mesh: HumanMesh, vertex_labels: np.ndarray, size: int) -> np.ndarray:
+    """(size, size) uint8 garment per texel (255 where no triangle covers it): inside each
+    UV triangle the corners' one-hot labels are blended barycentrically and the largest
+    wins, so a cut runs smoothly across triangles instead of along their edges."""
+    px = np.empty_like(mesh.uv)
+    px[..., 0] = mesh.uv[..., 0] * size - 0.5
+    px[..., 1] = (1.0 - mesh.uv[..., 1]) * size - 0.5
+    pids, depths, labels = [], [], []
+    corner_labels = vertex_labels[mesh.faces]                           # (F, 3)
+    lo = np.floor(px.min(1)).astype(int)
+    hi = np.ceil(px.max(1)).astype(int)
+    span = np.maximum(hi - lo + 1, 1)
+    for w in np.unique(span[:, 0]):          # triangles grouped by box width and height:
+        for h in np.unique(span[span[:, 0] == w, 1]):   # one vectorised pass per group
+            sel = np.nonzero((span[:, 0] == w) & (span[:, 1] == h))[0]
+            gx, gy = np.meshgrid(np.arange(w), np.arange(h))
+            X = lo[sel, 0, None] + gx.ravel()[None]                     # (n, w*h)
+            Y = lo[sel, 1, None] + gy.ravel()[None]
+            a, b, c = px[sel, 0], px[sel, 1], px[sel, 2]
+            det = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
+            det = np.where(np.abs(det) < 1e-12, 1e-12, det)[:, None]
+            l0 = ((b[:, 1, None] - c[:, 1, None]) * (X - c[:, 0, None]) + (c[:, 0, None] - b[:, 0, None]) * (Y - c[:, 1, None])) / det
+            l1 = ((c[:, 1, None] - a[:, 1, None]) * (X - c[:, 0, None]) + (a[:, 0, None] - c[:, 0, None]) * (Y - c[:, 1, None])) / det
+            l2 = 1.0 - l0 - l1
+            ok = (l0 >= -0.02) & (l1 >= -0.02) & (l2 >= -0.02) & (X >= 0) & (X < size) & (Y >= 0) & (Y < size)
+            lab = corner_labels[sel]                                    # (n, 3)
+            score = np.stack([l0 * (lab[:, 0, None] == k) + l1 * (lab[:, 1, None] == k) + l2 * (lab[:, 2, None] == k)
+                              for k in range(len(GARMENTS))], -1)        # (n, w*h, G)
+            k_best = np.argmax(score, -1)
+            pids.append((Y * size + X)[ok])
+            depths.append(np.minimum(np.minimum(l0, l1), l2)[ok])     # deeper inside wins at shared edges
+            labels.append(k_best[ok])
+    pid, depth, label = (np.concatenate(x) for x in (pids, depths, labels))
+    order = np.lexsort((depth, pid))                                    # by texel, then depth
+    last = np.r_[pid[order][1:] != pid[order][:-1], True]               # the deepest per texel
+    out = np.full(size * size, 255, np.uint8)
+    out[pid[order][last]] = label[order][last]
+    return out.reshape(size, size)
+
+
 def paint_texture(mesh: HumanMesh, look: dict, size: int = 1024) -> np.ndarray:
-    """(size, size, 3) uint8 RGB texture in the mesh's UV layout: each triangle filled with
-    its garment's colour, modulated by seeded fabric noise (weave for tops, twill for
-    trousers, strands for hair, mottling for skin). Image row 0 is v = 1 (top)."""
+    """(size, size, 3) uint8 RGB texture in the mesh's UV layout: each texel takes the
+    garment blended from its triangle's corners (:func:`vertex_garments`), coloured and
+    modulated by seeded fabric noise (weave for tops, twill for trousers, strands for
+    hair, mottling for skin). Image row 0 is v = 1 (top)."""
     import cv2
     rng = np.random.default_rng(look.get("fabric_seed", 0))
-    labels = face_garments(mesh, look)
-    px = np.empty_like(mesh.uv)
-    px[..., 0] = mesh.uv[..., 0] * (size - 1)
-    px[..., 1] = (1.0 - mesh.uv[..., 1]) * (size - 1)
-    label_img = np.full((size, size), 255, np.uint8)
-    for k in range(len(GARMENTS)):
-        tris = np.round(px[labels == k] * 4).astype(np.int32)          # 2 bits of sub-pixel precision
-        if len(tris):
-            cv2.fillPoly(label_img, list(tris), int(k), lineType=cv2.LINE_8, shift=2)
+    label_img = _rasterize_labels(mesh, vertex_garments(mesh, look), size)
     # grow every island a few pixels so texture filtering never reads the background at seams
     empty = label_img == 255
     grown = cv2.dilate(np.where(empty, 0, label_img + 1).astype(np.uint8), np.ones((3, 3), np.uint8), iterations=4)
