@@ -248,3 +248,22 @@ def test_depth_limits_come_from_the_parts_around_each_joint(body):
     H = {n: i for i, n in enumerate(H36M_JOINTS)}
     assert d[H["pelvis"]] > d[H["r_wrist"]] > 0 and d[H["r_knee"]] > d[H["r_ankle"]] * 0.5
     assert (d > 0).all()
+
+
+def test_cli_body_choice_and_meta(tmp_path, capsys):
+    """--body picks the body model; meta.json says which, with a realistic body's phenotype
+    and outfit; an unknown body is one line, exit 2, nothing written."""
+    import json
+
+    from synth.render import main
+    assert main(["--labels-only", "--frames", "5", "--cams", "2", "--body", "robot", "--out", str(tmp_path)]) == 2
+    assert "unknown --body 'robot'; choose one of: human, capsule" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+    for body in ("human", "capsule"):
+        out = tmp_path / body
+        assert main(["--labels-only", "--frames", "5", "--cams", "2", "--body", body, "--out", str(out)]) == 0
+        meta = json.loads((out / "boxing_s0" / "meta.json").read_text())
+        assert [s["body"] for s in meta["subjects"]] == [body, body]
+        assert ("phenotype" in meta["subjects"][0]) == (body == "human")
+    h = json.loads((tmp_path / "human" / "boxing_s0" / "meta.json").read_text())["subjects"][0]
+    assert h["mesh"] == {"vertices": 13348, "triangles": 26692} and set(h["look"]) >= {"sleeves", "legs", "hair"}

@@ -24,18 +24,12 @@ def _contains(caps, t, j_pos):
     return d <= r
 
 
-def raycast_visibility(studio, margin: float = 0.01, frames=None) -> np.ndarray:
-    """Visibility codes (S, C, T, 17) recomputed by casting rays in Blender's evaluated
-    scene (the deformed body meshes), with the labels' rules: out of frame -> 3 (from the
-    labels' own projection), a capsule of the joint's own body that contains the joint is
-    looked through, the first other blocking hit decides 1 (own body) or 2 (other person).
-    Frames not in ``frames`` are left as 255."""
+def _joint_rays(studio, frames):
+    """Every in-frame (s, c, t, j) of ``frames`` with the camera centre o, the unit direction
+    d toward the joint and its distance, after posing the scene at t; yields
+    (s, c, t, j, o, d, dist, depsgraph). Out-of-frame joint-views are skipped."""
     seq = studio.seq
     S, C, T, J = seq.visibility.shape
-    frames = range(T) if frames is None else frames
-    caps = seq.capsules()
-    owner = {ob.name: k for k, ob in enumerate(studio.bodies)}
-    out = np.full((S, C, T, J), 255, np.uint8)
     centres = seq.cameras.centres()
     for t in frames:
         studio.scene.frame_set(int(t))
@@ -45,35 +39,64 @@ def raycast_visibility(studio, margin: float = 0.01, frames=None) -> np.ndarray:
             for s in range(S):
                 for j in range(J):
                     if seq.visibility[s, c, t, j] == OUT_OF_FRAME:
-                        out[s, c, t, j] = OUT_OF_FRAME
                         continue
-                    p = seq.joints3d_world[s, t, j]
-                    d = p - o
+                    d = seq.joints3d_world[s, t, j] - o
                     dist = float(np.linalg.norm(d))
-                    d /= dist
-                    inside = _contains(caps[s], t, p)
-                    inside[list(SEGMENT_JOINTS_IDX[j])] = True  # same exclusions as the labels
-                    start, code = o.copy(), VISIBLE
-                    for _ in range(16):
-                        remaining = dist - margin - float(np.dot(start - o, d))
-                        if remaining <= 0:
-                            break
-                        hit, loc, _, face, obj, _ = studio.scene.ray_cast(dg, Vector(start), Vector(d), distance=remaining)
-                        if not hit:
-                            break
-                        k = owner.get(obj.name)
-                        loc = np.array(loc)
-                        if k is not None:
-                            seg = studio.face_segment[k][face]
-                            if not (k == s and inside[seg]):
-                                code = SELF_OCCLUDED if k == s else OTHER_OCCLUDED
-                                break
-                        start = loc + d * 1e-4
-                    out[s, c, t, j] = code
+                    yield s, c, t, j, o, d / dist, dist, dg
+
+
+def _ray_hits(studio, dg, o, d, dist, max_hits=32):
+    """Body surfaces the segment o -> o + dist d crosses, in order: a list of (distance
+    from o, subject, face index, +1 entering / -1 leaving by the face normal)."""
+    owner = {ob.name: k for k, ob in enumerate(studio.bodies)}
+    hits, start = [], o.copy()
+    for _ in range(max_hits):
+        remaining = dist - float(np.dot(start - o, d))
+        if remaining <= 0:
+            break
+        hit, loc, normal, face, obj, _ = studio.scene.ray_cast(dg, Vector(start), Vector(d), distance=remaining)
+        if not hit:
+            break
+        loc = np.array(loc)
+        k = owner.get(obj.name)
+        if k is not None:
+            hits.append((float(np.dot(loc - o, d)), k, face, 1 if np.dot(np.array(normal), d) < 0 else -1))
+        start = loc + d * 1e-5
+    return hits
+
+
+def _empty_codes(studio, frames):
+    """(S, C, T, 17) codes: 255 (not checked) except out of frame (3) at ``frames``."""
+    vis = studio.seq.visibility
+    out = np.full(vis.shape, 255, np.uint8)
+    f = list(frames)
+    out[:, :, f] = np.where(vis[:, :, f] == OUT_OF_FRAME, OUT_OF_FRAME, 255)
     return out
 
 
-def raycast_visibility_mesh(studio, margin: float = 0.01, frames=None, max_hits: int = 32) -> np.ndarray:
+def raycast_visibility(studio, margin: float = 0.01, frames=None) -> np.ndarray:
+    """Visibility codes (S, C, T, 17) of capsule mannequins recomputed by casting rays in
+    Blender's evaluated scene (the deformed body meshes), with the labels' rules: out of
+    frame -> 3 (from the labels' own projection), a capsule of the joint's own body that
+    contains the joint is looked through, the first other blocking hit decides 1 (own body)
+    or 2 (other person). Frames not in ``frames`` are left as 255."""
+    seq = studio.seq
+    frames = range(seq.scene.n_frames) if frames is None else frames
+    caps = seq.capsules()
+    out = _empty_codes(studio, frames)
+    for s, c, t, j, o, d, dist, dg in _joint_rays(studio, frames):
+        inside = _contains(caps[s], t, seq.joints3d_world[s, t, j])
+        inside[list(SEGMENT_JOINTS_IDX[j])] = True  # same exclusions as the labels
+        code = VISIBLE
+        for h, k, face, _ in _ray_hits(studio, dg, o, d, dist - margin):
+            if not (k == s and inside[studio.face_segment[k][face]]):
+                code = SELF_OCCLUDED if k == s else OTHER_OCCLUDED
+                break
+        out[s, c, t, j] = code
+    return out
+
+
+def raycast_visibility_mesh(studio, margin: float = 0.01, frames=None) -> np.ndarray:
     """Visibility codes (S, C, T, 17) of realistic bodies recomputed with Blender's own ray
     casts against the evaluated (armature-deformed) meshes, with the labels' rule
     (synth.mesh_visibility): every crossing of a body's surface between the camera and the
@@ -84,52 +107,22 @@ def raycast_visibility_mesh(studio, margin: float = 0.01, frames=None, max_hits:
     remaining crossing in front of the joint decides 1 (own body) or 2 (other).
     Frames not in ``frames`` are left as 255."""
     seq = studio.seq
-    S, C, T, J = seq.visibility.shape
-    frames = range(T) if frames is None else frames
-    owner = {ob.name: k for k, ob in enumerate(studio.bodies)}
+    frames = range(seq.scene.n_frames) if frames is None else frames
     depth = seq.depth_limits()
-    out = np.full((S, C, T, J), 255, np.uint8)
-    centres = seq.cameras.centres()
-    for t in frames:
-        studio.scene.frame_set(int(t))
-        dg = bpy.context.evaluated_depsgraph_get()
-        for c in range(C):
-            o = centres[c, t]
-            for s in range(S):
-                for j in range(J):
-                    if seq.visibility[s, c, t, j] == OUT_OF_FRAME:
-                        out[s, c, t, j] = OUT_OF_FRAME
-                        continue
-                    p = seq.joints3d_world[s, t, j]
-                    d = p - o
-                    dist = float(np.linalg.norm(d))
-                    d /= dist
-                    hits = []  # (distance from the camera, owner subject, +1 entry / -1 exit)
-                    start = o.copy()
-                    for _ in range(max_hits):
-                        remaining = dist - float(np.dot(start - o, d))
-                        if remaining <= 0:
-                            break
-                        hit, loc, normal, _, obj, _ = studio.scene.ray_cast(dg, Vector(start), Vector(d),
-                                                                             distance=remaining)
-                        if not hit:
-                            break
-                        loc = np.array(loc)
-                        k = owner.get(obj.name)
-                        if k is not None:
-                            hits.append((float(np.dot(loc - o, d)), k, 1 if np.dot(np.array(normal), d) < 0 else -1))
-                        start = loc + d * 1e-5
-                    wind, entry = 0, None
-                    for h in hits:  # already in order along the ray
-                        if h[1] == s:
-                            wind += h[2]
-                            if h[2] > 0 and wind == 1:
-                                entry = h[0]
-                    inside = wind >= 1 and entry is not None
-                    seen_through = inside and dist - entry <= depth[s, j]
-                    block = [h for h in hits if h[0] < dist - margin and not (
-                        h[1] == s and inside and (h[0] > entry or (h[0] == entry and seen_through)))]
-                    out[s, c, t, j] = VISIBLE if not block else (SELF_OCCLUDED if block[0][1] == s else OTHER_OCCLUDED)
+    out = _empty_codes(studio, frames)
+    for s, c, t, j, o, d, dist, dg in _joint_rays(studio, frames):
+        hits = _ray_hits(studio, dg, o, d, dist)
+        wind, entry = 0, None
+        for h, k, _, sign in hits:
+            if k == s:
+                wind += sign
+                if sign > 0 and wind == 1:
+                    entry = h
+        inside = wind >= 1 and entry is not None
+        seen_through = inside and dist - entry <= depth[s, j]
+        block = [(h, k) for h, k, _, _ in hits if h < dist - margin and not (
+            k == s and inside and (h > entry or (h == entry and seen_through)))]
+        out[s, c, t, j] = VISIBLE if not block else (SELF_OCCLUDED if block[0][1] == s else OTHER_OCCLUDED)
     return out
 
 
