@@ -19,7 +19,7 @@ Skinning is linear blend skinning relative to the bind pose,
 global joint transforms; the Blender studio builds the same armature (rest = bind pose)
 with the same vertex groups, so the rendered body is the body the labels see.
 
-anny is imported only to build a body; built bodies are cached on disk per phenotype
+anny (and torch) are imported only to build a body; built bodies are cached on disk per phenotype
 (``~/.cache/flexstudio/bodies``, or ``$FLEXSTUDIO_CACHE``), so labels and renders of a
 seen phenotype do not need anny, and a process builds the anny model at most once.
 """
@@ -30,14 +30,20 @@ import hashlib
 import json
 import os
 import threading
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from importlib import metadata, resources
+
+import cv2
 import numpy as np
+import yaml
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from geometry.kinematics import forward_kinematics_global, rigid_matrix
-from geometry.rotations import matrix_to_quat, rotation_between
-from geometry.rotations import quat_identity
+from geometry.rotations import matrix_to_quat, quat_identity, rotation_between
 from geometry.skeleton import (H36M_JOINTS, N_RIG, RIG_INDEX, RIG_PARENTS, RIG_REST_DIR,
                                bone_lengths_from_joints, rig_to_h36m)
 
@@ -205,8 +211,7 @@ _MODEL_LOCK = threading.Lock()
 
 def _anny_version() -> str:
     try:
-        from importlib.metadata import version
-        return version("anny")
+        return metadata.version("anny")
     except Exception:  # noqa: BLE001 - any failure means "not installed"
         return "none"
 
@@ -233,7 +238,6 @@ def _model():
     with _MODEL_LOCK:
         if _MODEL is None:
             try:
-                import warnings
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     import anny
@@ -257,8 +261,6 @@ def _forward(model, ph: Phenotype, height_param: float):
 
 def _main_component(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """(V,) bool: vertices of the largest connected surface (drops eyeballs, teeth, tongue)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n_vertices, n_vertices))
     _, lab = connected_components(g, directed=False)
@@ -330,7 +332,10 @@ def build_human(ph: Phenotype, cache: bool = True) -> HumanMesh:
             pass  # a damaged cache entry is rebuilt
     mesh = _build(ph)
     if cache:
-        _save(mesh, path)
+        try:
+            _save(mesh, path)
+        except OSError as e:  # a read-only home: work on, just without the cache
+            warnings.warn(f"body cache {path.parent} is not writable ({e}); set FLEXSTUDIO_CACHE", stacklevel=2)
     return mesh
 
 
@@ -390,10 +395,7 @@ def _build(ph: Phenotype) -> HumanMesh:
 
 def _vertex_parts(uv: np.ndarray, faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """(V,) index into PARTS from anny's UV segmentation image (body where unlabelled)."""
-    import cv2
-    from importlib.resources import files
-    seg_dir = files("anny") / "data" / "segmentation"
-    import yaml
+    seg_dir = resources.files("anny") / "data" / "segmentation"
     colours = yaml.safe_load((seg_dir / "body_parts_segmentation.yaml").read_text())["colors"]
     img = cv2.imread(str(seg_dir / "body_parts_segmentation.png"), cv2.IMREAD_COLOR)[..., ::-1].astype(int)
     H, W = img.shape[:2]

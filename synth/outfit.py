@@ -7,6 +7,7 @@ so "how far down the upper arm" is a height fraction between two joints.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from geometry.kinematics import forward_kinematics
@@ -127,7 +128,6 @@ def paint_texture(mesh: HumanMesh, look: dict, size: int = 1024) -> np.ndarray:
     garment blended from its triangle's corners (:func:`vertex_garments`), coloured and
     modulated by seeded fabric noise (weave for tops, twill for trousers, strands for
     hair, mottling for skin). Image row 0 is v = 1 (top)."""
-    import cv2
     rng = np.random.default_rng(look.get("fabric_seed", 0))
     label_img = _rasterize_labels(mesh, vertex_garments(mesh, look), size)
     # grow every island a few pixels so texture filtering never reads the background at seams
