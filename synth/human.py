@@ -29,6 +29,7 @@ import contextlib
 import hashlib
 import json
 import os
+import sys
 import threading
 import warnings
 from dataclasses import asdict, dataclass
@@ -241,6 +242,11 @@ def _model():
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     import anny
+                    from anny.paths import get_anny_cache_path
+                    cache = Path(get_anny_cache_path())
+                    if not cache.is_dir() or not any(cache.iterdir()):
+                        print(f"building the anny body model's cache in {cache} (first use on this machine, "
+                              "about a minute on 2 cores)...", file=sys.stderr, flush=True)
                     with _one_thread():
                         _MODEL = anny.Anny().double()
             except ImportError as e:
