@@ -124,9 +124,14 @@ def main(argv=None) -> int:
     p.add_argument("--restart-lr", action="store_true",
                    help="with --resume: run a fresh cosine schedule from the resumed step to --steps (fine-tuning)")
     p.add_argument("--export", default=None, help="write the final generator weights here (e.g. assets/flex_default.pt)")
+    p.add_argument("--human-share", type=float, default=0.0,
+                   help="share of pool sequences with realistic bodies (synth.human) instead of capsule mannequins (default 0)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
     args = p.parse_args(argv)
+    if not 0.0 <= args.human_share <= 1.0:
+        print(f"error: --human-share must be in [0, 1], got {args.human_share}", file=sys.stderr)
+        return 2
     if args.steps < 1 or args.batch < 1 or args.window < 16:
         print("error: --steps and --batch must be >= 1 and --window >= 16", file=sys.stderr)
         return 2
@@ -168,7 +173,7 @@ def main(argv=None) -> int:
         return 0.5 * (1 + np.cos(np.pi * frac)) * 0.95 + 0.05
 
     pool = Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_train,
-                rig_knobs=args.rig_knobs)
+                rig_knobs=args.rig_knobs, human_share=args.human_share)
     val = build_val_set(args.window * 2, bvh_held=bvh_held[:2])
     t0 = time.time()
     bar = tqdm(total=args.steps, initial=step, desc="training FLEX", unit="step")
@@ -209,7 +214,7 @@ def main(argv=None) -> int:
     bar.close()
     if args.export:
         facts = {"steps": step, "batch": args.batch, "window": args.window, "lr": args.lr,
-                 "pool": args.pool, "bvh_train": [str(f) for f in bvh_train], "bvh_held_out": [str(f) for f in bvh_held],
+                 "pool": args.pool, "human_share": args.human_share, "bvh_train": [str(f) for f in bvh_train], "bvh_held_out": [str(f) for f in bvh_held],
                  "wall_s_this_run": round(time.time() - t0, 1), "history": history, "loss_weights": asdict(weights)}
         export_weights(args.export, model, cfg, facts)
         print(f"wrote {args.export}")

@@ -131,8 +131,13 @@ class Pool:
     """A refreshable pool of generated sequences for on-the-fly training data."""
 
     def __init__(self, size: int, n_frames: int, seed: int, bvh_files=(), p_bvh: float = 0.35,
-                 seed_range=(0, 10_000), n_cams: int = 6, progress: bool = True, rig_knobs: bool = False):
+                 seed_range=(0, 10_000), n_cams: int = 6, progress: bool = True, rig_knobs: bool = False,
+                 human_share: float = 0.0):
+        """human_share: share of the sequences with realistic bodies (synth.human: their
+        proportions, their mesh visibility); the rest use the capsule mannequins. At 0 the
+        pool's random stream is the one of earlier versions."""
         self.n_frames, self.n_cams, self.p_bvh, self.rig_knobs = n_frames, n_cams, p_bvh, rig_knobs
+        self.human_share = float(human_share)
         self.bvh_files = [str(f) for f in bvh_files]
         self.rng = np.random.default_rng(seed)
         self.seed_range = seed_range
@@ -145,7 +150,8 @@ class Pool:
         bvh = None
         if self.bvh_files and self.rng.random() < self.p_bvh:
             bvh = self.bvh_files[int(self.rng.integers(len(self.bvh_files)))]
-        return generate(scene, seed, self.n_frames, self.n_cams, bvh=bvh, rig_knobs=self.rig_knobs)
+        body = "human" if self.human_share > 0 and self.rng.random() < self.human_share else "capsule"
+        return generate(scene, seed, self.n_frames, self.n_cams, bvh=bvh, rig_knobs=self.rig_knobs, body=body)
 
     def refresh(self, n: int = 1):
         for _ in range(n):

@@ -267,3 +267,16 @@ def test_cli_body_choice_and_meta(tmp_path, capsys):
         assert ("phenotype" in meta["subjects"][0]) == (body == "human")
     h = json.loads((tmp_path / "human" / "boxing_s0" / "meta.json").read_text())["subjects"][0]
     assert h["mesh"] == {"vertices": 13348, "triangles": 26692} and set(h["look"]) >= {"sleeves", "legs", "hair"}
+
+
+def test_training_pool_can_mix_realistic_bodies():
+    """flex.train --human-share: pool sequences with realistic bodies carry those bodies'
+    proportions (anny's neck-to-head bone is 0.157-0.18 m on seeds 0-7; the mannequins'
+    is <= 0.138 m on 200 seeds), and share 0 keeps the mannequins."""
+    from geometry.skeleton import BONE_INDEX
+    from synth.training import Pool
+    i = BONE_INDEX["neck_head"]
+    human = Pool(2, 48, seed=0, n_cams=2, progress=False, human_share=1.0)
+    capsule = Pool(2, 48, seed=0, n_cams=2, progress=False)
+    assert all(ps.bones[:, i].min() > 0.145 for ps in human.items)
+    assert all(ps.bones[:, i].max() < 0.14 for ps in capsule.items)
