@@ -18,17 +18,13 @@ Labels-only speed is ``benchmarks/labels_only.py``; render speed ``benchmarks/re
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from synth.mesh_checks import joints_inside, vertices_inside_other  # noqa: E402
-from synth.motion.library import SCENES, make_scene  # noqa: E402
-from synth.sequence import build_sequence, posed_vertices  # noqa: E402
+from synth.mesh_checks import embree_visibility, joints_inside, vertices_inside_other
+from synth.motion.library import SCENES, make_scene
+from synth.sequence import build_sequence, posed_vertices
 
 
 def _shares(v):
@@ -42,9 +38,8 @@ def main():
     p.add_argument("--step", type=int, default=5)
     p.add_argument("--no-embree", action="store_true", help="skip the (slow) per-frame embree cross-check")
     a = p.parse_args()
-    from test_human import _reference_codes  # the test suite's independent reference
-    print(f"| scene | seed | joints inside (worst joint) | vertices inside the other | kernel = embree | "
-          f"visible / self / other (human) | (capsule) | s |")
+    print("| scene | seed | joints inside (worst joint) | vertices inside the other | kernel = embree | "
+          "visible / self / other (human) | (capsule) | s |")
     print("|---|---|---|---|---|---|---|---|")
     for scene in SCENES:
         for seed in range(a.seeds[0], a.seeds[0] + a.seeds[1]):
@@ -60,7 +55,7 @@ def main():
             if a.no_embree:
                 agree = "-"
             else:
-                ref = _reference_codes(seq, range(0, a.frames, 25))
+                ref = embree_visibility(seq, range(0, a.frames, 25))
                 agree = f"{np.mean([seq.visibility[k] == v for k, v in ref.items()]):.4f}"
             cap = build_sequence(make_scene(scene, seed, a.frames, 25.0, body="capsule"), 4)
             hs, cs = _shares(seq.visibility), _shares(cap.visibility)

@@ -32,7 +32,7 @@ import os
 import sys
 import threading
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from importlib import metadata, resources
@@ -166,6 +166,10 @@ class HumanMesh:
         """(N_RIG, 4, 4) M_j(bind): our rig's global joint transforms in the bind pose."""
         pos, G = forward_kinematics_global(self.bind_rotations, self.bone_lengths)
         return rigid_matrix(G, pos)
+
+    def joints_rest(self) -> np.ndarray:
+        """(N_RIG, 3) rig joint positions in our rest ("totem") pose, pelvis at the origin."""
+        return forward_kinematics_global(quat_identity((N_RIG,)), self.bone_lengths)[0]
 
     def joints_bind(self) -> np.ndarray:
         """(N_RIG, 3) rig joint positions in the bind pose, metres."""
@@ -385,18 +389,16 @@ def _build(ph: Phenotype) -> HumanMesh:
     feet = [B[f"toe3-1.{s}"] - B[f"foot.{s}"] for s in ("R", "L")]
     bind_rot, bones = _bind_pose(joints17, feet)
 
+    # standing geometry is measured in our rest pose (the stance the motion library assumes)
     mesh = HumanMesh(vertices_bind=verts, faces=faces, uv=uv, weights=W, bind_rotations=bind_rot,
                      bone_lengths=bones, height_m=0.0, ankle_height_m=0.0, foot_length_m=0.0,
                      part=part, phenotype=ph)
     rest = mesh.rest_vertices()
-    joints_rest = rig_to_h36m(forward_kinematics_global(np.tile([1.0, 0, 0, 0], (N_RIG, 1)), bones)[0])
     sole = rest[:, 2].min()
-    ankle = joints_rest[H36M_JOINTS.index("r_ankle")]
+    ankle = mesh.joints_rest()[RIG_INDEX["r_ankle"]]
     foot = rest[(part == PARTS.index("foot.R"))] if np.any(part == PARTS.index("foot.R")) else rest
-    return HumanMesh(vertices_bind=verts, faces=faces, uv=uv, weights=W, bind_rotations=bind_rot,
-                     bone_lengths=bones, height_m=float(rest[:, 2].max() - sole),
-                     ankle_height_m=float(ankle[2] - sole), foot_length_m=float(foot[:, 1].max() - ankle[1]),
-                     part=part, phenotype=ph)
+    return replace(mesh, height_m=float(rest[:, 2].max() - sole), ankle_height_m=float(ankle[2] - sole),
+                   foot_length_m=float(foot[:, 1].max() - ankle[1]))
 
 
 def _vertex_parts(uv: np.ndarray, faces: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -472,7 +474,7 @@ def fit_capsule_radii(mesh: HumanMesh) -> np.ndarray:
     flat-front corners inflating every capsule); hands take the 60th percentile, as the
     fingers reach past the wrist-to-knuckles segment."""
     rest = mesh.rest_vertices()
-    joints = rig_to_h36m(forward_kinematics_global(np.tile([1.0, 0.0, 0.0, 0.0], (N_RIG, 1)), mesh.bone_lengths)[0])
+    joints = rig_to_h36m(mesh.joints_rest())
     proto = BodySpec(height_m=mesh.height_m, bone_lengths=mesh.bone_lengths, build=1.0,
                      ankle_height_m=mesh.ankle_height_m, foot_length_m=mesh.foot_length_m)
     a, b, r0 = body_capsules(joints[None], np.array([[[0.0, 1.0, 0.0], [0.0, 1.0, 0.0]]]), proto)

@@ -12,6 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
+from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+from .mesh_visibility import OUT_OF_FRAME, crossing_code
+from .sequence import posed_vertices
 
 
 def _contains(vertices, faces, points) -> np.ndarray:
@@ -53,4 +57,38 @@ def vertices_inside_other(verts_a, faces_a, verts_b, faces_b) -> np.ndarray:
             cand = points[np.all((points >= lo) & (points <= hi), axis=1)]
             if len(cand):
                 out[t] += int(_contains(other, other_faces, cand).sum())
+    return out
+
+
+def embree_visibility(seq, frames) -> dict:
+    """An independent check of the mesh visibility labels of a realistic-body sequence:
+    embree ray casts (trimesh, multiple hits) against both meshes rebuilt for each frame of
+    ``frames``, entry/exit from the face normals, the labels' rule
+    (:func:`synth.mesh_visibility.crossing_code`). Returns {(s, c, t, j): code} for the
+    in-frame joint-views."""
+    S, C, T, J = seq.visibility.shape
+    O = seq.cameras.centres()
+    depth = seq.depth_limits()
+    faces = [b.mesh.faces for b in seq.scene.bodies]
+    offsets = np.cumsum([0] + [b.mesh.n_vertices for b in seq.scene.bodies])
+    owner = np.concatenate([np.full(len(f), s) for s, f in enumerate(faces)])
+    out = {}
+    for t in frames:
+        verts = np.concatenate([posed_vertices(seq.scene, s, t, t + 1)[0] for s in range(S)])
+        mesh = trimesh.Trimesh(verts, np.concatenate([f + offsets[s] for s, f in enumerate(faces)]), process=False)
+        inter = RayMeshIntersector(mesh)
+        for c in range(C):
+            o = np.repeat(O[c, t][None], J, 0)
+            for s in range(S):
+                d = seq.joints3d_world[s, t] - o
+                L = np.linalg.norm(d, axis=1)
+                d /= L[:, None]
+                loc, ray, tri = inter.intersects_location(o, d, multiple_hits=True)
+                for j in range(J):
+                    if seq.visibility[s, c, t, j] == OUT_OF_FRAME:
+                        continue
+                    m = ray == j
+                    sign = np.where(mesh.face_normals[tri[m]] @ d[j] < 0, 1, -1)
+                    hits = list(zip(np.linalg.norm(loc[m] - o[j], axis=1), owner[tri[m]], sign))
+                    out[(s, c, t, j)] = crossing_code(hits, s, L[j], depth[s, j])
     return out

@@ -293,6 +293,31 @@ def _bbox_kernel(verts, vert_owner, n_subjects, K, R, tr, out):  # pragma: no co
             out[s, c, f, 3] = max(out[s, c, f, 3], w)
 
 
+def crossing_code(hits, subject: int, dist: float, depth: float, margin: float = DEFAULT_MARGIN_M) -> int:
+    """The labels' rule (the module docstring) for one ray, in plain Python: ``hits`` is
+    every body-surface crossing between the camera and the joint as (distance from the
+    camera, owner subject, +1 entering / -1 leaving); ``dist`` the joint's distance and
+    ``depth`` its skin depth. Returns VISIBLE (0), SELF_OCCLUDED (1) or OTHER_OCCLUDED (2).
+    The numba kernel applies the same rule inline; the cross-checks (Blender's ray casts,
+    embree on rebuilt meshes) call this."""
+    hits = sorted(h for h in hits if h[0] < dist)
+    wind, entry = 0, None
+    for t, k, sign in hits:
+        if k == subject:
+            wind += sign
+            if sign > 0 and wind == 1:
+                entry = t
+    inside = wind >= 1 and entry is not None
+    seen_through = inside and dist - entry <= depth
+    for t, k, _ in hits:
+        if t >= dist - margin:
+            break
+        if k == subject and inside and (t > entry or (t == entry and seen_through)):
+            continue
+        return 1 if k == subject else 2
+    return 0
+
+
 def joint_depth_limits(radii) -> np.ndarray:
     """(17,) metres: how deep under its own skin a joint may lie and still be seen through
     it, ``DEPTH_FACTOR`` x the largest radius (M,) of the capsule segments that contain the

@@ -10,9 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from geometry.kinematics import forward_kinematics
-from geometry.rotations import quat_identity
-from geometry.skeleton import N_RIG, RIG_INDEX
+from geometry.skeleton import RIG_INDEX
 
 from .human import PARTS, HumanMesh
 
@@ -29,7 +27,7 @@ def vertex_garments(mesh: HumanMesh, look: dict) -> np.ndarray:
     (:func:`synth.human.sample_look`)."""
     rest = mesh.rest_vertices()
     z = rest[:, 2]
-    J = forward_kinematics(quat_identity((N_RIG,)), mesh.bone_lengths)   # (R, 3) rest joints
+    J = mesh.joints_rest()                                              # (R, 3)
     jz = {n: J[RIG_INDEX[n], 2] for n in ("pelvis", "r_hip", "r_knee", "r_ankle", "r_shoulder", "r_elbow",
                                           "r_wrist", "thorax", "neck", "head")}
     dom = mesh.dominant_joint()

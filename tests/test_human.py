@@ -7,7 +7,7 @@ from geometry.kinematics import forward_kinematics
 from geometry.rotations import quat_identity
 from geometry.skeleton import H36M_JOINTS, N_RIG, RIG_INDEX, rig_to_h36m
 from synth.human import HEIGHT_RANGE, build_human, fit_capsule_radii, sample_human_body, sample_phenotype
-from synth.mesh_checks import joints_inside, winding_number
+from synth.mesh_checks import embree_visibility, joints_inside, winding_number
 from synth.mesh_visibility import (OUT_OF_FRAME, compute_mesh_visibility, joint_depth_limits,
                                    skin_vertices)
 from synth.motion.library import make_scene
@@ -168,64 +168,12 @@ def test_mesh_visibility_other_person_and_out_of_frame():
     assert codes[0, 0, 0, 0] == 2 and codes[0, 0, 0, 5] == OUT_OF_FRAME and codes[1, 0, 0, 0] == 0
 
 
-def _reference_codes(seq, frames):
-    """The same rule with embree ray casts on meshes rebuilt for each frame (trimesh,
-    multiple hits, entry/exit from the face normals)."""
-    from trimesh.ray.ray_pyembree import RayMeshIntersector
-    S, C, T, J = seq.visibility.shape
-    O = seq.cameras.centres()
-    depth = seq.depth_limits()
-    faces = [b.mesh.faces for b in seq.scene.bodies]
-    out = {}
-    for t in frames:
-        vs = [posed_vertices(seq.scene, s, t, t + 1)[0] for s in range(S)]
-        mesh = trimesh.Trimesh(np.concatenate(vs), np.concatenate([faces[0], faces[1] + len(vs[0])]), process=False)
-        owner = np.r_[np.zeros(len(faces[0]), int), np.ones(len(faces[1]), int)]
-        inter = RayMeshIntersector(mesh)
-        for c in range(C):
-            for s in range(S):
-                P = seq.joints3d_world[s, t]
-                o = np.repeat(O[c, t][None], J, 0)
-                d = P - o
-                L = np.linalg.norm(d, axis=1)
-                d /= L[:, None]
-                loc, ray, tri = inter.intersects_location(o, d, multiple_hits=True)
-                for j in range(J):
-                    if seq.visibility[s, c, t, j] == OUT_OF_FRAME:
-                        continue
-                    m = ray == j
-                    tt = np.linalg.norm(loc[m] - o[j], axis=1)
-                    own = owner[tri[m]] == s
-                    sign = np.where(np.einsum("ij,j->i", mesh.face_normals[tri[m]], d[j]) < 0, 1, -1)
-                    keep = tt < L[j]
-                    tt, own, sign = tt[keep], own[keep], sign[keep]
-                    order = np.argsort(tt)
-                    wind, entry = 0, None
-                    for h in order:
-                        if own[h]:
-                            wind += sign[h]
-                            if sign[h] > 0 and wind == 1:
-                                entry = tt[h]
-                    inside = wind >= 1 and entry is not None
-                    through = inside and L[j] - entry <= depth[s, j]
-                    code, best = 0, np.inf
-                    for h in range(len(tt)):
-                        if tt[h] >= L[j] - 0.01:
-                            continue
-                        if own[h] and inside and (tt[h] > entry or (tt[h] == entry and through)):
-                            continue
-                        if tt[h] < best:
-                            best, code = tt[h], (1 if own[h] else 2)
-                    out[(s, c, t, j)] = code
-    return out
-
-
 @pytest.mark.slow
 def test_mesh_visibility_matches_embree_on_rebuilt_meshes():
     """The culled numba kernel = embree ray casts against meshes rebuilt every frame, on
     >= 99.5% of joint-views (measured 100% on 4 cams x 10 frames of boxing)."""
     seq = build_sequence(make_scene("boxing", 0, 60, 25.0), 4)
-    ref = _reference_codes(seq, range(0, 60, 6))
+    ref = embree_visibility(seq, range(0, 60, 6))
     same = [seq.visibility[k] == v for k, v in ref.items()]
     assert len(same) > 1000 and np.mean(same) >= 0.995
     v = seq.visibility

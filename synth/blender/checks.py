@@ -11,6 +11,7 @@ import bpy
 from mathutils import Vector
 
 from ..body import SEGMENT_JOINTS
+from ..mesh_visibility import crossing_code
 from ..visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBLE
 
 
@@ -111,18 +112,8 @@ def raycast_visibility_mesh(studio, margin: float = 0.01, frames=None) -> np.nda
     depth = seq.depth_limits()
     out = _empty_codes(studio, frames)
     for s, c, t, j, o, d, dist, dg in _joint_rays(studio, frames):
-        hits = _ray_hits(studio, dg, o, d, dist)
-        wind, entry = 0, None
-        for h, k, _, sign in hits:
-            if k == s:
-                wind += sign
-                if sign > 0 and wind == 1:
-                    entry = h
-        inside = wind >= 1 and entry is not None
-        seen_through = inside and dist - entry <= depth[s, j]
-        block = [(h, k) for h, k, _, _ in hits if h < dist - margin and not (
-            k == s and inside and (h > entry or (h == entry and seen_through)))]
-        out[s, c, t, j] = VISIBLE if not block else (SELF_OCCLUDED if block[0][1] == s else OTHER_OCCLUDED)
+        hits = [(h, k, sign) for h, k, _, sign in _ray_hits(studio, dg, o, d, dist)]
+        out[s, c, t, j] = crossing_code(hits, s, dist, depth[s, j], margin)
     return out
 
 
