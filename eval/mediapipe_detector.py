@@ -38,7 +38,7 @@ Output: (S, C, T, 17, 3) x px, y px, confidence, the format of
 outside the image are missing). Confidence is the landmark's ``visibility``; a derived
 joint takes the minimum of the landmarks it is made from. Rows are in ground-truth subject
 order: in oracle mode the mask id; in tracks mode each frame's detections are labelled with
-the subject whose mask lies under the detected pelvis (and other confident joints), for
+the subject whose true 2D joints the detection matches (:func:`_label_by_pose`), for
 scoring only (the evaluator shuffles the rows before its own tracker sees them).
 
 Detections are cached per sequence in ``detections_mediapipe_<boxes>.npz`` beside the
@@ -57,12 +57,18 @@ import numpy as np
 
 from geometry.skeleton import H36M_JOINTS
 
+from . import appearance as A
+
 MEDIAPIPE_VERSION = "0.10.21"
 MODEL_COMPLEXITY = 1          # the "full" model shipped in the wheel; 0 and 2 need a download
 BOX_MODES = ("tracks", "oracle")
 SHRINK = 0.75  # tracks mode: a detection whose torso shrinks below this x the previous one is retried wider
 GREY = 128
-CACHE_VERSION = 1
+#: tracks mode: two detections whose median landmark distance is below this many torso
+#: lengths are one person (0.15 before: two crops locked onto the person in front, 10-20 px
+#: apart at 640x480, were kept as two people)
+DUPLICATE_TOL = 0.3
+CACHE_VERSION = 2  # 2: appearance descriptors (eval.appearance) stored with the detections
 INSTALL_HINT = (f"install the [detector] extra: pip install --no-deps mediapipe=={MEDIAPIPE_VERSION} "
                 "'protobuf>=4.25.3,<5' 'attrs>=19.1.0' (or make install; why --no-deps: pyproject.toml)")
 
@@ -193,23 +199,31 @@ def cut(img: np.ndarray, grey_mask, cx, cy, side):
     return crop, (x0, y0)
 
 
-def capsule_mask(lm: np.ndarray, shape) -> np.ndarray:
-    """Boolean (H, W): a detected person's body (33 landmarks px) drawn as capsules plus the
-    head and the torso quadrilateral, sized by the detected torso length."""
+def body_part_masks(lm: np.ndarray, shape) -> dict:
+    """Boolean (H, W) masks of a detected person's body (33 landmarks px), sized by the
+    detected torso length: ``upper`` (torso quadrilateral, shoulders, arms), ``lower`` (hips
+    and legs) and ``head`` (a disc)."""
     import cv2
-    m = np.zeros(shape[:2], np.uint8)
+    upper, lower, head = (np.zeros(shape[:2], np.uint8) for _ in range(3))
     xy = lm[:, :2]
     if not np.isfinite(xy).all():
-        return m.astype(bool)
+        return {"upper": upper.astype(bool), "lower": lower.astype(bool), "head": head.astype(bool)}
     torso = max(torso_length(lm), 4.0)
     quad = np.round(xy[[L_SHOULDER, R_SHOULDER, R_HIP, L_HIP]]).astype(np.int32)
-    cv2.fillConvexPoly(m, cv2.convexHull(quad), 1)
+    cv2.fillConvexPoly(upper, cv2.convexHull(quad), 1)
     for chain, r in _CAPSULES:
         pts = np.round(xy[list(chain)]).astype(np.int32)
-        cv2.polylines(m, [pts], False, 1, thickness=max(1, int(round(2 * r * torso))), lineType=cv2.LINE_8)
-    head = 0.5 * (xy[L_EAR] + xy[R_EAR])
-    cv2.circle(m, tuple(int(v) for v in np.round(0.5 * (head + xy[NOSE]))), max(1, int(round(0.26 * torso))), 1, -1)
-    return m.astype(bool)
+        target = lower if chain[0] in (L_HIP, R_HIP) else upper
+        cv2.polylines(target, [pts], False, 1, thickness=max(1, int(round(2 * r * torso))), lineType=cv2.LINE_8)
+    centre = 0.5 * (0.5 * (xy[L_EAR] + xy[R_EAR]) + xy[NOSE])
+    cv2.circle(head, tuple(int(v) for v in np.round(centre)), max(1, int(round(0.26 * torso))), 1, -1)
+    return {"upper": upper.astype(bool), "lower": lower.astype(bool), "head": head.astype(bool)}
+
+
+def capsule_mask(lm: np.ndarray, shape) -> np.ndarray:
+    """Boolean (H, W): a detected person's whole body (:func:`body_part_masks` united)."""
+    p = body_part_masks(lm, shape)
+    return p["upper"] | p["lower"] | p["head"]
 
 
 def torso_length(lm: np.ndarray) -> float:
@@ -244,16 +258,21 @@ class BlazePose:
         self._pose = mp.solutions.pose.Pose(static_image_mode=True, model_complexity=MODEL_COMPLEXITY,
                                             enable_segmentation=False, min_detection_confidence=0.5)
         self.n_calls = 0
+        self.n_failures = 0
         self.seconds = 0.0
 
     def __call__(self, crop_bgr: np.ndarray, offset=(0, 0)):
         """33 landmarks (x px, y px, visibility) in image pixels, or None if nobody is found."""
         import cv2
         t0 = time.perf_counter()
-        res = self._pose.process(cv2.cvtColor(crop_bgr, cv2.COLOR_BGR2RGB))
+        try:
+            res = self._pose.process(cv2.cvtColor(crop_bgr, cv2.COLOR_BGR2RGB))
+        except (RuntimeError, ValueError, cv2.error):  # a crop the graph rejects: nobody found there
+            self.n_failures += 1
+            res = None
         self.seconds += time.perf_counter() - t0
         self.n_calls += 1
-        if res.pose_landmarks is None:
+        if res is None or res.pose_landmarks is None:
             return None
         h, w = crop_bgr.shape[:2]
         lm = np.array([[p.x * w + offset[0], p.y * h + offset[1], p.visibility] for p in res.pose_landmarks.landmark])
@@ -269,7 +288,7 @@ def _run_crop(model, img, box, grey, margin):
     return model(crop, off)
 
 
-def _same_person(a, b, tol=0.15) -> bool:
+def _same_person(a, b, tol=DUPLICATE_TOL) -> bool:
     """Two detections of one person: median landmark distance below ``tol`` torso lengths."""
     da = np.linalg.norm(a[:, :2] - b[:, :2], axis=-1)
     return float(np.median(da)) < tol * max(torso_length(a), 4.0)
@@ -374,26 +393,45 @@ def _oracle_frame(model, img, mask, S, margin):
     return dets
 
 
-def _label_by_mask(lms, mask, S):
-    """Tracks mode: which ground-truth subject each detection is (for scoring only): mask ids
-    under the detected pelvis (weight 3) and the other confident landmarks (weight 1),
-    one-to-one by the Hungarian method. Returns {slot: subject}."""
+def _label_by_pose(lms, joints2d_t, S, W, H):
+    """Tracks mode: which ground-truth subject each detection is (for scoring only): the
+    one whose true 2D joints it matches, one-to-one by the Hungarian method on the median
+    distance of the detected joints (17 H36M joints) to each subject's. (The instance mask
+    under the detected pelvis, used before, mislabels a detection of the person behind
+    when two people overlap in a view.) ``joints2d_t`` (S, 17, 2) px. Returns {slot: subject}."""
     from scipy.optimize import linear_sum_assignment
-    H, W = mask.shape
     slots = [k for k, lm in enumerate(lms) if lm is not None]
     if not slots:
         return {}
-    votes = np.zeros((len(slots), S))
+    cost = np.full((len(slots), S), 1e9)
     for i, k in enumerate(slots):
-        lm = lms[k]
-        pel = 0.5 * (lm[L_HIP, :2] + lm[R_HIP, :2])
-        pts = [(pel, 3.0)] + [(lm[j, :2], 1.0) for j in range(33) if lm[j, 2] >= 0.5]
-        for p, wgt in pts:
-            x, y = int(round(p[0])), int(round(p[1]))
-            if 0 <= x < W and 0 <= y < H and 0 < mask[y, x] <= S:
-                votes[i, mask[y, x] - 1] += wgt
-    rows, cols = linear_sum_assignment(-votes)
+        kp = _to_h36m_image(lms[k], W, H)
+        for s in range(S):
+            d = np.linalg.norm(kp[:, :2] - joints2d_t[s], axis=-1)
+            d = d[np.isfinite(d)]
+            if d.size:
+                cost[i, s] = float(np.median(d))
+    rows, cols = linear_sum_assignment(cost)
     return {slots[r]: int(c) for r, c in zip(rows, cols)}
+
+
+def _appearance(img, dets):
+    """eval.appearance descriptor of each detection (None -> NaN), the other detections'
+    bodies left out."""
+    shape = img.shape
+    parts = [None if lm is None else body_part_masks(lm, shape) for lm in dets]
+    whole = [None if p is None else p["upper"] | p["lower"] | p["head"] for p in parts]
+    out = []
+    for k, p in enumerate(parts):
+        if p is None:
+            out.append(np.full(A.N_FEATURES, np.nan))
+            continue
+        others = np.zeros(shape[:2], bool)
+        for j, w in enumerate(whole):
+            if j != k and w is not None:
+                others |= w
+        out.append(A.describe(img, p, exclude=others))
+    return out
 
 
 def _to_h36m_image(lm, W, H):
@@ -409,19 +447,23 @@ def run_sequence(seq_dir, S: int, C: int, T: int, boxes: str = "tracks", margin:
     """Run BlazePose on every view of a rendered sequence folder.
 
     Returns ``kp`` (S, C, T, 17, 3) in ground-truth subject order and an info dict with the
-    raw 33 landmarks (``landmarks`` (S, C, T, 33, 3)) and timings."""
+    raw 33 landmarks (``landmarks`` (S, C, T, 33, 3)), the appearance of every detection
+    (``appearance`` (S, C, T, eval.appearance.N_FEATURES), NaN where not detected) and timings."""
     import cv2
     if boxes not in BOX_MODES:
         raise ValueError(f"boxes must be one of {BOX_MODES}, got {boxes!r}")
     seq_dir = Path(seq_dir)
     if not has_views(seq_dir, C):
         raise NoViews(f"{seq_dir.name} has no rendered views (labels only); --detector mediapipe needs views/cam*.mp4 and masks/cam*.npz")
+    with np.load(seq_dir / "gt.npz") as z:
+        joints2d = z["joints2d"]  # (S, C, T, 17, 2), to label the detections for scoring
     model = BlazePose()
     kp = np.full((S, C, T, 17, 3), np.nan)
     kp[..., 2] = 0.0
     lms = np.full((S, C, T, 33, 3), np.nan)
+    app = np.full((S, C, T, A.N_FEATURES), np.nan, np.float32)
     t_start = time.perf_counter()
-    n_vf = 0
+    n_vf = n_unread = 0
     try:
         for c in range(C):
             cap = cv2.VideoCapture(str(seq_dir / "views" / f"cam{c}.mp4"))
@@ -430,7 +472,10 @@ def run_sequence(seq_dir, S: int, C: int, T: int, boxes: str = "tracks", margin:
             prev = [None] * S
             for t in range(T):
                 ok, img = cap.read()
-                if not ok:
+                if not ok:  # a short or damaged video: the remaining frames stay missing
+                    n_unread += T - t
+                    if progress is not None:
+                        progress(T - t)
                     break
                 H, W = img.shape[:2]
                 if boxes == "oracle":
@@ -439,10 +484,12 @@ def run_sequence(seq_dir, S: int, C: int, T: int, boxes: str = "tracks", margin:
                 else:
                     dets = _track_frame(model, img, prev, margin)
                     prev = dets
-                    label = _label_by_mask(dets, masks[t], S)
+                    label = _label_by_pose(dets, joints2d[:, c, t], S, W, H)
+                feats = _appearance(img, dets)
                 for k, s in label.items():
                     lms[s, c, t] = dets[k]
                     kp[s, c, t] = _to_h36m_image(dets[k], W, H)
+                    app[s, c, t] = feats[k]
                 n_vf += 1
                 if progress is not None:
                     progress(1)
@@ -451,9 +498,10 @@ def run_sequence(seq_dir, S: int, C: int, T: int, boxes: str = "tracks", margin:
         model.close()
     total = time.perf_counter() - t_start
     info = {"boxes": boxes, "margin": margin, "n_view_frames": n_vf, "n_model_calls": model.n_calls,
+            "n_model_failures": model.n_failures, "n_unreadable_frames": n_unread,
             "total_s": total, "model_s": model.seconds,
             "ms_per_view_frame": 1000 * total / max(n_vf, 1), "ms_per_crop": 1000 * model.seconds / max(model.n_calls, 1),
-            "landmarks": lms}
+            "landmarks": lms, "appearance": app}
     return kp, info
 
 
@@ -466,6 +514,7 @@ def _params(seq_dir: Path, S, C, T, boxes, margin) -> dict:
     vids = [seq_dir / "views" / f"cam{c}.mp4" for c in range(C)]
     return {"cache_version": CACHE_VERSION, "mediapipe": MEDIAPIPE_VERSION, "model_complexity": MODEL_COMPLEXITY,
             "boxes": boxes, "margin": margin, "shape": [S, C, T], "grey": GREY, "shrink": SHRINK,
+            "duplicate_tol": DUPLICATE_TOL,
             "mapping": {"spine": SPINE_FRAC, "neck": NECK_FRAC, "head": HEAD_RAISE},
             "video_bytes": [v.stat().st_size if v.is_file() else -1 for v in vids]}
 
@@ -487,6 +536,7 @@ def _load(path: Path, params: dict):
                 return None
             info = json.loads(str(z["info"]))
             info["landmarks"] = z["landmarks"]
+            info["appearance"] = z["appearance"]
             return z["kp"], info
     except (OSError, ValueError, KeyError):
         return None
@@ -494,11 +544,12 @@ def _load(path: Path, params: dict):
 
 def _save(path: Path, kp, info, params):
     path.parent.mkdir(parents=True, exist_ok=True)
-    meta = {k: v for k, v in info.items() if k != "landmarks"}
+    meta = {k: v for k, v in info.items() if k not in ("landmarks", "appearance")}
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".npz")
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, kp=kp, landmarks=info["landmarks"], params=json.dumps(params, sort_keys=True),
+            np.savez_compressed(f, kp=kp, landmarks=info["landmarks"], appearance=info["appearance"],
+                                params=json.dumps(params, sort_keys=True),
                                 info=json.dumps(meta))
         os.replace(tmp, path)
     except BaseException:

@@ -33,11 +33,14 @@ METHODS = {
 
 #: the 2D sources; mediapipe needs the optional extra (eval/mediapipe_detector.py)
 DETECTORS = ("sim", "gt", "mediapipe")
+#: per-view trackers: the paper's naive nearest-pose rule and eval.tracking.track_view_robust
+TRACKERS = ("robust", "naive")
 
 
 @dataclass
 class EvalConfig:
-    """What to run. detector: sim | gt | mediapipe; association: flex | oracle.
+    """What to run. detector: sim | gt | mediapipe; association: flex | oracle;
+    tracker: robust | naive (the per-view tracks every method is built from; both are scored).
 
     boxes (mediapipe only): tracks | oracle (person boxes from the renderer's masks).
     cache_dir: where mediapipe detections are cached when the sequence folder is read-only."""
@@ -49,6 +52,7 @@ class EvalConfig:
     noise_scale: float = 1.0
     boxes: str = "tracks"
     cache_dir: str | None = None
+    tracker: str = "robust"
 
 
 def detector_label(detector: str, boxes: str = "tracks") -> str:
@@ -124,8 +128,10 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
     if cfg.detector == "mediapipe":
         from . import mediapipe_detector as MD
         S, C, T = vis.shape[:3]
-        kp, info = MD.detect_sequence(d.path, S, C, T, boxes=cfg.boxes, cache_dir=cfg.cache_dir)
-        return kp, {k: v for k, v in info.items() if k != "landmarks"}
+        from tqdm import tqdm
+        with tqdm(total=C * T, desc=f"mediapipe {d.path.name}", unit="view-frame", leave=False) as bar:
+            kp, info = MD.detect_sequence(d.path, S, C, T, boxes=cfg.boxes, cache_dir=cfg.cache_dir, progress=bar.update)
+        return kp, {k: v for k, v in info.items() if k != "landmarks"}  # keeps "appearance" (S, C, T, F)
     raise ValueError(f"unknown detector {cfg.detector!r}; choose one of: {', '.join(DETECTORS)}")
 
 
@@ -153,7 +159,7 @@ def consistency_score(model, kp):
     return num / max(den, 1e-9)
 
 
-def association_cues(model, subjects) -> tuple[float, float]:
+def association_cues(model, subjects, subject_feats=None) -> tuple:
     """The two cues the cross-view association weighs (``tracking.associate_views``
     standardises each over the hypotheses): FLEX's multi-view consistency
     (:func:`consistency_score`) and the model-free motion agreement
@@ -161,34 +167,59 @@ def association_cues(model, subjects) -> tuple[float, float]:
     18-sequence occlusion dataset (specs/occlusion_stress.yaml) with the simulated detector
     the association accuracy was 0.89 with consistency alone, 0.79 with motion alone and
     0.89 combined (exact 2D: 0.88 / 0.90 / 0.96); consistency fails on boxers, motion on
-    walkers."""
-    from .tracking import motion_disagreement
+    walkers. With ``subject_feats`` (rendered views, a detector that reads pixels) a third
+    cue, ``tracking.appearance_disagreement`` (clothes look alike from every view)."""
+    from .tracking import appearance_disagreement, motion_disagreement
     cons = sum(consistency_score(model, h) for h in subjects)
     mot = [motion_disagreement(h) for h in subjects]
-    return cons, (float(np.sum(mot)) if np.all(np.isfinite(mot)) else 0.0)
+    cues = (cons, (float(np.sum(mot)) if np.all(np.isfinite(mot)) else 0.0))
+    if subject_feats is not None:
+        app = [appearance_disagreement(f) for f in subject_feats]
+        cues += (float(np.sum(app)) if np.all(np.isfinite(app)) else 0.0,)
+    return cues
 
 
 def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult:
     from .tracking import (associate_views, association_accuracy, identity_metrics, oracle_association,
-                           shuffle_people, track_view)
+                           shuffle_people, track_features, track_view, track_view_robust)
+    if cfg.tracker not in TRACKERS:
+        raise ValueError(f"unknown tracker {cfg.tracker!r}; choose one of: {', '.join(TRACKERS)}")
     gt, cams = d.gt, d.cameras
     S, C, T = gt["visibility"].shape[:3]
     kp_true, det_info = run_detector(d, cfg)
+    appearance = det_info.pop("appearance", None)
     det_err = joint_errors(kp_true, gt["joints2d"], gt["visibility"])
-    dets, true_id = shuffle_people(kp_true, _seq_rng(d.path.name, cfg.seed, "shuffle"))
-    tracks, assigned, ident = [], [], {"per_view": []}
-    for c in range(C):
-        tr, asg = track_view(dets[c], n_tracks=S)
+    dets, true_id, *feats = shuffle_people(kp_true, _seq_rng(d.path.name, cfg.seed, "shuffle"), features=appearance)
+    feats = feats[0] if feats else None
+    # both trackers run and are scored; cfg.tracker's tracks feed everything downstream
+    tracks, assigned, ident = [], [], {"per_view": [], "tracker": cfg.tracker, "appearance": feats is not None,
+                                       "trackers": {}}
+    per_tracker = {}
+    for name in TRACKERS:
+        per_tracker[name] = []
+        for c in range(C):
+            if name == "naive":
+                tr, asg = track_view(dets[c], n_tracks=S)
+            else:
+                tr, asg = track_view_robust(dets[c], None if feats is None else feats[c], n_tracks=S)
+            per_tracker[name].append((tr, asg, identity_metrics(asg, true_id[c])))
+        m = [x[2] for x in per_tracker[name]]
+        ident["trackers"][name] = {"idsw": int(sum(v["id_switches"] for v in m)),
+                                   "idsw_max_view": int(max(v["id_switches"] for v in m)),
+                                   "idf1": float(np.mean([v["idf1"] for v in m]))}
+    for tr, asg, m in per_tracker[cfg.tracker]:
         tracks.append(tr)
         assigned.append(asg)
-        ident["per_view"].append(identity_metrics(asg, true_id[c]))
+        ident["per_view"].append(m)
+    track_feats = None if feats is None else [track_features(assigned[c], feats[c]) for c in range(C)]
     # the oracle: each view's tracks matched one-to-one to the true people (Hungarian on
     # frame counts); oracle_assign[c, s] = track of view c that is true subject s
     oracle, oracle_assign = oracle_association(tracks, assigned, true_id, n_subjects=S, return_assignment=True)
     if cfg.association == "oracle" or C == 1:
         chosen, chosen_assign = oracle, oracle_assign
     else:
-        chosen, chosen_assign = associate_views(tracks, lambda hyp: association_cues(model, hyp), return_assignment=True)
+        chosen, chosen_assign = associate_views(tracks, lambda *hyp: association_cues(model, *hyp), return_assignment=True,
+                                                features_per_view=track_feats)
     ident["cross_view_accuracy"] = association_accuracy(chosen_assign, oracle_assign)
     # true subject of each (view, track) and, per reconstructed subject, the majority over views
     track_truth = np.zeros((C, S), int)

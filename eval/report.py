@@ -65,7 +65,11 @@ def aggregate(results, cfg_dict: dict) -> dict:
         "detector": detector_summary(results, det, boxes),
         "detection_2d_error": {det: DE.summarize([r.detection_2d for r in results if r.detection_2d])},
         "summary": {"methods": summary, "method_labels": METHODS,
-                    "identity": {k: float(np.nanmean([v[k] for v in ident.values()])) for k in ("idsw", "idf1", "cross_view_accuracy")}},
+                    "identity": {k: float(np.nanmean([v[k] for v in ident.values()])) for k in ("idsw", "idf1", "cross_view_accuracy")},
+                    "identity_by_tracker": {name: {k: float(np.nanmean([v["trackers"][name][k] for v in ident.values()]))
+                                                   for k in ("idsw", "idsw_max_view", "idf1")}
+                                            for name in ("naive", "robust")
+                                            if all(name in v.get("trackers", {}) for v in ident.values())}},
         "table1_mpjpe_mm": table,
         "views_ablation_mpjpe_mm": {k: float(np.nanmean(v)) for k, v in sorted(ablation.items())},
         "per_joint_mpjpe_mm": {m: dict(zip(H36M_JOINTS, (per_joint[m][:, 0] / np.maximum(per_joint[m][:, 1], 1)).round(2).tolist()))
@@ -194,9 +198,22 @@ def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     ab = rep["views_ablation_mpjpe_mm"]
     lines += ["## FLEX with 1..C views (first k cameras)", "",
               _md_table(["views"] + [str(k) for k in ab], [["MPJPE (mm)"] + [f"{v:.1f}" for v in ab.values()]]), ""]
-    irows = [[n, f"{v['idf1']:.3f}", str(v["idsw"]), f"{v['cross_view_accuracy']:.2f}"] for n, v in rep["identity"].items()]
-    lines += ["## Identity (naive nearest-pose tracking per view, cross-view association)", "",
-              _md_table(["sequence", "IDF1 (mean over views)", "ID switches (all views)", "association accuracy"], irows), ""]
+    irows = []
+    for n, v in rep["identity"].items():
+        tr = v.get("trackers") or {}
+        cells = []
+        for name in ("naive", "robust"):
+            t = tr.get(name)
+            cells += ["-", "-"] if t is None else [f"{t['idf1']:.3f}", f"{t['idsw']} (max {t['idsw_max_view']})"]
+        irows.append([n] + cells + [v.get("tracker", "naive"), "yes" if v.get("appearance") else "no",
+                                    f"{v['cross_view_accuracy']:.2f}"])
+    lines += ["## Identity (per-view tracking, cross-view association without cameras)", "",
+              "Two per-view trackers are scored on the same detections: the paper's naive nearest-pose rule and the "
+              "robust one (motion prediction, gates, re-identification by appearance; eval.tracking.track_view_robust). "
+              "The tracks of the one named under 'used' feed the association and every method. ID switches are summed "
+              "over the views (max: the worst view).", "",
+              _md_table(["sequence", "IDF1 naive", "ID switches naive", "IDF1 robust", "ID switches robust", "used",
+                         "appearance", "association accuracy"], irows), ""]
     nv = rep["mpjpe_by_views_visible_mm"]["flex"]
     lines += ["## MPJPE by the number of cameras that see the joint", "",
               _md_table(["views visible"] + [str(k) for k in nv],

@@ -24,7 +24,7 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from .pipeline import DETECTORS, EvalConfig
+from .pipeline import DETECTORS, TRACKERS, EvalConfig
 
 BOXES = ("tracks", "oracle")
 ASSOCIATIONS = ("flex", "oracle")
@@ -81,6 +81,9 @@ def main(argv=None) -> int:
     p.add_argument("--boxes", default="tracks",
                    help="mediapipe person boxes: tracks (previous frame's detections) or oracle (the renderer's masks) (default tracks)")
     p.add_argument("--association", default="flex", help=f"cross-view identity association: {', '.join(ASSOCIATIONS)} (default flex)")
+    p.add_argument("--tracker", default="robust",
+                   help=f"per-view tracker whose tracks are used: {', '.join(TRACKERS)} (the paper's nearest-pose rule); "
+                        "both are scored in the identity table (default robust)")
     p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled assets/flex_default.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated detector and the perturbations")
     p.add_argument("--no-views-ablation", action="store_true", help="skip rerunning FLEX with 1..C views")
@@ -94,6 +97,8 @@ def main(argv=None) -> int:
             raise EvalError(f"--detector lists a detector twice: {a.detector}")
         if a.boxes not in BOXES:
             raise EvalError(f"unknown --boxes {a.boxes!r}; choose one of: {', '.join(BOXES)}")
+        if a.tracker not in TRACKERS:
+            raise EvalError(f"unknown --tracker {a.tracker!r}; choose one of: {', '.join(TRACKERS)}")
         if a.association not in ASSOCIATIONS:
             raise EvalError(f"unknown --association {a.association!r}; choose one of: {', '.join(ASSOCIATIONS)}")
         if "mediapipe" in a.detectors:
@@ -169,7 +174,7 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     from .pipeline import evaluate_sequence
     from .report import aggregate, write_report
     cfg = EvalConfig(detector=detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation,
-                     boxes=a.boxes, cache_dir=str(Path(a.out)))
+                     boxes=a.boxes, cache_dir=str(Path(a.out)), tracker=a.tracker)
     t0 = time.perf_counter()
     many = data is not None
     loaded, skipped = data if many else _read(seqs, needs_views=detector == "mediapipe")

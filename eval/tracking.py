@@ -26,6 +26,7 @@ from __future__ import annotations
 import itertools
 import math
 import warnings
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -90,7 +91,7 @@ def pose_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 # --- 1. detections without identities ------------------------------------------------------
-def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS) -> tuple[list, list]:
+def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS, features=None) -> tuple:
     """Drop the identities of the detector's output.
 
     Args:
@@ -98,12 +99,15 @@ def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS) -> tuple[list, list]:
         rng: ``np.random.Generator`` (or a seed).
         min_joints: a person is dropped from a frame of a view when fewer than this many
             of its joints have confidence > 0 there (default 4).
+        features: optional (S, C, T, F) per-detection appearance (``eval.appearance``),
+            shuffled with the detections.
 
     Returns:
         ``(dets, true_id)``: lists of lists indexed ``[c][t]``; ``dets[c][t]`` is a
         (N, 17, 3) float array of the detected people in random order, ``true_id[c][t]``
         the (N,) int array of their hidden subject indices (``dets[c][t][i]`` is
-        ``kp[true_id[c][t][i], c, t]``).
+        ``kp[true_id[c][t][i], c, t]``); with ``features``, ``(dets, true_id, feats)``,
+        ``feats[c][t]`` (N, F) in the rows' order.
     """
     kp = np.asarray(kp, dtype=float)
     if kp.ndim != 5 or kp.shape[-2:] != (N_JOINTS, 3):
@@ -112,17 +116,36 @@ def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS) -> tuple[list, list]:
         rng = np.random.default_rng(rng)
     S, C, T = kp.shape[:3]
     keep = _ok(kp).sum(-1) >= min_joints  # (S, C, T)
-    dets, ids = [], []
+    if features is not None:
+        features = np.asarray(features, dtype=float)
+        if features.shape[:3] != (S, C, T) or features.ndim != 4:
+            raise ValueError(f"features: expected ({S}, {C}, {T}, F) like kp, got {features.shape}")
+    dets, ids, feats = [], [], []
     for c in range(C):
-        dc, ic = [], []
+        dc, ic, fc = [], [], []
         for t in range(T):
             s = np.flatnonzero(keep[:, c, t])
             s = s[rng.permutation(len(s))]
             dc.append(kp[s, c, t].copy())
             ic.append(s.astype(np.int64))
+            if features is not None:
+                fc.append(features[s, c, t].copy())
         dets.append(dc)
         ids.append(ic)
-    return dets, ids
+        feats.append(fc)
+    return (dets, ids) if features is None else (dets, ids, feats)
+
+
+def track_features(assigned: np.ndarray, feats_c: Sequence) -> np.ndarray:
+    """(n_tracks, T) rows taken (:func:`track_view`) and a view's per-frame (N_t, F)
+    descriptors -> (n_tracks, T, F) each track's descriptor per frame (NaN where none)."""
+    assigned = np.asarray(assigned)
+    n, T = assigned.shape
+    F = next((np.asarray(f).shape[-1] for f in feats_c if np.asarray(f).size), 0)
+    out = np.full((n, T, F), np.nan)
+    for k, t in zip(*np.nonzero(assigned >= 0)):
+        out[k, t] = np.asarray(feats_c[t], dtype=float)[assigned[k, t]]
+    return out
 
 
 # --- 2. the naive nearest-pose tracker -----------------------------------------------------
@@ -179,6 +202,174 @@ def track_view(dets_c: Sequence, n_tracks: int = 2, max_gap: int = 10) -> tuple[
             last_pose[k] = d[j]
             last_t[k] = t
     return tracks, assigned
+
+
+@dataclass(frozen=True)
+class RobustTracking:
+    """Settings of :func:`track_view_robust` (chosen on the validation namespace: the
+    detector-calibration set, specs/detector_calibration.yaml; see the issue note).
+
+    Costs are relative: pose distance (px) over the track's 2D body size (its median
+    joint-to-centroid distance x 4, ~ the body's height), appearance as the Hellinger
+    distance of :mod:`eval.appearance` descriptors in [0, 1]."""
+
+    #: a detection farther than this (body sizes, from the track's predicted pose) cannot
+    #: continue the track ...
+    gate_pose: float = 0.6
+    #: ... plus this much per missed frame (the person moved while unseen)
+    gate_pose_per_frame: float = 0.05
+    #: appearance distance above which a detection cannot continue a track
+    gate_appearance: float = 0.45
+    #: weight of the appearance distance against the relative pose distance
+    w_appearance: float = 1.0
+    #: frames a track may miss and still be continued by pose (afterwards: re-identified
+    #: by appearance only, any distance away)
+    max_gap: int = 10
+    #: running-appearance update rate per matched frame
+    appearance_rate: float = 0.1
+
+
+def _body_scale(kp: np.ndarray) -> float:
+    """2D size of one pose (17, 3) in px: 4 x the median distance of its detected joints to
+    their centroid (~ the height of a standing body); NaN with fewer than 3 joints."""
+    ok = _ok(kp)
+    if ok.sum() < 3:
+        return float("nan")
+    xy = kp[ok, :2]
+    return 4.0 * float(np.median(np.linalg.norm(xy - xy.mean(0), axis=-1)))
+
+
+def _centroid(kp: np.ndarray) -> np.ndarray:
+    ok = _ok(kp)
+    return kp[ok, :2].mean(0) if ok.any() else np.full(2, np.nan)
+
+
+def track_view_robust(dets_c: Sequence, feats_c: Sequence | None = None, n_tracks: int = 2,
+                      cfg: RobustTracking = RobustTracking()) -> tuple[np.ndarray, np.ndarray]:
+    """Per-view tracking that survives a real detector: the naive rule of :func:`track_view`
+    plus motion prediction, gating, track birth and re-identification by appearance.
+
+    Frame by frame, each started track predicts its pose (last pose moved by its centroid
+    velocity over the missed frames). The cost of track k taking detection j is the pose
+    distance from the prediction over the track's body size plus ``w_appearance`` x the
+    appearance distance between the track's running descriptor and the detection's
+    (``feats_c``; without features, or where either side has none, the pose alone).
+    Pairs beyond the gates are forbidden: pose beyond ``gate_pose + gate_pose_per_frame x
+    gap`` body sizes, or appearance beyond ``gate_appearance``. A track that missed more
+    than ``max_gap`` frames is *lost*: it is no longer gated by pose and is re-identified by
+    appearance alone (without features: by pose, ungated, as the naive tracker does). The
+    Hungarian algorithm picks the cheapest allowed matching. A detection left over goes to a
+    started track that got nothing this frame (re-identification, ungated: the detector
+    reports distinct people, so it is one of them), the closest in appearance (in relative
+    pose without features); the rest start the tracks never started yet (birth, left to
+    right as in :func:`track_view`). More detections than tracks: the extra ones are left
+    unassigned.
+
+    Args:
+        dets_c: length-T sequence of (N_t, 17, 3) arrays.
+        feats_c: None, or length-T sequence of (N_t, F) appearance descriptors (NaN allowed).
+        n_tracks: number of tracks (people expected).
+        cfg: :class:`RobustTracking`.
+
+    Returns:
+        ``(tracks, assigned)`` as :func:`track_view`.
+    """
+    from .appearance import distance as app_distance
+    from .appearance import merge as app_merge
+    if n_tracks < 1:
+        raise ValueError(f"n_tracks: expected >= 1, got {n_tracks}")
+    T = len(dets_c)
+    if feats_c is not None and len(feats_c) != T:
+        raise ValueError(f"feats_c: expected {T} frames like dets_c, got {len(feats_c)}")
+    tracks = _empty_kp((n_tracks, T))
+    assigned = np.full((n_tracks, T), -1, dtype=np.int64)
+    last_pose = _empty_kp((n_tracks,))
+    last_t = np.full(n_tracks, -1, dtype=np.int64)
+    vel = np.zeros((n_tracks, 2))
+    scale = np.full(n_tracks, np.nan)
+    app = None
+    BIG = 1e6
+    for t in range(T):
+        d = _as_frame(dets_c[t], t)
+        f = None
+        if feats_c is not None and len(d):
+            f = np.asarray(feats_c[t], dtype=float).reshape(len(d), -1)
+            if app is None:
+                app = np.full((n_tracks, f.shape[1]), np.nan)
+        usable = np.flatnonzero(_ok(d).any(-1)) if len(d) else np.zeros(0, np.int64)
+        started = np.flatnonzero(last_t >= 0)
+        taken: dict[int, int] = {}
+        if len(started) and len(usable):
+            gap = t - last_t[started]                      # >= 1
+            pred = last_pose[started].copy()
+            pred[..., :2] += (vel[started] * np.minimum(gap, cfg.max_gap)[:, None])[:, None, :]
+            rel = pose_distance(pred, d[usable]) / np.maximum(scale[started], 1.0)[:, None]
+            lost = gap > cfg.max_gap
+            if f is not None:
+                a = app_distance(app[started][:, None, :], f[usable][None, :, :])
+            else:
+                a = np.full(rel.shape, np.nan)
+            has_a = np.isfinite(a)
+            cost = rel + cfg.w_appearance * np.where(has_a, a, 0.0)
+            # lost tracks: appearance only where there is one
+            cost = np.where(lost[:, None] & has_a, cfg.w_appearance * a + 1.0, cost)
+            allowed = np.isfinite(rel)
+            allowed &= lost[:, None] | (rel <= (cfg.gate_pose + cfg.gate_pose_per_frame * (gap - 1))[:, None])
+            allowed &= ~has_a | (a <= cfg.gate_appearance)
+            cost = np.where(allowed, cost, BIG)
+            r, k = linear_sum_assignment(cost)
+            taken.update({int(started[i]): int(usable[j]) for i, j in zip(r, k) if cost[i, j] < BIG})
+        left = np.setdiff1d(usable, list(taken.values()))
+        idle = np.setdiff1d(started, list(taken))
+        if len(left) and len(idle):
+            # re-identification: the detector reports distinct people, so a detection no track
+            # could take by the gates is one of the started tracks that got nothing: the
+            # closest in appearance (by relative pose without features), ungated
+            rel = pose_distance(last_pose[idle], d[left]) / np.maximum(np.nan_to_num(scale[idle], nan=1.0), 1.0)[:, None]
+            a = (app_distance(app[idle][:, None, :], f[left][None, :, :]) if f is not None
+                 else np.full(rel.shape, np.nan))
+            cost = np.where(np.isfinite(a), a, 0.0) + 1e-3 * np.nan_to_num(rel, nan=1e3, posinf=1e3)
+            r, k = linear_sum_assignment(cost)
+            taken.update({int(idle[i]): int(left[j]) for i, j in zip(r, k)})
+            left = np.setdiff1d(usable, list(taken.values()))
+        if len(left):
+            free = np.flatnonzero(last_t < 0)
+            left = left[np.argsort(_pose_x(d[left]), kind="stable")]
+            taken.update({int(fr): int(j) for fr, j in zip(free, left)})
+        for k, j in taken.items():
+            tracks[k, t] = d[j]
+            assigned[k, t] = j
+            c_new = _centroid(d[j])
+            if last_t[k] >= 0 and t - last_t[k] <= cfg.max_gap:
+                c_old = _centroid(last_pose[k])
+                v = (c_new - c_old) / (t - last_t[k])
+                if np.isfinite(v).all():
+                    vel[k] = 0.5 * vel[k] + 0.5 * v
+            else:
+                vel[k] = 0.0
+            sc = _body_scale(d[j])
+            if np.isfinite(sc):
+                scale[k] = sc if not np.isfinite(scale[k]) else 0.7 * scale[k] + 0.3 * sc
+            if f is not None:
+                app[k] = app_merge(app[k], f[j], 1.0 if last_t[k] < 0 else cfg.appearance_rate)
+            last_pose[k] = d[j]
+            last_t[k] = t
+    return tracks, assigned
+
+
+def appearance_disagreement(subject_feats: np.ndarray) -> float:
+    """Camera-free cue that several views' tracks are one person: the mean, over view
+    pairs, of the appearance distance between the tracks' median descriptors (clothes look
+    alike from every side; lighting changes less than a different outfit). Lower = more
+    alike; NaN if fewer than two views have a descriptor.
+
+    subject_feats: (C, T, F) one hypothesised subject's descriptors in every view."""
+    from .appearance import distance as app_distance
+    from .appearance import median_descriptor
+    med = np.stack([median_descriptor(v) for v in np.asarray(subject_feats, float)])
+    vals = [app_distance(med[a], med[b]) for a in range(len(med)) for b in range(a + 1, len(med))]
+    vals = [v for v in vals if np.isfinite(v)]
+    return float(np.mean(vals)) if vals else float("nan")
 
 
 # --- 3. identity metrics -------------------------------------------------------------------
@@ -269,12 +460,16 @@ def _check_views(tracks_per_view) -> tuple[list[np.ndarray], int]:
 
 
 def _stack(views: list[np.ndarray], assignment: np.ndarray) -> list[np.ndarray]:
-    """Per subject k: the (C, T, 17, 3) stack of track ``assignment[c, k]`` of each view."""
+    """Per subject k: the (C, T, ...) stack of track ``assignment[c, k]`` of each view
+    (keypoints (n, T, 17, 3) -> (C, T, 17, 3); features (n, T, F) -> (C, T, F))."""
     C, n = assignment.shape
     T = views[0].shape[1]
     out = []
     for k in range(n):
-        s = _empty_kp((C, T))
+        if views[0].ndim == 4:
+            s = _empty_kp((C, T))
+        else:
+            s = np.full((C, T) + views[0].shape[2:], np.nan)
         for c in range(C):
             if assignment[c, k] >= 0:
                 s[c] = views[c][assignment[c, k]]
@@ -282,8 +477,8 @@ def _stack(views: list[np.ndarray], assignment: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[[list[np.ndarray]], float],
-                    return_assignment: bool = False):
+def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[..., float],
+                    return_assignment: bool = False, features_per_view: list[np.ndarray] | None = None):
     """Decide which track of each view is which person, without cameras.
 
     Every view-to-view assignment is tried with view 0 fixed as the reference: each other
@@ -300,6 +495,9 @@ def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[[list[
             std) and the hypothesis with the lowest sum wins, so cues on different scales
             weigh the same and a cue that cannot tell the hypotheses apart (std ~0) drops out.
         return_assignment: also return the chosen (C, n) assignment.
+        features_per_view: optional C arrays (n, T, F), the tracks' appearance
+            (:func:`track_features`); then ``score_fn(subjects, subject_feats)`` is called
+            with ``subject_feats`` the n arrays (C, T, F) under the hypothesis.
 
     Returns:
         list of n arrays (C, T, 17, 3), one per subject (subject k is view 0's track k);
@@ -314,7 +512,10 @@ def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[[list[
     for perms in itertools.product(itertools.permutations(range(n)), repeat=C - 1):
         assignment = np.array([tuple(range(n))] + list(perms), dtype=np.int64).reshape(C, n)
         hyps.append(assignment)
-        scores.append(np.atleast_1d(np.asarray(score_fn(_stack(views, assignment)), dtype=float)))
+        args = (_stack(views, assignment),)
+        if features_per_view is not None:
+            args += (_stack(features_per_view, assignment),)
+        scores.append(np.atleast_1d(np.asarray(score_fn(*args), dtype=float)))
     S = np.stack(scores)  # (n_hyp, n_cues)
     ok = np.isfinite(S).all(1)
     if not ok.any():

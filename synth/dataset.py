@@ -56,6 +56,7 @@ import numpy as np
 from .io import COMPLETE_MARKER, check_writable
 from .motion.library import BODIES, SCENES
 from .occlusion import BANDS, Difficulty
+from .seeds import USER_SEED_LIMIT
 from .render import ENGINES, CliError, parse_config, run
 
 DATASET_FILE = "dataset.json"
@@ -120,6 +121,9 @@ def resolve_spec(raw, source: str = "spec") -> dict:
             raise SpecError(f"{source}: seeds.count must be >= 1, got {count}")
         seeds = list(range(start, start + count))
     seeds = _ints("seeds", seeds)
+    if any(not 0 <= x < USER_SEED_LIMIT for x in seeds):
+        raise SpecError(f"{source}: seeds must be in 0..{USER_SEED_LIMIT - 1} (larger seeds are the training pool's namespace), "
+                        f"got {[x for x in seeds if not 0 <= x < USER_SEED_LIMIT][:3]}")
     cams = _ints("cams", s["cams"])
     if any(not 1 <= c <= 16 for c in cams):
         raise SpecError(f"{source}: cams must be in 1..16, got {cams}")

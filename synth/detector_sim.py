@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import convolve1d, gaussian_filter1d
@@ -111,6 +112,16 @@ class DetectorNoise:
     conf_snap: tuple = (0.35, 0.7)
     #: rank correlation in [0, 1] between low confidence and a large error of the joint
     conf_error_corr: float = 0.5
+    #: P(a joint's error is a gross one, ``outlier_scale`` x its case's jitter), per case
+    #: (visible, self-occluded, other-occluded); decided per run of frames (the flag is a
+    #: thresholded smooth field), so a gross error lasts like a real detector's does
+    p_outlier: tuple = (0.0, 0.0, 0.0)
+    #: how many times the case's jitter a gross error's std is
+    outlier_scale: float = 1.0
+    #: P(the whole person is missed in a view and frame): ``miss_person[0]`` + ``miss_person[1]``
+    #: x the share of its in-frame joints occluded by another person (a real detector loses
+    #: the person behind), clipped to [0, 1]; decided on a smooth field, so misses come in runs
+    miss_person: tuple = (0.0, 0.0)
 
     def __post_init__(self):
         for f in ("jitter_visible", "jitter_self", "jitter_other", "jitter_snap", "temporal_sigma_frames"):
@@ -125,6 +136,12 @@ class DetectorNoise:
             v = getattr(self, f)
             if len(v) != 2 or not 0.0 <= v[0] <= v[1] <= 1.0:
                 raise ValueError(f"DetectorNoise.{f}: expected (low, high) with 0 <= low <= high <= 1, got {v}")
+        if len(self.p_outlier) != 3 or not all(0.0 <= v <= 1.0 for v in self.p_outlier):
+            raise ValueError(f"DetectorNoise.p_outlier: expected three values in [0, 1] (visible, self, other), got {self.p_outlier}")
+        if not (np.isfinite(self.outlier_scale) and self.outlier_scale >= 1.0):
+            raise ValueError(f"DetectorNoise.outlier_scale: expected a finite value >= 1, got {self.outlier_scale}")
+        if len(self.miss_person) != 2 or not all(0.0 <= v <= 1.0 for v in self.miss_person):
+            raise ValueError(f"DetectorNoise.miss_person: expected (base, per occluded share) in [0, 1], got {self.miss_person}")
         a, b = self.swap_frames
         if not (int(a) == a and int(b) == b and 1 <= a <= b):
             raise ValueError(f"DetectorNoise.swap_frames: expected integers 1 <= min <= max, got {self.swap_frames}")
@@ -142,11 +159,37 @@ class DetectorNoise:
             v = getattr(self, f.name)
             if f.name.startswith("jitter_"):
                 kw[f.name] = v * k
+            elif f.name == "p_outlier" or f.name == "miss_person":
+                kw[f.name] = tuple(min(1.0, x * k) for x in v)
             elif f.name.startswith("p_"):
                 kw[f.name] = min(1.0, v * k)
             elif f.name.startswith("conf_") and f.name != "conf_error_corr":
                 kw[f.name] = v if k == 1 else tuple(float(np.clip(1.0 - k * (1.0 - c), 0.0, 1.0)) for c in v)
         return replace(self, **kw)
+
+
+#: the simulated detector's named parameter sets: ``ideal`` (the dataclass defaults, hand-set
+#: and kinder than a real detector: FLEX's shipped weights were trained with it) and
+#: ``calibrated`` (fitted to MediaPipe BlazePose on rendered sequences of the validation
+#: namespace by ``benchmarks/calibrate_detector.py``, stored in ``detector_profiles.json``
+#: beside this file; the evaluator's default)
+PROFILE_NAMES = ("calibrated", "ideal")
+PROFILES_FILE = Path(__file__).with_name("detector_profiles.json")
+
+
+def detector_profile(name: str) -> DetectorNoise:
+    """The named :class:`DetectorNoise` (:data:`PROFILE_NAMES`)."""
+    if name == "ideal":
+        return DetectorNoise()
+    if name not in PROFILE_NAMES:
+        raise ValueError(f"unknown detector profile {name!r}; choose one of: {', '.join(PROFILE_NAMES)}")
+    import json
+    try:
+        params = json.loads(PROFILES_FILE.read_text())[name]["params"]
+    except (OSError, ValueError, KeyError) as e:
+        raise ValueError(f"detector profile {name!r} not readable from {PROFILES_FILE} ({e}); "
+                         "rerun benchmarks/calibrate_detector.py") from None
+    return DetectorNoise(**{k: tuple(v) if isinstance(v, list) else v for k, v in params.items()})
 
 
 # --- helpers --------------------------------------------------------------------------------
@@ -292,6 +335,9 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
     G = len(_LIMB_PERMS)
     limb_runs = _swap_runs(rng, (G, S, C), T, 1.0 - (1.0 - n.p_swap_limb) ** (1.0 / G), n.swap_frames)
     lr_runs = _swap_runs(rng, (S, C), T, n.p_swap_lr, n.swap_frames)
+    # drawn last, and only when used, so profiles without them keep the stream of earlier versions
+    z_outlier = _smooth_normal(rng, (S, C, T, J), sigma) if any(n.p_outlier) else None
+    z_miss = _smooth_normal(rng, (S, C, T), sigma) if any(n.miss_person) else None
 
     finite = np.isfinite(j2d).all(-1)
     valid = finite & (vis != OUT_OF_FRAME)
@@ -301,6 +347,9 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
     std = np.array([n.jitter_visible, n.jitter_self, n.jitter_other, n.jitter_other])[vis]
     if sigma > 0 and T > 1:
         std = gaussian_filter1d(std, sigma, axis=2, mode="nearest")
+    if z_outlier is not None:
+        p_out = np.array(list(n.p_outlier) + [n.p_outlier[2]])[vis]
+        std = std * np.where(ndtr(z_outlier) < p_out, n.outlier_scale, 1.0)
     pos = j2d + z_err * (std * size)[..., None]
 
     # 2. confidence: uniform per case, via a Gaussian copula mixing the error's own rank
@@ -336,8 +385,13 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
             slo, shi = n.conf_snap
             conf[si, ci, ti, ji] = slo + (shi - slo) * u_c[si, ci, ti, ji]
 
-    # 4. drops and missing joints
+    # 4. drops and missing joints (and whole people, the one behind more often)
     miss = ~valid | (u_drop < n.p_drop)
+    if z_miss is not None:
+        in_frame = valid.sum(-1)
+        share = np.where(in_frame > 0, (valid & (vis == OTHER_OCCLUDED)).sum(-1) / np.maximum(in_frame, 1), 0.0)
+        p_miss = np.clip(n.miss_person[0] + n.miss_person[1] * share, 0.0, 1.0)
+        miss |= (ndtr(z_miss) < p_miss)[..., None]
     kp = np.concatenate([pos, conf[..., None]], axis=-1)
     kp[miss] = (np.nan, np.nan, 0.0)
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .motion.library import BODIES, SCENES
+from .seeds import USER_SEED_LIMIT
 
 ENGINES = ("workbench", "cycles")
 
@@ -119,6 +120,8 @@ def parse_config(argv) -> RenderConfig:
         raise CliError(f"--cams must be between 1 and 16, got {a.cams}")
     if a.frames < 2:
         raise CliError(f"--frames must be at least 2, got {a.frames}")
+    if not (0 <= a.seed and a.seed + max(a.sequences, 1) <= USER_SEED_LIMIT):
+        raise CliError(f"--seed must be in 0..{USER_SEED_LIMIT - 1} (larger seeds are the training pool's namespace), got {a.seed}")
     if not 1.0 <= a.fps <= 240.0:
         raise CliError(f"--fps must be between 1 and 240, got {a.fps:g}")
     if a.engine not in ENGINES:

@@ -18,6 +18,7 @@ from geometry.rotations import matrix_to_quat, quat_to_matrix
 
 from .motion.library import SCENES, Scene, make_scene, scene_rng
 from .sequence import build_sequence
+from .seeds import train_seed
 
 
 @dataclass
@@ -131,22 +132,25 @@ class Pool:
     """A refreshable pool of generated sequences for on-the-fly training data."""
 
     def __init__(self, size: int, n_frames: int, seed: int, bvh_files=(), p_bvh: float = 0.35,
-                 seed_range=(0, 10_000), n_cams: int = 6, progress: bool = True, rig_knobs: bool = False,
+                 train_index_range=(0, 10_000), n_cams: int = 6, progress: bool = True, rig_knobs: bool = False,
                  human_share: float = 0.0):
         """human_share: share of the sequences with realistic bodies (synth.human: their
         proportions, their mesh visibility); the rest use the capsule mannequins. At 0 the
-        pool's random stream is the one of earlier versions."""
+        pool's random stream is the one of earlier versions.
+
+        Sequence seeds are ``synth.seeds.train_seed(i)`` for i drawn in ``train_index_range``:
+        the training namespace, which no user, validation or test seed can reach."""
         self.n_frames, self.n_cams, self.p_bvh, self.rig_knobs = n_frames, n_cams, p_bvh, rig_knobs
         self.human_share = float(human_share)
         self.bvh_files = [str(f) for f in bvh_files]
         self.rng = np.random.default_rng(seed)
-        self.seed_range = seed_range
+        self.train_index_range = train_index_range
         from tqdm import tqdm
         self.items = [self._new() for _ in tqdm(range(size), desc="generating training pool", disable=not progress)]
 
     def _new(self) -> PoolSequence:
         scene = str(self.rng.choice(sorted(SCENES)))
-        seed = int(self.rng.integers(*self.seed_range))
+        seed = train_seed(int(self.rng.integers(*self.train_index_range)))
         bvh = None
         if self.bvh_files and self.rng.random() < self.p_bvh:
             bvh = self.bvh_files[int(self.rng.integers(len(self.bvh_files)))]

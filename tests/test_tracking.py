@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from eval.tracking import (association_accuracy, associate_views, identity_metrics, motion_disagreement,
-                           oracle_association, pose_distance, shuffle_people, track_view)
+                           oracle_association, pose_distance, shuffle_people, track_view, track_view_robust)
 from synth.detector_sim import simulate_detections
 
 # a standing pose in px around its pelvis (x right, y down), 17 H36M joints
@@ -248,3 +248,95 @@ def test_oracle_association_and_accuracy():
     wrong = oracle.copy()
     wrong[2] = wrong[2, ::-1]
     assert association_accuracy(wrong, oracle) == pytest.approx(2 / 3)
+
+
+# --- the robust tracker and appearance -------------------------------------------------------
+def _feats(T, n=2):
+    """Per person a distinct appearance descriptor (parts: upper, lower), constant over time."""
+    from eval.appearance import N_FEATURES, PART_BINS
+    f = np.zeros((n, T, N_FEATURES))
+    for s in range(n):
+        f[s, :, s] = 1.0                       # upper body: hue bin s
+        f[s, :, PART_BINS + 5 + s] = 1.0       # lower body: another bin
+    return f
+
+
+def test_robust_tracker_keeps_ids_through_a_crossing_with_a_miss():
+    # the constructed crossing (the naive rule swaps the two people at t = 5) with person B
+    # missed at t = 4 and 5: appearance re-identifies both; the naive tracker swaps
+    kp = _crossing(12)
+    kp[1, 0, 4:6] = (np.nan, np.nan, 0.0)
+    feats = _feats(12)[:, None]                # (2, 1, T, F)
+    dets, ids, f = shuffle_people(kp, np.random.default_rng(3), features=feats)
+    _, asg_naive = track_view(dets[0], n_tracks=2)
+    assert identity_metrics(asg_naive, ids[0])["id_switches"] >= 1
+    _, asg = track_view_robust(dets[0], f[0], n_tracks=2)
+    m = identity_metrics(asg, ids[0])
+    assert m["id_switches"] == 0 and m["idf1"] == pytest.approx(1.0)
+
+
+def test_robust_tracker_without_features_uses_motion():
+    # no appearance: the constant-velocity prediction carries both people through the
+    # crossing that fools the nearest-last-pose rule
+    kp = _crossing(12)
+    dets, ids = shuffle_people(kp, np.random.default_rng(0))
+    _, asg = track_view_robust(dets[0], None, n_tracks=2)
+    assert identity_metrics(asg, ids[0])["id_switches"] == 0
+    _, asg_naive = track_view(dets[0], n_tracks=2)
+    assert identity_metrics(asg_naive, ids[0])["id_switches"] == 2  # the constructed swap, both identities
+
+
+def test_robust_tracker_re_identifies_after_a_long_gap():
+    # person B leaves for 20 frames (> max_gap) and comes back far away: re-identified by
+    # appearance, not taken by a new/left-over slot at random
+    T = 40
+    xs = np.stack([np.full(T, 100.0), np.full(T, 400.0)])
+    xs[1, 25:] = 250.0
+    kp = _people(xs[:, None])
+    kp[1, 0, 5:25] = (np.nan, np.nan, 0.0)
+    dets, ids, f = shuffle_people(kp, np.random.default_rng(1), features=_feats(T)[:, None])
+    _, asg = track_view_robust(dets[0], f[0], n_tracks=2)
+    assert identity_metrics(asg, ids[0])["id_switches"] == 0
+
+
+def test_appearance_distance_and_descriptor():
+    import cv2
+
+    from eval.appearance import N_FEATURES, describe, distance
+    a = _feats(1)[0, 0]
+    b = _feats(1)[1, 0]
+    assert distance(a, a) == pytest.approx(0.0, abs=1e-9)
+    assert distance(a, b) == pytest.approx(1.0)           # disjoint histograms
+    half = a.copy()
+    half[N_FEATURES // 2:] = np.nan                        # lower body unseen: upper part only
+    assert distance(half, b) == pytest.approx(1.0) and distance(half, a) == pytest.approx(0.0, abs=1e-9)
+    assert np.isnan(distance(np.full(N_FEATURES, np.nan), a))
+    # rendered colours: a red top over blue trousers vs a blue top over red trousers; the same
+    # outfit 30% darker (another view's lighting) stays close
+    img = np.zeros((100, 100, 3), np.uint8)
+    img[:50] = (30, 30, 200)    # BGR red
+    img[50:] = (200, 60, 20)    # BGR blue
+    upper = np.zeros((100, 100), bool)
+    upper[10:40, 30:70] = True
+    lower = np.zeros((100, 100), bool)
+    lower[60:90, 30:70] = True
+    d1 = describe(img, {"upper": upper, "lower": lower})
+    d2 = describe(img, {"upper": lower, "lower": upper})
+    dark = describe((img * 0.7).astype(np.uint8), {"upper": upper, "lower": lower})
+    assert distance(d1, d2) > 0.9
+    assert distance(d1, dark) < 0.2
+    assert cv2 is not None
+
+
+def test_associate_views_appearance_cue_finds_the_swap():
+    # view 1's tracks are stored in the other order; poses identical (no pose cue), the
+    # appearance cue alone must find the swap
+    from eval.tracking import appearance_disagreement
+    T = 10
+    kp = _people(np.stack([np.full((2, T), 100.0), np.full((2, T), 300.0)]))  # (2, 2, T, 17, 3)
+    f = _feats(T)
+    views = [kp[:, 0], kp[::-1, 1]]
+    feats = [f, f[::-1]]
+    _, asg = associate_views(views, lambda subj, sf: sum(appearance_disagreement(x) for x in sf),
+                             return_assignment=True, features_per_view=feats)
+    np.testing.assert_array_equal(asg, [[0, 1], [1, 0]])

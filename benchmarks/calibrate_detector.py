@@ -1,0 +1,299 @@
+"""Calibrate the simulated 2D detector to MediaPipe BlazePose.
+
+    python benchmarks/calibrate_detector.py [--data datasets/detector_calibration] [--no-render] [--write]
+
+1. Renders the calibration set ``specs/detector_calibration.yaml`` (3 scenes x 2 seeds of the
+   validation namespace, synth.seeds.CALIBRATION; resumable, ~15 min on 2 cores) unless
+   ``--no-render``.
+2. Runs mediapipe with tracked boxes (the real path; detections cached beside each sequence).
+3. Measures BlazePose per ground-truth visibility class (visible / self-occluded /
+   other-person-occluded): detection rate, error relative to the body size (median, 90th and
+   99th percentile), the confidence's quartiles, snaps onto the other person, left/right and
+   limb swaps, and whole-person misses against the share of the person hidden by the other.
+4. Fits ``synth.detector_sim.DetectorNoise`` to those numbers (closed forms and 1-D searches,
+   below) and, with ``--write``, stores the profile ``calibrated`` in
+   ``synth/detector_profiles.json`` (the evaluator's default; ``ideal`` is the old one).
+5. Prints mediapipe, calibrated sim and ideal sim side by side (the sims run on the same
+   ground truth, 3 seeds each) and writes ``--json``.
+
+Statistics, on the detections with their true identities (mediapipe rows are labelled by the
+instance mask, for scoring only):
+
+* detected: confidence > 0 and finite; error: distance to the true 2D joint / body size
+  (``synth.detector_sim.body_size_px``).
+* snapped: an other-occluded joint detected within 0.1 body sizes of a visible or
+  self-occluded joint of the other person and farther than 0.15 from its own.
+* left/right swap: a person-frame (>= 10 joints detected) whose mean error is at most half as
+  large with the left and right joints exchanged; limb swap: the same for one limb pair
+  (synth.detector_sim.LIMB_SWAP_GROUPS), only the pair's joints counted.
+* person miss: a person-frame with >= 4 joints in the image and nothing detected; the rate
+  is fitted as ``a + b x share`` (share of its in-frame joints occluded by the other person),
+  least squares over person-frames.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from geometry.skeleton import H36M_FLIP  # noqa: E402
+from synth.detector_sim import (LIMB_SWAP_GROUPS, PROFILES_FILE, DetectorNoise, body_size_px,  # noqa: E402
+                                simulate_detections)
+from synth.visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBLE  # noqa: E402
+
+SPEC = ROOT / "specs" / "detector_calibration.yaml"
+CLASSES = {VISIBLE: "visible", SELF_OCCLUDED: "self", OTHER_OCCLUDED: "other"}
+SIM_SEEDS = 3
+
+
+def measure(kp, j2d, vis) -> dict:
+    """Every statistic of one detector's output ``kp`` (S, C, T, 17, 3) against the truth."""
+    S = kp.shape[0]
+    size = body_size_px(j2d)  # (S, C, T)
+    det = (np.nan_to_num(kp[..., 2]) > 0) & np.isfinite(kp[..., :2]).all(-1)
+    err = np.linalg.norm(kp[..., :2] - j2d, axis=-1) / size[..., None]
+    fin = np.isfinite(j2d).all(-1)
+    out = {"classes": {}}
+    # snapped: near a joint the other person shows, far from its own
+    near_other = np.full(det.shape, np.inf)
+    for s in range(S):
+        for o in range(S):
+            if o == s:
+                continue
+            shows = ((vis[o] == VISIBLE) | (vis[o] == SELF_OCCLUDED)) & fin[o]
+            d = np.linalg.norm(kp[s, ..., None, :2] - j2d[o, ..., None, :, :], axis=-1)  # (C, T, 17, 17)
+            d = np.where(shows[..., None, :], d, np.inf).min(-1) / size[s][..., None]
+            near_other[s] = np.minimum(near_other[s], d)
+    snapped = det & (near_other < 0.10) & (err > 0.15)
+    for code, name in CLASSES.items():
+        sel = (vis == code) & fin
+        ok = sel & det
+        e = err[ok]
+        c = kp[..., 2][ok]
+        rho = float(np.corrcoef(np.argsort(np.argsort(-c)), np.argsort(np.argsort(e)))[0, 1]) if e.size > 10 else float("nan")
+        out["classes"][name] = {
+            "n": int(sel.sum()), "detection_rate": float(ok.sum() / max(sel.sum(), 1)),
+            "err_median": float(np.median(e)) if e.size else float("nan"),
+            "err_p90": float(np.percentile(e, 90)) if e.size else float("nan"),
+            "err_p99": float(np.percentile(e, 99)) if e.size else float("nan"),
+            "conf_q": [float(v) for v in np.percentile(c, [5, 25, 50, 75, 95])] if c.size else [float("nan")] * 5,
+            "conf_error_rank_corr": rho,
+        }
+    other = (vis == OTHER_OCCLUDED) & fin & det
+    out["snap_rate"] = float(snapped[other].mean()) if other.any() else 0.0
+    if snapped.any():
+        out["snap_conf_q"] = [float(v) for v in np.percentile(kp[..., 2][snapped], [5, 95])]
+        out["snap_err"] = float(np.median(near_other[snapped]))
+    # swaps, per person-frame
+    enough = det.sum(-1) >= 10
+    e0 = np.where(det, err, np.nan)
+    with np.errstate(invalid="ignore"):
+        direct = np.nanmean(e0, -1)
+        flipped_kp = kp[..., H36M_FLIP, :]
+        ef = np.linalg.norm(flipped_kp[..., :2] - j2d, axis=-1) / size[..., None]
+        flip = np.nanmean(np.where(det[..., H36M_FLIP], ef, np.nan), -1)
+    out["lr_swap_rate"] = float(((flip <= 0.5 * direct) & enough).sum() / max(enough.sum(), 1))
+    limb = np.zeros(enough.shape, bool)
+    for perm in LIMB_SWAP_GROUPS.values():
+        js = np.flatnonzero(perm != np.arange(17))
+        ep = np.linalg.norm(kp[..., perm, :2][..., js, :] - j2d[..., js, :], axis=-1) / size[..., None]
+        with np.errstate(invalid="ignore"):
+            a = np.nanmean(np.where(det[..., js], err[..., js], np.nan), -1)
+            b = np.nanmean(np.where(det[..., perm][..., js], ep, np.nan), -1)
+        limb |= (b <= 0.5 * a) & (a > 0.1)
+    out["limb_swap_rate"] = float((limb & enough & ~(flip <= 0.5 * direct)).sum() / max(enough.sum(), 1))
+    # whole-person misses against the occluded share
+    in_frame = (vis != OUT_OF_FRAME) & fin
+    n_in = in_frame.sum(-1)
+    pf = n_in >= 4
+    share = ((vis == OTHER_OCCLUDED) & in_frame).sum(-1) / np.maximum(n_in, 1)
+    missed = ~det.any(-1)
+    x, y = share[pf], missed[pf].astype(float)
+    A = np.stack([np.ones_like(x), x], 1)
+    a, b = np.linalg.lstsq(A, y, rcond=None)[0] if len(x) > 2 else (0.0, 0.0)
+    out["person_miss_rate"] = float(y.mean()) if len(y) else 0.0
+    out["person_miss_fit"] = [float(a), float(b)]
+    out["person_miss_by_share"] = {f"{lo:.1f}-{hi:.1f}": float(y[(x >= lo) & (x < hi)].mean()) if ((x >= lo) & (x < hi)).any() else None
+                                   for lo, hi in ((0, 0.1), (0.1, 0.3), (0.3, 0.6), (0.6, 1.01))}
+    return out
+
+
+def pool(stats: list[dict], weights: list[int]) -> dict:
+    """Weighted mean of per-sequence statistics (weights: person-frames)."""
+    w = np.asarray(weights, float)
+
+    def avg(vals):
+        v = np.asarray(vals, float)
+        ok = np.isfinite(v) if v.ndim == 1 else np.isfinite(v).all(-1)
+        ww = w[ok] if v.ndim == 1 else w[ok]
+        return (v[ok] * (ww if v.ndim == 1 else ww[:, None])).sum(0) / max(ww.sum(), 1e-9)
+
+    out = {"classes": {}}
+    for name in CLASSES.values():
+        cs = [s["classes"][name] for s in stats]
+        cw = np.array([c["n"] for c in cs], float)
+        out["classes"][name] = {k: (float(np.average([c[k] for c in cs], weights=np.maximum(cw, 1e-9)))
+                                    if k not in ("conf_q",) else np.average(np.array([c[k] for c in cs]), axis=0, weights=np.maximum(cw, 1e-9)).tolist())
+                                for k in cs[0] if k != "n"}
+        out["classes"][name]["n"] = int(cw.sum())
+    for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate"):
+        out[k] = float(avg([s[k] for s in stats]))
+    out["person_miss_fit"] = [float(v) for v in avg([s["person_miss_fit"] for s in stats])]
+    if any("snap_err" in s for s in stats):
+        out["snap_err"] = float(np.median([s["snap_err"] for s in stats if "snap_err" in s]))
+        out["snap_conf_q"] = np.median([s["snap_conf_q"] for s in stats if "snap_conf_q" in s], axis=0).tolist()
+    return out
+
+
+# --- fitting -------------------------------------------------------------------------------------
+def _mixture_quantiles(sigma, p, k, qs=(0.5, 0.9, 0.99)):
+    """Quantiles of |error| for a 2D Gaussian error (std sigma per coordinate) that is, with
+    probability p, k times wider (a Rayleigh mixture)."""
+    x = np.geomspace(1e-5, 10.0, 4000)
+    F = (1 - p) * (1 - np.exp(-x ** 2 / (2 * sigma ** 2))) + p * (1 - np.exp(-x ** 2 / (2 * (k * sigma) ** 2)))
+    return np.interp(qs, F, x)
+
+
+def fit_errors(target: dict, scale: float | None = None) -> tuple[float, float, float]:
+    """(sigma, p_outlier, outlier_scale) matching (median, p90, p99) of one class; with
+    ``scale`` given, only sigma and p are searched (one scale shared by the classes)."""
+    m, q90, q99 = target["err_median"], target["err_p90"], target["err_p99"]
+    best = (np.inf, m / 1.177, 0.0, 1.0)
+    for k in ([scale] if scale else np.linspace(1.5, 12, 43)):
+        for p in np.linspace(0, 0.5, 51):
+            # sigma from the median (bisection on the monotone median)
+            lo, hi = 1e-4, 1.0
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if _mixture_quantiles(mid, p, k, (0.5,))[0] < m else (lo, mid)
+            sig = 0.5 * (lo + hi)
+            qq = _mixture_quantiles(sig, p, k)
+            loss = np.log(qq[1] / q90) ** 2 + np.log(qq[2] / q99) ** 2
+            if loss < best[0]:
+                best = (loss, sig, p, k)
+    return best[1], best[2], best[3]
+
+
+def fit_profile(mp: dict) -> DetectorNoise:
+    """The DetectorNoise matching the pooled mediapipe statistics ``mp``."""
+    cls = mp["classes"]
+    # one outlier scale for all classes, fitted on the class with the most joints (visible)
+    _, _, k = fit_errors(cls["visible"])
+    fits = {n: fit_errors(cls[n], scale=k) for n in CLASSES.values()}
+    # the sim's jitter is smoothed over time across class changes; the class medians it
+    # produces come out a little lower than the fitted sigmas imply, accepted (checked below)
+    conf = {n: (float(cls[n]["conf_q"][0]), float(cls[n]["conf_q"][4])) for n in CLASSES.values()}
+    a, b = mp["person_miss_fit"]
+    a, b = float(np.clip(a, 0, 1)), float(np.clip(b, 0, 1))
+    # the other class's detection rate also loses the joints of missed people; the joint drop
+    # covers what the person misses do not explain in the visible class
+    p_drop = float(np.clip(1.0 - cls["visible"]["detection_rate"] / max(1.0 - a, 1e-6), 0.0, 0.5))
+    snap_lo, snap_hi = mp.get("snap_conf_q", conf["other"])
+    return DetectorNoise(
+        jitter_visible=fits["visible"][0], jitter_self=fits["self"][0], jitter_other=fits["other"][0],
+        jitter_snap=float(mp.get("snap_err", 0.05)) / 1.177,
+        p_snap_other=float(np.clip(mp["snap_rate"], 0, 1)),
+        p_swap_lr=float(np.clip(mp["lr_swap_rate"], 0, 1)), p_swap_limb=float(np.clip(mp["limb_swap_rate"], 0, 1)),
+        p_drop=p_drop,
+        conf_visible=conf["visible"], conf_self=conf["self"], conf_other=conf["other"],
+        conf_snap=(float(min(snap_lo, snap_hi)), float(max(snap_lo, snap_hi))),
+        conf_error_corr=float(np.clip(np.nanmean([cls[n]["conf_error_rank_corr"] for n in CLASSES.values()]), 0, 1)),
+        p_outlier=tuple(float(fits[n][1]) for n in CLASSES.values()), outlier_scale=float(k),
+        miss_person=(a, b),
+    )
+
+
+# --- driver -----------------------------------------------------------------------------------------
+def render(data: Path):
+    cmd = [sys.executable, "-m", "synth.dataset", str(SPEC), "--out", str(data), "--workers", "1"]
+    print("rendering the calibration set:", " ".join(cmd), flush=True)
+    subprocess.run(cmd, check=True, cwd=ROOT)
+
+
+def table(rows: dict) -> str:
+    """Markdown: one row per statistic, one column per detector."""
+    names = list(rows)
+    keys = []
+    for cname in CLASSES.values():
+        for k in ("detection_rate", "err_median", "err_p90", "err_p99"):
+            keys.append((f"{cname}: {k}", lambda s, c=cname, k=k: s["classes"][c][k]))
+        keys.append((f"{cname}: confidence median", lambda s, c=cname: s["classes"][c]["conf_q"][2]))
+    for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate"):
+        keys.append((k, lambda s, k=k: s[k]))
+    lines = ["| statistic | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
+    for label, get in keys:
+        lines.append(f"| {label} | " + " | ".join(f"{get(rows[n]):.3f}" for n in names) + " |")
+    return "\n".join(lines)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", default=str(ROOT / "datasets" / "detector_calibration"), help="calibration set folder")
+    p.add_argument("--no-render", action="store_true", help="use the sequences already in --data")
+    p.add_argument("--write", action="store_true", help=f"store the fitted profile in {PROFILES_FILE.name}")
+    p.add_argument("--json", default=None, help="write every statistic here")
+    a = p.parse_args()
+    data = Path(a.data)
+    if not a.no_render:
+        render(data)
+    from eval.mediapipe_detector import detect_sequence
+    from synth.io import read_sequence
+    seqs = sorted(q for q in data.iterdir() if (q / "meta.json").is_file()) if data.is_dir() else []
+    if not seqs:
+        sys.exit(f"error: no sequences in {data}; run without --no-render")
+    from tqdm import tqdm
+    mp_stats, gts, w = [], [], []
+    t0 = time.perf_counter()
+    for q in tqdm(seqs, desc="mediapipe on the calibration set", unit="sequence"):
+        d = read_sequence(q)
+        vis = d.gt["visibility"]
+        S, C, T = vis.shape[:3]
+        kp, _ = detect_sequence(q, S, C, T, boxes="tracks")
+        mp_stats.append(measure(kp, d.gt["joints2d"], vis))
+        gts.append((q.name, d.gt["joints2d"], vis, tuple(d.meta["image_size"])))
+        w.append(S * C * T)
+    mp = pool(mp_stats, w)
+    prof = fit_profile(mp)
+    rows = {"mediapipe": mp}
+    for name, noise in (("calibrated sim", prof), ("ideal sim", DetectorNoise())):
+        st, ww = [], []
+        for i, (nm, j2, vis, size) in enumerate(gts):
+            for k in range(SIM_SEEDS):
+                kp = simulate_detections(j2, vis, np.random.default_rng([i, k, 7]), noise, image_size=size)
+                st.append(measure(kp, j2, vis))
+                ww.append(w[i])
+        rows[name] = pool(st, ww)
+    print(f"\n{len(seqs)} sequences ({', '.join(q.name for q in seqs)}), {time.perf_counter() - t0:.0f} s\n")
+    print(table(rows))
+    worst = []
+    for cname in CLASSES.values():
+        for k in ("detection_rate", "err_median"):
+            m, s = rows["mediapipe"]["classes"][cname][k], rows["calibrated sim"]["classes"][cname][k]
+            worst.append((abs(s - m) / max(abs(m), 1e-9), f"{cname} {k}"))
+    rel, what = max(worst)
+    print(f"\nlargest relative difference calibrated sim vs mediapipe (median error, detection rate per class): "
+          f"{100 * rel:.1f}% ({what}); goal <= 25%")
+    params = {f.name: getattr(prof, f.name) for f in prof.__dataclass_fields__.values()}
+    print("\nfitted profile:", json.dumps(params))
+    if a.json:
+        Path(a.json).write_text(json.dumps({"stats": rows, "profile": params, "sequences": [q.name for q in seqs]}, indent=1))
+    if a.write:
+        cur = json.loads(PROFILES_FILE.read_text()) if PROFILES_FILE.is_file() else {}
+        cur["calibrated"] = {"params": params, "source": {
+            "command": "python benchmarks/calibrate_detector.py --write", "spec": SPEC.name,
+            "sequences": [q.name for q in seqs], "detector": "mediapipe BlazePose full, tracked boxes",
+            "largest_relative_difference": {"value": rel, "what": what}}}
+        PROFILES_FILE.write_text(json.dumps(cur, indent=1) + "\n")
+        print(f"wrote profile 'calibrated' to {PROFILES_FILE}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,99 @@
+"""Appearance of a detected person: colour histograms of its clothing in a rendered frame.
+
+Two people in one scene wear different clothes (``synth.outfit``), so the colours under a
+detected body tell them apart where their poses do not (crossing, overlapping, one missed
+for a few frames). Used by the robust per-view tracker and as a cue of the camera-free
+cross-view association (``eval.tracking``); sequences without video have no appearance and
+those steps fall back to poses alone.
+
+Descriptor (:func:`describe`, ``N_FEATURES`` = 2 x 28 floats): for the *upper* body (torso
+quadrilateral and arms) and the *lower* body (hips and legs) of the detection, drawn as
+capsules around its 2D landmarks (minus the other people's bodies, which would mix their
+colours in), a histogram of the pixels in HSV: 12 hue x 2 saturation bins for coloured
+pixels (saturation and value >= 40 of 255), softened over neighbouring hues, plus 4 value
+bins for grey/black/white ones; each part sums to 1 (NaN when the part has fewer than
+``MIN_PIXELS`` pixels). Distance (:func:`distance`): the Hellinger distance of the parts
+both descriptors have, averaged, in [0, 1].
+"""
+from __future__ import annotations
+
+import numpy as np
+
+HUE_BINS, SAT_BINS, GREY_BINS = 12, 2, 4
+PART_BINS = HUE_BINS * SAT_BINS + GREY_BINS
+PARTS = ("upper", "lower")
+N_FEATURES = len(PARTS) * PART_BINS
+MIN_PIXELS = 30
+#: a pixel is "coloured" with saturation and value at least this (0..255)
+CHROMA_MIN = 40
+
+
+def part_histogram(hsv_pixels: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 HSV pixels (OpenCV: H 0..179) -> (PART_BINS,) histogram summing to 1
+    (NaN if fewer than MIN_PIXELS pixels)."""
+    px = np.asarray(hsv_pixels).reshape(-1, 3).astype(np.int32)
+    if len(px) < MIN_PIXELS:
+        return np.full(PART_BINS, np.nan)
+    h, s, v = px[:, 0], px[:, 1], px[:, 2]
+    col = (s >= CHROMA_MIN) & (v >= CHROMA_MIN)
+    hb = np.minimum(h[col] * HUE_BINS // 180, HUE_BINS - 1)
+    sb = np.minimum((s[col] - CHROMA_MIN) * SAT_BINS // (256 - CHROMA_MIN), SAT_BINS - 1)
+    chroma = np.bincount(hb * SAT_BINS + sb, minlength=HUE_BINS * SAT_BINS).reshape(HUE_BINS, SAT_BINS).astype(float)
+    # soften the hue bins (circular): a colour on a bin edge should not flip bins between views
+    chroma = 0.5 * chroma + 0.25 * (np.roll(chroma, 1, 0) + np.roll(chroma, -1, 0))
+    grey = np.bincount(np.minimum(v[~col] * GREY_BINS // 256, GREY_BINS - 1), minlength=GREY_BINS).astype(float)
+    hist = np.concatenate([chroma.ravel(), grey])
+    return hist / hist.sum()
+
+
+def describe(img_bgr: np.ndarray, parts: dict, exclude=None) -> np.ndarray:
+    """(N_FEATURES,) descriptor of one person in one frame.
+
+    Args:
+        img_bgr: (H, W, 3) uint8 frame.
+        parts: {"upper": (H, W) bool, "lower": (H, W) bool} the person's body parts.
+        exclude: optional (H, W) bool, pixels to leave out (the other people's bodies).
+    """
+    import cv2
+    hsv = cv2.cvtColor(img_bgr, cv2.COLOR_BGR2HSV)
+    out = []
+    for name in PARTS:
+        m = parts[name] if exclude is None else parts[name] & ~exclude
+        out.append(part_histogram(hsv[m]))
+    return np.concatenate(out)
+
+
+def distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hellinger distance between descriptors, broadcast over leading axes:
+    (..., N_FEATURES) x (..., N_FEATURES) -> (...), in [0, 1], averaged over the parts both
+    have; NaN where they share no part."""
+    a = np.asarray(a, float).reshape(np.shape(a)[:-1] + (len(PARTS), PART_BINS))
+    b = np.asarray(b, float).reshape(np.shape(b)[:-1] + (len(PARTS), PART_BINS))
+    with np.errstate(invalid="ignore"):
+        bc = np.sqrt(np.clip(a, 0, None) * np.clip(b, 0, None)).sum(-1)  # Bhattacharyya coefficient per part
+        d = np.sqrt(np.clip(1.0 - bc, 0.0, 1.0))
+    ok = np.isfinite(a).all(-1) & np.isfinite(b).all(-1)
+    n = ok.sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, np.where(ok, d, 0.0).sum(-1) / n, np.nan)
+
+
+def merge(mean: np.ndarray, new: np.ndarray, rate: float) -> np.ndarray:
+    """Running appearance of a track: ``(1 - rate) mean + rate new`` per part; a part missing
+    on either side keeps the other side's value."""
+    mean, new = np.asarray(mean, float), np.asarray(new, float)
+    out = np.where(np.isfinite(mean), np.where(np.isfinite(new), (1 - rate) * mean + rate * new, mean), new)
+    return out
+
+
+def median_descriptor(feats: np.ndarray) -> np.ndarray:
+    """(T, N_FEATURES) descriptors over time (NaN rows allowed) -> (N_FEATURES,) their
+    per-bin median, renormalised per part (NaN parts where no frame has them)."""
+    f = np.asarray(feats, float).reshape(-1, len(PARTS), PART_BINS)
+    out = np.full((len(PARTS), PART_BINS), np.nan)
+    for p in range(len(PARTS)):
+        rows = f[:, p][np.isfinite(f[:, p]).all(-1)]
+        if len(rows):
+            m = np.median(rows, axis=0)
+            out[p] = m / max(m.sum(), 1e-12)
+    return out.ravel()
