@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from geometry.camera import camera_to_subject
-from synth.detector_sim import DetectorNoise, oracle_detections, simulate_detections
+from synth.detector_sim import detector_profile, oracle_detections, simulate_detections
 from synth.io import SequenceData
 
 from . import metrics as M
@@ -41,6 +41,7 @@ TRACKERS = ("robust", "naive")
 class EvalConfig:
     """What to run. detector: sim | gt | mediapipe; association: flex | oracle;
     tracker: robust | naive (the per-view tracks every method is built from; both are scored).
+    sim_profile: the simulated detector's profile (synth.detector_sim.PROFILE_NAMES).
 
     boxes (mediapipe only): tracks | oracle (person boxes from the renderer's masks).
     cache_dir: where mediapipe detections are cached when the sequence folder is read-only."""
@@ -53,14 +54,17 @@ class EvalConfig:
     boxes: str = "tracks"
     cache_dir: str | None = None
     tracker: str = "robust"
+    sim_profile: str = "calibrated"
 
 
-def detector_label(detector: str, boxes: str = "tracks") -> str:
+def detector_label(detector: str, boxes: str = "tracks", sim_profile: str = "calibrated") -> str:
     """How reports name a detector (mediapipe's oracle-box mode says so)."""
     if detector == "mediapipe":
         return ("mediapipe BlazePose, ORACLE boxes (renderer masks)" if boxes == "oracle"
                 else "mediapipe BlazePose, tracked boxes")
-    return {"sim": "simulated (synth.detector_sim)", "gt": "ground-truth 2D"}.get(detector, detector)
+    if detector == "sim":
+        return f"simulated (synth.detector_sim, {sim_profile} profile)"
+    return {"gt": "ground-truth 2D"}.get(detector, detector)
 
 
 @dataclass
@@ -124,7 +128,8 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
         return oracle_detections(j2, vis), {}
     if cfg.detector == "sim":
         return simulate_detections(j2, vis, _seq_rng(d.path.name, cfg.seed, "detector"),
-                                   DetectorNoise().scaled(cfg.noise_scale), image_size=tuple(d.meta["image_size"])), {}
+                                   detector_profile(cfg.sim_profile).scaled(cfg.noise_scale),
+                                   image_size=tuple(d.meta["image_size"])), {}
     if cfg.detector == "mediapipe":
         from . import mediapipe_detector as MD
         S, C, T = vis.shape[:3]

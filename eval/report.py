@@ -62,7 +62,7 @@ def aggregate(results, cfg_dict: dict) -> dict:
     boxes = cfg_dict.get("boxes", "tracks")
     return {
         "config": cfg_dict,
-        "detector": detector_summary(results, det, boxes),
+        "detector": detector_summary(results, det, boxes, cfg_dict.get("sim_profile", "calibrated")),
         "detection_2d_error": {det: DE.summarize([r.detection_2d for r in results if r.detection_2d])},
         "summary": {"methods": summary, "method_labels": METHODS,
                     "identity": {k: float(np.nanmean([v[k] for v in ident.values()])) for k in ("idsw", "idf1", "cross_view_accuracy")},
@@ -102,10 +102,10 @@ def by_band(results, per_seq: dict) -> dict:
     return out
 
 
-def detector_summary(results, detector: str, boxes: str) -> dict:
+def detector_summary(results, detector: str, boxes: str, sim_profile: str = "calibrated") -> dict:
     """Which detector produced the 2D and, for mediapipe, its measured speed: the timings
     were measured when each sequence's detections were computed (a cached run keeps them)."""
-    out = {"name": detector, "label": detector_label(detector, boxes)}
+    out = {"name": detector, "label": detector_label(detector, boxes, sim_profile)}
     if detector == "mediapipe":
         infos = {r.name: r.detector_info for r in results}
         out["boxes"] = boxes

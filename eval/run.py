@@ -24,6 +24,8 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+from synth.detector_sim import PROFILE_NAMES
+
 from .pipeline import DETECTORS, TRACKERS, EvalConfig
 
 BOXES = ("tracks", "oracle")
@@ -84,6 +86,9 @@ def main(argv=None) -> int:
     p.add_argument("--tracker", default="robust",
                    help=f"per-view tracker whose tracks are used: {', '.join(TRACKERS)} (the paper's nearest-pose rule); "
                         "both are scored in the identity table (default robust)")
+    p.add_argument("--sim-profile", default="calibrated",
+                   help=f"--detector sim profile: {', '.join(PROFILE_NAMES)} (calibrated: fitted to BlazePose by "
+                        "benchmarks/calibrate_detector.py; ideal: the kinder hand-set one FLEX trained with) (default calibrated)")
     p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled assets/flex_default.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated detector and the perturbations")
     p.add_argument("--no-views-ablation", action="store_true", help="skip rerunning FLEX with 1..C views")
@@ -97,6 +102,8 @@ def main(argv=None) -> int:
             raise EvalError(f"--detector lists a detector twice: {a.detector}")
         if a.boxes not in BOXES:
             raise EvalError(f"unknown --boxes {a.boxes!r}; choose one of: {', '.join(BOXES)}")
+        if a.sim_profile not in PROFILE_NAMES:
+            raise EvalError(f"unknown --sim-profile {a.sim_profile!r}; choose one of: {', '.join(PROFILE_NAMES)}")
         if a.tracker not in TRACKERS:
             raise EvalError(f"unknown --tracker {a.tracker!r}; choose one of: {', '.join(TRACKERS)}")
         if a.association not in ASSOCIATIONS:
@@ -174,7 +181,8 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     from .pipeline import evaluate_sequence
     from .report import aggregate, write_report
     cfg = EvalConfig(detector=detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation,
-                     boxes=a.boxes, cache_dir=str(Path(a.out)), tracker=a.tracker)
+                     boxes=a.boxes, cache_dir=str(Path(a.out)), tracker=a.tracker,
+                     sim_profile=a.sim_profile)
     t0 = time.perf_counter()
     many = data is not None
     loaded, skipped = data if many else _read(seqs, needs_views=detector == "mediapipe")
@@ -195,6 +203,8 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
                               "command": "python -m eval.run " + " ".join(sys.argv[1:])}
     if detector != "mediapipe":
         cfg_dict.pop("boxes")
+    if detector != "sim":
+        cfg_dict.pop("sim_profile")
     rep = aggregate(results, cfg_dict)
     files = write_report(rep, out, results)
     t1 = rep["table1_mpjpe_mm"]

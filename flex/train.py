@@ -126,6 +126,8 @@ def main(argv=None) -> int:
     p.add_argument("--export", default=None, help="write the final generator weights here (e.g. assets/flex_default.pt)")
     p.add_argument("--human-share", type=float, default=0.0,
                    help="share of pool sequences with realistic bodies (synth.human) instead of capsule mannequins (default 0)")
+    p.add_argument("--noise-profile", default="ideal",
+                   help="simulated detector profile of the training 2D: ideal (the shipped weights') or calibrated (fitted to BlazePose)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
     args = p.parse_args(argv)
@@ -173,7 +175,7 @@ def main(argv=None) -> int:
         return 0.5 * (1 + np.cos(np.pi * frac)) * 0.95 + 0.05
 
     pool = Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_train,
-                rig_knobs=args.rig_knobs, human_share=args.human_share)
+                rig_knobs=args.rig_knobs, human_share=args.human_share, noise_profile=args.noise_profile)
     val = build_val_set(args.window * 2, bvh_held=bvh_held[:2])
     t0 = time.time()
     bar = tqdm(total=args.steps, initial=step, desc="training FLEX", unit="step")

@@ -85,7 +85,7 @@ def _unit2(rng):
 
 def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_views: int,
                   detector: str = "sim", noise_scale: float = 1.0, subject: int | None = None,
-                  start: int | None = None, views=None) -> dict:
+                  start: int | None = None, views=None, noise=None) -> dict:
     """One training example (numpy), from a random subject / window / view subset.
 
     Returns kp (V, W, 17, 3) px + confidence; joints_cam (V, W, 17, 3) root-relative metres
@@ -96,6 +96,9 @@ def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_vie
     log(root depth / focal length); root_cam (V, W, 3) root position in camera frame (m);
     K_cam (V, W, 3, 3) intrinsics (for reporting only, never a network input);
     rotations (W, 20, 4); bones (10,); contact (W, 2).
+
+    ``noise``: the simulated detector's DetectorNoise before ``noise_scale`` (default: the
+    ``ideal`` profile, the one the shipped weights were trained with).
     """
     S, C, T = ps.visibility.shape[:3]
     s = int(rng.integers(S)) if subject is None else subject
@@ -106,7 +109,7 @@ def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_vie
     vis = ps.visibility[:, v, sl]
     if detector == "sim":
         from .detector_sim import DetectorNoise, simulate_detections
-        kp_all = simulate_detections(j2, vis, rng, DetectorNoise().scaled(noise_scale))
+        kp_all = simulate_detections(j2, vis, rng, (DetectorNoise() if noise is None else noise).scaled(noise_scale))
     else:
         from .detector_sim import oracle_detections
         kp_all = oracle_detections(j2, vis)
@@ -133,15 +136,18 @@ class Pool:
 
     def __init__(self, size: int, n_frames: int, seed: int, bvh_files=(), p_bvh: float = 0.35,
                  train_index_range=(0, 10_000), n_cams: int = 6, progress: bool = True, rig_knobs: bool = False,
-                 human_share: float = 0.0):
+                 human_share: float = 0.0, noise_profile: str = "ideal"):
         """human_share: share of the sequences with realistic bodies (synth.human: their
         proportions, their mesh visibility); the rest use the capsule mannequins. At 0 the
-        pool's random stream is the one of earlier versions.
+        pool's random stream is the one of earlier versions. noise_profile: the simulated
+        detector's profile (synth.detector_sim.PROFILE_NAMES; default ideal).
 
         Sequence seeds are ``synth.seeds.train_seed(i)`` for i drawn in ``train_index_range``:
         the training namespace, which no user, validation or test seed can reach."""
         self.n_frames, self.n_cams, self.p_bvh, self.rig_knobs = n_frames, n_cams, p_bvh, rig_knobs
         self.human_share = float(human_share)
+        from .detector_sim import detector_profile
+        self.noise = detector_profile(noise_profile)
         self.bvh_files = [str(f) for f in bvh_files]
         self.rng = np.random.default_rng(seed)
         self.train_index_range = train_index_range
@@ -167,7 +173,7 @@ class Pool:
             ps = self.items[int(self.rng.integers(len(self.items)))]
             det = "sim" if self.rng.random() < p_sim else "gt"
             out.append(sample_window(ps, self.rng, window, n_views, detector=det,
-                                     noise_scale=float(self.rng.uniform(0.5, 1.5))))
+                                     noise_scale=float(self.rng.uniform(0.5, 1.5)), noise=self.noise))
         return {k: np.stack([o[k] for o in out]) for k in out[0]}
 
 
