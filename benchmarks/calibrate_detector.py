@@ -11,7 +11,7 @@
    99th percentile), the confidence's quartiles, snaps onto the other person, left/right and
    limb swaps, and whole-person misses against the share of the person hidden by the other.
 4. Fits ``synth.detector_sim.DetectorNoise`` to those numbers (closed forms and 1-D searches,
-   below) and, with ``--write``, stores the profile ``calibrated`` in
+   then ROUNDS rounds of simulate-compare-correct, :func:`refine`) and, with ``--write``, stores the profile ``calibrated`` in
    ``synth/detector_profiles.json`` (the evaluator's default; ``ideal`` is the old one).
 5. Prints mediapipe, calibrated sim and ideal sim side by side (the sims run on the same
    ground truth, 3 seeds each) and writes ``--json``.
@@ -52,6 +52,10 @@ from synth.visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBL
 SPEC = ROOT / "specs" / "detector_calibration.yaml"
 CLASSES = {VISIBLE: "visible", SELF_OCCLUDED: "self", OTHER_OCCLUDED: "other"}
 SIM_SEEDS = 3
+#: confidence quantiles stored per class: the calibrated profile's piecewise-linear CDF knots
+CONF_PCT = (0.5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 99.5)
+#: refinement rounds: simulate with the profile, compare, correct each parameter
+ROUNDS = 4
 
 
 def measure(kp, j2d, vis) -> dict:
@@ -84,13 +88,13 @@ def measure(kp, j2d, vis) -> dict:
             "err_median": float(np.median(e)) if e.size else float("nan"),
             "err_p90": float(np.percentile(e, 90)) if e.size else float("nan"),
             "err_p99": float(np.percentile(e, 99)) if e.size else float("nan"),
-            "conf_q": [float(v) for v in np.percentile(c, [5, 25, 50, 75, 95])] if c.size else [float("nan")] * 5,
+            "conf_q": [float(v) for v in np.percentile(c, CONF_PCT)] if c.size else [float("nan")] * len(CONF_PCT),
             "conf_error_rank_corr": rho,
         }
     other = (vis == OTHER_OCCLUDED) & fin & det
     out["snap_rate"] = float(snapped[other].mean()) if other.any() else 0.0
     if snapped.any():
-        out["snap_conf_q"] = [float(v) for v in np.percentile(kp[..., 2][snapped], [5, 95])]
+        out["snap_conf_q"] = [float(v) for v in np.percentile(kp[..., 2][snapped], CONF_PCT)]
         out["snap_err"] = float(np.median(near_other[snapped]))
     # swaps, per person-frame
     enough = det.sum(-1) >= 10
@@ -116,6 +120,11 @@ def measure(kp, j2d, vis) -> dict:
     pf = n_in >= 4
     share = ((vis == OTHER_OCCLUDED) & in_frame).sum(-1) / np.maximum(n_in, 1)
     missed = ~det.any(-1)
+    # the occluded share seen by an average visible / other-occluded joint and person-frame
+    for code, name in ((VISIBLE, "visible"), (OTHER_OCCLUDED, "other")):
+        sel = (vis == code) & fin
+        out["classes"][name]["mean_share"] = float(np.broadcast_to(share[..., None], sel.shape)[sel].mean()) if sel.any() else 0.0
+    out["person_mean_share"] = float(share[pf].mean()) if pf.any() else 0.0
     x, y = share[pf], missed[pf].astype(float)
     A = np.stack([np.ones_like(x), x], 1)
     a, b = np.linalg.lstsq(A, y, rcond=None)[0] if len(x) > 2 else (0.0, 0.0)
@@ -144,7 +153,7 @@ def pool(stats: list[dict], weights: list[int]) -> dict:
                                     if k not in ("conf_q",) else np.average(np.array([c[k] for c in cs]), axis=0, weights=np.maximum(cw, 1e-9)).tolist())
                                 for k in cs[0] if k != "n"}
         out["classes"][name]["n"] = int(cw.sum())
-    for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate"):
+    for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate", "person_mean_share"):
         out[k] = float(avg([s[k] for s in stats]))
     out["person_miss_fit"] = [float(v) for v in avg([s["person_miss_fit"] for s in stats])]
     if any("snap_err" in s for s in stats):
@@ -176,39 +185,98 @@ def fit_errors(target: dict, scale: float | None = None) -> tuple[float, float, 
                 lo, hi = (mid, hi) if _mixture_quantiles(mid, p, k, (0.5,))[0] < m else (lo, mid)
             sig = 0.5 * (lo + hi)
             qq = _mixture_quantiles(sig, p, k)
-            loss = np.log(qq[1] / q90) ** 2 + np.log(qq[2] / q99) ** 2
+            loss = np.log(qq[1] / q90) ** 2 + 0.25 * np.log(qq[2] / q99) ** 2  # the 99th: gross failures, weighed less
             if loss < best[0]:
                 best = (loss, sig, p, k)
     return best[1], best[2], best[3]
 
 
-def fit_profile(mp: dict) -> DetectorNoise:
-    """The DetectorNoise matching the pooled mediapipe statistics ``mp``."""
+def _miss_model(mp: dict):
+    """(a, b, p_drop): person misses ``a + b x share`` and joint drops that reproduce the
+    visible and other-occluded detection rates and the person-miss rate together:
+    det_c = (1 - p_drop)(1 - a - b share_c), miss = a + b share_person (share_c: the mean
+    occluded share an average joint of class c sees), solved over a grid of b."""
     cls = mp["classes"]
-    # one outlier scale for all classes, fitted on the class with the most joints (visible)
-    _, _, k = fit_errors(cls["visible"])
-    fits = {n: fit_errors(cls[n], scale=k) for n in CLASSES.values()}
-    # the sim's jitter is smoothed over time across class changes; the class medians it
-    # produces come out a little lower than the fitted sigmas imply, accepted (checked below)
-    conf = {n: (float(cls[n]["conf_q"][0]), float(cls[n]["conf_q"][4])) for n in CLASSES.values()}
-    a, b = mp["person_miss_fit"]
-    a, b = float(np.clip(a, 0, 1)), float(np.clip(b, 0, 1))
-    # the other class's detection rate also loses the joints of missed people; the joint drop
-    # covers what the person misses do not explain in the visible class
-    p_drop = float(np.clip(1.0 - cls["visible"]["detection_rate"] / max(1.0 - a, 1e-6), 0.0, 0.5))
-    snap_lo, snap_hi = mp.get("snap_conf_q", conf["other"])
+    dv, do = cls["visible"]["detection_rate"], cls["other"]["detection_rate"]
+    sv, so, sp, pm = cls["visible"]["mean_share"], cls["other"]["mean_share"], mp["person_mean_share"], mp["person_miss_rate"]
+    best = (np.inf, 0.0, 0.0, 0.0)
+    for b in np.linspace(0, 4, 401):
+        a = float(np.clip(pm - b * sp, 0, 1))
+        d = float(np.clip(1 - dv / max(1 - a - b * sv, 1e-6), 0, 0.5))
+        loss = (do - (1 - d) * (1 - a - b * so)) ** 2 + (dv - (1 - d) * (1 - a - b * sv)) ** 2 + (pm - a - b * sp) ** 2
+        if loss < best[0]:
+            best = (loss, a, float(b), d)
+    return best[1:]
+
+
+def fit_profile(mp: dict) -> DetectorNoise:
+    """A first DetectorNoise from the pooled mediapipe statistics ``mp`` (closed forms and
+    1-D searches; :func:`refine` then corrects it by simulation)."""
+    cls = mp["classes"]
+    fits = {n: fit_errors(cls[n]) for n in CLASSES.values()}
+    conf = {n: tuple(float(v) for v in np.maximum.accumulate(cls[n]["conf_q"])) for n in CLASSES.values()}
+    a, b, p_drop = _miss_model(mp)
+    snap_conf = tuple(float(v) for v in np.maximum.accumulate(mp.get("snap_conf_q", conf["other"])))
     return DetectorNoise(
         jitter_visible=fits["visible"][0], jitter_self=fits["self"][0], jitter_other=fits["other"][0],
         jitter_snap=float(mp.get("snap_err", 0.05)) / 1.177,
         p_snap_other=float(np.clip(mp["snap_rate"], 0, 1)),
         p_swap_lr=float(np.clip(mp["lr_swap_rate"], 0, 1)), p_swap_limb=float(np.clip(mp["limb_swap_rate"], 0, 1)),
-        p_drop=p_drop,
-        conf_visible=conf["visible"], conf_self=conf["self"], conf_other=conf["other"],
-        conf_snap=(float(min(snap_lo, snap_hi)), float(max(snap_lo, snap_hi))),
+        p_drop=p_drop, conf_visible=conf["visible"], conf_self=conf["self"], conf_other=conf["other"], conf_snap=snap_conf,
         conf_error_corr=float(np.clip(np.nanmean([cls[n]["conf_error_rank_corr"] for n in CLASSES.values()]), 0, 1)),
-        p_outlier=tuple(float(fits[n][1]) for n in CLASSES.values()), outlier_scale=float(k),
+        p_outlier=tuple(float(fits[n][1]) for n in CLASSES.values()),
+        outlier_scale=tuple(float(fits[n][2]) for n in CLASSES.values()),
         miss_person=(a, b),
     )
+
+
+def simulate_stats(noise: DetectorNoise, gts, weights, seeds: int) -> dict:
+    """Pooled statistics of the simulated detector on the calibration set's ground truth."""
+    st, ww = [], []
+    for i, (_, j2, vis, size) in enumerate(gts):
+        for k in range(seeds):
+            kp = simulate_detections(j2, vis, np.random.default_rng([i, k, 7]), noise, image_size=size)
+            st.append(measure(kp, j2, vis))
+            ww.append(weights[i])
+    return pool(st, ww)
+
+
+def refine(prof: DetectorNoise, mp: dict, gts, weights, rounds: int = ROUNDS) -> DetectorNoise:
+    """Correct the first fit by simulation: each round simulates the calibration set with the
+    profile and scales each parameter by how far its statistic is from mediapipe's (the
+    class jitters by the median errors, swap probabilities by their rates, the drop and
+    the person-miss slope by the visible and other-occluded miss rates). The snap
+    probability stays at the measured rate: the sim snaps to the occluder's nearest joint,
+    mostly within 0.15 body sizes of the true one, so its measured snap rate (which needs
+    more) cannot be matched by raising it. Needed
+    because the sim's stages interact (jitter is smoothed across class changes, snaps need
+    a joint of the other person, misses remove detections of every class)."""
+    from dataclasses import replace
+
+    def ratio(target, got, lo=0.5, hi=2.0):
+        return float(np.clip(target / got, lo, hi)) if got > 1e-9 else hi
+
+    cls_t = mp["classes"]
+    for r in range(rounds):
+        sim = simulate_stats(prof, gts, weights, 1)
+        cs = sim["classes"]
+        miss_v = ratio(1 - cls_t["visible"]["detection_rate"], 1 - cs["visible"]["detection_rate"])
+        miss_o = ratio(1 - cls_t["other"]["detection_rate"], 1 - cs["other"]["detection_rate"])
+        prof = replace(
+            prof,
+            jitter_visible=prof.jitter_visible * ratio(cls_t["visible"]["err_median"], cs["visible"]["err_median"]),
+            jitter_self=prof.jitter_self * ratio(cls_t["self"]["err_median"], cs["self"]["err_median"]),
+            jitter_other=prof.jitter_other * ratio(cls_t["other"]["err_median"], cs["other"]["err_median"]),
+            p_swap_lr=min(1.0, prof.p_swap_lr * ratio(mp["lr_swap_rate"], sim["lr_swap_rate"])),
+            p_swap_limb=min(1.0, prof.p_swap_limb * ratio(mp["limb_swap_rate"], sim["limb_swap_rate"])),
+            p_drop=min(0.5, prof.p_drop * miss_v),
+            miss_person=(prof.miss_person[0], min(4.0, prof.miss_person[1] * miss_o)),
+        )
+        print(f"refine round {r + 1}/{rounds}: median error visible {cs['visible']['err_median']:.3f} "
+              f"(target {cls_t['visible']['err_median']:.3f}), other detection {cs['other']['detection_rate']:.3f} "
+              f"(target {cls_t['other']['detection_rate']:.3f}), snaps {sim['snap_rate']:.3f} (target {mp['snap_rate']:.3f})",
+              flush=True)
+    return prof
 
 
 # --- driver -----------------------------------------------------------------------------------------
@@ -225,7 +293,8 @@ def table(rows: dict) -> str:
     for cname in CLASSES.values():
         for k in ("detection_rate", "err_median", "err_p90", "err_p99"):
             keys.append((f"{cname}: {k}", lambda s, c=cname, k=k: s["classes"][c][k]))
-        keys.append((f"{cname}: confidence median", lambda s, c=cname: s["classes"][c]["conf_q"][2]))
+        keys.append((f"{cname}: confidence median", lambda s, c=cname: s["classes"][c]["conf_q"][5]))
+        keys.append((f"{cname}: confidence 10th pct", lambda s, c=cname: s["classes"][c]["conf_q"][1]))
     for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate"):
         keys.append((k, lambda s, k=k: s[k]))
     lines = ["| statistic | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
@@ -261,16 +330,10 @@ def main():
         gts.append((q.name, d.gt["joints2d"], vis, tuple(d.meta["image_size"])))
         w.append(S * C * T)
     mp = pool(mp_stats, w)
-    prof = fit_profile(mp)
+    prof = refine(fit_profile(mp), mp, gts, w)
     rows = {"mediapipe": mp}
     for name, noise in (("calibrated sim", prof), ("ideal sim", DetectorNoise())):
-        st, ww = [], []
-        for i, (nm, j2, vis, size) in enumerate(gts):
-            for k in range(SIM_SEEDS):
-                kp = simulate_detections(j2, vis, np.random.default_rng([i, k, 7]), noise, image_size=size)
-                st.append(measure(kp, j2, vis))
-                ww.append(w[i])
-        rows[name] = pool(st, ww)
+        rows[name] = simulate_stats(noise, gts, w, SIM_SEEDS)
     print(f"\n{len(seqs)} sequences ({', '.join(q.name for q in seqs)}), {time.perf_counter() - t0:.0f} s\n")
     print(table(rows))
     worst = []

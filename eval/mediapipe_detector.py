@@ -65,9 +65,13 @@ BOX_MODES = ("tracks", "oracle")
 SHRINK = 0.75  # tracks mode: a detection whose torso shrinks below this x the previous one is retried wider
 GREY = 128
 #: tracks mode: two detections whose median landmark distance is below this many torso
-#: lengths are one person (0.15 before: two crops locked onto the person in front, 10-20 px
-#: apart at 640x480, were kept as two people)
-DUPLICATE_TOL = 0.3
+#: lengths are one person (0.3 was tried: no change on the validation set)
+DUPLICATE_TOL = 0.15
+#: tracks mode: a detection with more than this share of its 33 landmarks (those inside the
+#: image) on the other people's detected bodies is a ghost, not a person: BlazePose run
+#: next to a person who hides the other completely returns a second, distorted (often
+#: upside-down) copy of the person in front; it is dropped, the hidden person is missed
+GHOST_SHARE = 0.8
 CACHE_VERSION = 2  # 2: appearance descriptors (eval.appearance) stored with the detections
 INSTALL_HINT = (f"install the [detector] extra: pip install --no-deps mediapipe=={MEDIAPIPE_VERSION} "
                 "'protobuf>=4.25.3,<5' 'attrs>=19.1.0' (or make install; why --no-deps: pyproject.toml)")
@@ -294,6 +298,19 @@ def _same_person(a, b, tol=DUPLICATE_TOL) -> bool:
     return float(np.median(da)) < tol * max(torso_length(a), 4.0)
 
 
+def _is_ghost(lm, others_mask) -> bool:
+    """More than GHOST_SHARE of the detection's in-image landmarks on ``others_mask``."""
+    if lm is None or GHOST_SHARE >= 1.0 or not others_mask.any():
+        return False
+    H, W = others_mask.shape
+    xy = np.round(lm[:, :2]).astype(int)
+    inside = (xy[:, 0] >= 0) & (xy[:, 0] < W) & (xy[:, 1] >= 0) & (xy[:, 1] < H)
+    if inside.sum() < 5:
+        return False
+    on = others_mask[xy[inside, 1], xy[inside, 0]]
+    return float(on.mean()) > GHOST_SHARE
+
+
 def _track_frame(model, img, prev, margin):
     """One frame of the tracks mode: refine each known person in a crop around its previous
     detection (other people greyed out), drop duplicates, then search for the people not
@@ -320,7 +337,11 @@ def _track_frame(model, img, prev, margin):
             alt = _run_crop(model, img, box, grey, 2 * margin)
             if alt is not None and (lm is None or torso_length(alt) > torso_length(lm)):
                 lm = alt
-        dets[k] = lm
+        others_body = np.zeros(shape[:2], bool)
+        for o in others:
+            if o is not None:
+                others_body |= capsule_mask(o, shape)
+        dets[k] = None if _is_ghost(lm, others_body) else lm
     # duplicates: two crops locked onto the same person -> keep the more confident one
     for a in range(S):
         for b in range(a + 1, S):
@@ -362,7 +383,8 @@ def _search(model, img, dets, margin):
             grey |= capsule_mask(o, shape)
 
     def new(lm):
-        return lm is not None and not any(o is not None and _same_person(lm, o) for o in dets)
+        return (lm is not None and not any(o is not None and _same_person(lm, o) for o in dets)
+                and not _is_ghost(lm, grey))
 
     best = None
     for cx, cy, side in _search_windows(dets, shape):
@@ -395,11 +417,11 @@ def _oracle_frame(model, img, mask, S, margin):
 
 def _label_by_pose(lms, joints2d_t, S, W, H):
     """Tracks mode: which ground-truth subject each detection is (for scoring only): the
-    one whose true 2D joints it matches, one-to-one by the Hungarian method on the median
-    distance of the detected joints (17 H36M joints) to each subject's. (The instance mask
-    under the detected pelvis, used before, mislabels a detection of the person behind
-    when two people overlap in a view.) ``joints2d_t`` (S, 17, 2) px. Returns {slot: subject}."""
-    from scipy.optimize import linear_sum_assignment
+    one whose true 2D joints it matches, one-to-one and greedily (best match first) on the
+    median distance of the detected joints (17 H36M joints) to each subject's. (The
+    instance mask under the detected pelvis, used before, mislabels a detection of the
+    person behind when two people overlap in a view.) ``joints2d_t`` (S, 17, 2) px.
+    Returns {slot: subject}."""
     slots = [k for k, lm in enumerate(lms) if lm is not None]
     if not slots:
         return {}
@@ -411,8 +433,16 @@ def _label_by_pose(lms, joints2d_t, S, W, H):
             d = d[np.isfinite(d)]
             if d.size:
                 cost[i, s] = float(np.median(d))
-    rows, cols = linear_sum_assignment(cost)
-    return {slots[r]: int(c) for r, c in zip(rows, cols)}
+    # greedy, best match first: a detection that fits a subject well takes it before a poor
+    # one competes (the Hungarian sum can hand a good detection to the wrong subject to
+    # place a ghost)
+    out = {}
+    while len(out) < min(len(slots), S):
+        i, s = np.unravel_index(int(np.argmin(cost)), cost.shape)
+        out[slots[i]] = int(s)
+        cost[i, :] = np.inf
+        cost[:, s] = np.inf
+    return out
 
 
 def _appearance(img, dets):
@@ -514,7 +544,7 @@ def _params(seq_dir: Path, S, C, T, boxes, margin) -> dict:
     vids = [seq_dir / "views" / f"cam{c}.mp4" for c in range(C)]
     return {"cache_version": CACHE_VERSION, "mediapipe": MEDIAPIPE_VERSION, "model_complexity": MODEL_COMPLEXITY,
             "boxes": boxes, "margin": margin, "shape": [S, C, T], "grey": GREY, "shrink": SHRINK,
-            "duplicate_tol": DUPLICATE_TOL,
+            "duplicate_tol": DUPLICATE_TOL, "ghost_share": GHOST_SHARE,
             "mapping": {"spine": SPINE_FRAC, "neck": NECK_FRAC, "head": HEAD_RAISE},
             "video_bytes": [v.stat().st_size if v.is_file() else -1 for v in vids]}
 

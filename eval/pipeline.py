@@ -42,6 +42,8 @@ class EvalConfig:
     """What to run. detector: sim | gt | mediapipe; association: flex | oracle;
     tracker: robust | naive (the per-view tracks every method is built from; both are scored).
     sim_profile: the simulated detector's profile (synth.detector_sim.PROFILE_NAMES).
+    appearance: use the detector's appearance descriptors (mediapipe) in tracking and
+    association (False: poses and motion only, for ablation).
 
     boxes (mediapipe only): tracks | oracle (person boxes from the renderer's masks).
     cache_dir: where mediapipe detections are cached when the sequence folder is read-only."""
@@ -55,6 +57,7 @@ class EvalConfig:
     cache_dir: str | None = None
     tracker: str = "robust"
     sim_profile: str = "calibrated"
+    appearance: bool = True
 
 
 def detector_label(detector: str, boxes: str = "tracks", sim_profile: str = "calibrated") -> str:
@@ -193,6 +196,8 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
     S, C, T = gt["visibility"].shape[:3]
     kp_true, det_info = run_detector(d, cfg)
     appearance = det_info.pop("appearance", None)
+    if not cfg.appearance:
+        appearance = None
     det_err = joint_errors(kp_true, gt["joints2d"], gt["visibility"])
     dets, true_id, *feats = shuffle_people(kp_true, _seq_rng(d.path.name, cfg.seed, "shuffle"), features=appearance)
     feats = feats[0] if feats else None

@@ -86,6 +86,8 @@ def main(argv=None) -> int:
     p.add_argument("--tracker", default="robust",
                    help=f"per-view tracker whose tracks are used: {', '.join(TRACKERS)} (the paper's nearest-pose rule); "
                         "both are scored in the identity table (default robust)")
+    p.add_argument("--no-appearance", action="store_true",
+                   help="ablation: ignore the detector's appearance descriptors (clothing colours) in tracking and association")
     p.add_argument("--sim-profile", default="calibrated",
                    help=f"--detector sim profile: {', '.join(PROFILE_NAMES)} (calibrated: fitted to BlazePose by "
                         "benchmarks/calibrate_detector.py; ideal: the kinder hand-set one FLEX trained with) (default calibrated)")
@@ -182,7 +184,7 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     from .report import aggregate, write_report
     cfg = EvalConfig(detector=detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation,
                      boxes=a.boxes, cache_dir=str(Path(a.out)), tracker=a.tracker,
-                     sim_profile=a.sim_profile)
+                     sim_profile=a.sim_profile, appearance=not a.no_appearance)
     t0 = time.perf_counter()
     many = data is not None
     loaded, skipped = data if many else _read(seqs, needs_views=detector == "mediapipe")

@@ -227,6 +227,8 @@ class RobustTracking:
     max_gap: int = 10
     #: running-appearance update rate per matched frame
     appearance_rate: float = 0.1
+    #: predict each track's pose with its centroid velocity (False: the last pose, as the naive rule)
+    motion: bool = True
 
 
 def _body_scale(kp: np.ndarray) -> float:
@@ -302,7 +304,8 @@ def track_view_robust(dets_c: Sequence, feats_c: Sequence | None = None, n_track
         if len(started) and len(usable):
             gap = t - last_t[started]                      # >= 1
             pred = last_pose[started].copy()
-            pred[..., :2] += (vel[started] * np.minimum(gap, cfg.max_gap)[:, None])[:, None, :]
+            if cfg.motion:
+                pred[..., :2] += (vel[started] * np.minimum(gap, cfg.max_gap)[:, None])[:, None, :]
             rel = pose_distance(pred, d[usable]) / np.maximum(scale[started], 1.0)[:, None]
             lost = gap > cfg.max_gap
             if f is not None:

@@ -18,16 +18,21 @@ What a real detector does, and how it is imitated (in this order):
    occluded), and ``z`` a unit-variance Gaussian field smoothed over time with a Gaussian
    of ``temporal_sigma_frames``: a detector's errors drift smoothly, they are not white
    (lag-k autocorrelation ``exp(-k^2 / (4 sigma^2))``, 0.94 at lag 1 for sigma = 2).
+   Gross errors (``p_outlier`` per case, a real detector's heavy tail): in runs of frames
+   the std is ``outlier_scale`` times larger.
 2. **Confidence.** Uniform in the case's range (``conf_visible`` / ``conf_self`` /
-   ``conf_other``), temporally smooth (a Gaussian copula of a smoothed field) and
+   ``conf_other``; more than two values are quantiles at equally spaced probabilities of
+   a piecewise-linear distribution, as the calibrated profile stores BlazePose's deciles), temporally smooth (a Gaussian copula of a smoothed field) and
    correlated with the size of the joint's own error (``conf_error_corr``): large errors
    tend to come with low confidence, as with a real heatmap peak.
 3. **Snapping.** For each run of consecutive frames in which a joint is occluded by another
    person (code 2), with probability ``p_snap_other`` the whole run is replaced by the
    position of the nearest joint (codes 0/1) of another subject in that view (per frame),
    plus a small smooth jitter (``jitter_snap``), with a mid confidence (``conf_snap``).
-4. **Drops.** Each detection is missed with probability ``p_drop`` (confidence 0, NaN).
-   Out-of-frame (code 3) and non-finite ground-truth joints are always missed.
+4. **Drops.** Each detection is missed with probability ``p_drop`` (confidence 0, NaN), and
+   the whole person in runs of frames with probability ``miss_person`` (base + slope x the
+   share of its joints the other person hides). Out-of-frame (code 3) and non-finite
+   ground-truth joints are always missed.
 5. **Swaps.** Per subject and view, runs of ``swap_frames`` frames (uniform, 3-15 by
    default) in which a limb pair is exchanged (one of :data:`LIMB_SWAP_GROUPS`, e.g. the
    two wrists, or the two forearms) or the whole body is mirrored left/right
@@ -35,6 +40,9 @@ What a real detector does, and how it is imitated (in this order):
    left wrist holds the detection of the right wrist).
 6. **Image bounds.** With ``image_size`` (w, h), detections outside ``[0, w) x [0, h)`` are
    missed (confidence 0, NaN), as for ``synth.visibility``.
+
+Profiles (:func:`detector_profile`): ``ideal`` (the dataclass defaults) and ``calibrated``
+(fitted to MediaPipe BlazePose by ``benchmarks/calibrate_detector.py``).
 
 Everything is vectorised over (S, C, T, 17) and deterministic given ``rng``; random numbers
 are drawn in a fixed order with shapes that depend only on (S, C, T), never on the data.
@@ -82,7 +90,8 @@ class DetectorNoise:
     axis-aligned extent of its projected joints, in px (:func:`body_size_px`; ~1.05 x the
     subject's pixel height when standing). Jitters are per-coordinate standard deviations
     (the median 2D error is 1.18 x that). Probabilities are in [0, 1]; confidence ranges
-    are (low, high) of a uniform distribution, 0 <= low <= high <= 1.
+    are (low, high) of a uniform distribution, 0 <= low <= high <= 1, or more knots: the
+    quantiles at equally spaced probabilities (0, ..., 1) of a piecewise-linear one.
     """
 
     #: std (per coordinate) of the error of a visible joint, fraction of body size
@@ -105,7 +114,7 @@ class DetectorNoise:
     swap_frames: tuple = (3, 15)
     #: P(a joint detection is missed: confidence 0, NaN), independently per joint and frame
     p_drop: float = 0.03
-    #: confidence ranges (uniform) per case
+    #: confidence ranges (uniform) or quantile knots per case
     conf_visible: tuple = (0.75, 1.0)
     conf_self: tuple = (0.35, 0.75)
     conf_other: tuple = (0.15, 0.55)
@@ -116,11 +125,12 @@ class DetectorNoise:
     #: (visible, self-occluded, other-occluded); decided per run of frames (the flag is a
     #: thresholded smooth field), so a gross error lasts like a real detector's does
     p_outlier: tuple = (0.0, 0.0, 0.0)
-    #: how many times the case's jitter a gross error's std is
-    outlier_scale: float = 1.0
+    #: how many times the case's jitter a gross error's std is, per case (visible, self, other)
+    outlier_scale: tuple = (1.0, 1.0, 1.0)
     #: P(the whole person is missed in a view and frame): ``miss_person[0]`` + ``miss_person[1]``
     #: x the share of its in-frame joints occluded by another person (a real detector loses
-    #: the person behind), clipped to [0, 1]; decided on a smooth field, so misses come in runs
+    #: the person behind), clipped to [0, 1]; decided on a smooth field, so misses come in runs.
+    #: base in [0, 1], slope in [0, 4]
     miss_person: tuple = (0.0, 0.0)
 
     def __post_init__(self):
@@ -134,14 +144,14 @@ class DetectorNoise:
                 raise ValueError(f"DetectorNoise.{f}: expected a value in [0, 1], got {v}")
         for f in ("conf_visible", "conf_self", "conf_other", "conf_snap"):
             v = getattr(self, f)
-            if len(v) != 2 or not 0.0 <= v[0] <= v[1] <= 1.0:
-                raise ValueError(f"DetectorNoise.{f}: expected (low, high) with 0 <= low <= high <= 1, got {v}")
+            if len(v) < 2 or not all(0.0 <= a <= b <= 1.0 for a, b in zip(v[:-1], v[1:])):
+                raise ValueError(f"DetectorNoise.{f}: expected (low, high) or more non-decreasing quantiles in [0, 1], got {v}")
         if len(self.p_outlier) != 3 or not all(0.0 <= v <= 1.0 for v in self.p_outlier):
             raise ValueError(f"DetectorNoise.p_outlier: expected three values in [0, 1] (visible, self, other), got {self.p_outlier}")
-        if not (np.isfinite(self.outlier_scale) and self.outlier_scale >= 1.0):
-            raise ValueError(f"DetectorNoise.outlier_scale: expected a finite value >= 1, got {self.outlier_scale}")
-        if len(self.miss_person) != 2 or not all(0.0 <= v <= 1.0 for v in self.miss_person):
-            raise ValueError(f"DetectorNoise.miss_person: expected (base, per occluded share) in [0, 1], got {self.miss_person}")
+        if len(self.outlier_scale) != 3 or not all(np.isfinite(v) and v >= 1.0 for v in self.outlier_scale):
+            raise ValueError(f"DetectorNoise.outlier_scale: expected three finite values >= 1 (visible, self, other), got {self.outlier_scale}")
+        if len(self.miss_person) != 2 or not (0.0 <= self.miss_person[0] <= 1.0 and 0.0 <= self.miss_person[1] <= 4.0):
+            raise ValueError(f"DetectorNoise.miss_person: expected (base in [0, 1], slope in [0, 4]), got {self.miss_person}")
         a, b = self.swap_frames
         if not (int(a) == a and int(b) == b and 1 <= a <= b):
             raise ValueError(f"DetectorNoise.swap_frames: expected integers 1 <= min <= max, got {self.swap_frames}")
@@ -159,8 +169,10 @@ class DetectorNoise:
             v = getattr(self, f.name)
             if f.name.startswith("jitter_"):
                 kw[f.name] = v * k
-            elif f.name == "p_outlier" or f.name == "miss_person":
+            elif f.name == "p_outlier":
                 kw[f.name] = tuple(min(1.0, x * k) for x in v)
+            elif f.name == "miss_person":
+                kw[f.name] = (min(1.0, v[0] * k), min(4.0, v[1] * k))
             elif f.name.startswith("p_"):
                 kw[f.name] = min(1.0, v * k)
             elif f.name.startswith("conf_") and f.name != "conf_error_corr":
@@ -276,10 +288,16 @@ def _swap_runs(rng, lead: tuple, T: int, p: float, run_len: tuple) -> np.ndarray
     return cover.reshape(lead + (T,))
 
 
-def _range_lookup(ranges, case):
-    lo = np.array([r[0] for r in ranges])[case]
-    hi = np.array([r[1] for r in ranges])[case]
-    return lo, hi
+def _quantile_lookup(ranges, case, u):
+    """Confidence of each joint: ``u`` in [0, 1] through the inverse CDF of its case, the
+    piecewise-linear curve through the case's knots at equally spaced probabilities (two
+    knots (low, high): uniform on [low, high])."""
+    out = np.empty_like(u)
+    for k, knots in enumerate(ranges):
+        sel = case == k
+        if sel.any():
+            out[sel] = np.interp(u[sel], np.linspace(0.0, 1.0, len(knots)), np.asarray(knots, float))
+    return out
 
 
 # --- public API -----------------------------------------------------------------------------
@@ -349,7 +367,8 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
         std = gaussian_filter1d(std, sigma, axis=2, mode="nearest")
     if z_outlier is not None:
         p_out = np.array(list(n.p_outlier) + [n.p_outlier[2]])[vis]
-        std = std * np.where(ndtr(z_outlier) < p_out, n.outlier_scale, 1.0)
+        k_out = np.array(list(n.outlier_scale) + [n.outlier_scale[2]])[vis]
+        std = std * np.where(ndtr(z_outlier) < p_out, k_out, 1.0)
     pos = j2d + z_err * (std * size)[..., None]
 
     # 2. confidence: uniform per case, via a Gaussian copula mixing the error's own rank
@@ -358,8 +377,7 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
     rho = n.conf_error_corr
     zc = rho * ndtri(np.clip(u_err, 1e-12, 1 - 1e-12)) + np.sqrt(1.0 - rho ** 2) * z_conf
     u_c = ndtr(zc)
-    lo, hi = _range_lookup((n.conf_visible, n.conf_self, n.conf_other, n.conf_other), vis)
-    conf = lo + (hi - lo) * u_c
+    conf = _quantile_lookup((n.conf_visible, n.conf_self, n.conf_other, n.conf_other), vis, u_c)
 
     # 3. snapping to the nearest joint of another subject, decided once per code-2 run
     if S > 1 and n.p_snap_other > 0:
@@ -382,8 +400,7 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
             si, ci, ti, ji, k = si[has], ci[has], ti[has], ji[has], k[has]
             target = j2d[k // J, ci, ti, k % J]  # (N, 2)
             pos[si, ci, ti, ji] = target + z_err[si, ci, ti, ji] * (n.jitter_snap * size[si, ci, ti])
-            slo, shi = n.conf_snap
-            conf[si, ci, ti, ji] = slo + (shi - slo) * u_c[si, ci, ti, ji]
+            conf[si, ci, ti, ji] = _quantile_lookup((n.conf_snap,), np.zeros(len(si), np.intp), u_c[si, ci, ti, ji])
 
     # 4. drops and missing joints (and whole people, the one behind more often)
     miss = ~valid | (u_drop < n.p_drop)

@@ -276,3 +276,51 @@ def test_same_seed_same_detections(seq):
     c = simulate_detections(j, v, np.random.default_rng(6), image_size=(W, H))
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(np.nan_to_num(a), np.nan_to_num(c))
+
+
+def test_gross_errors_fatten_the_tail_not_the_median(seq):
+    """p_outlier = 0.1 at outlier_scale 6 on visible joints: the median error barely moves
+    (90% of joints unchanged: the mixture median is ~1.06 x), the 99th percentile grows
+    several-fold (a Rayleigh of 6 x the std dominates the top percent)."""
+    j, v = seq.joints2d, seq.visibility
+    size = body_size_px(j)[..., None]
+    base = simulate_detections(j, v, np.random.default_rng(1), CLEAN)
+    gross = simulate_detections(j, v, np.random.default_rng(1), replace(CLEAN, p_outlier=(0.1, 0.0, 0.0), outlier_scale=(6.0, 1.0, 1.0)))
+    vis = v == 0
+
+    def rel(kp):
+        return (np.linalg.norm(kp[..., :2] - j, axis=-1) / size)[vis]
+    e0, e1 = rel(base), rel(gross)
+    assert np.median(e1) / np.median(e0) == pytest.approx(1.06, abs=0.06)
+    assert np.percentile(e1, 99) / np.percentile(e0, 99) > 3.0
+
+
+def test_whole_person_misses_follow_the_occluded_share(seq):
+    """miss_person = (0, 1): a person is missed with probability = the share of its joints
+    hidden by the other person, all its joints at once; with no hidden joint never."""
+    j, v = seq.joints2d, seq.visibility
+    in_frame = v != 3
+    share = ((v == 2) & in_frame).sum(-1) / np.maximum(in_frame.sum(-1), 1)
+    hidden = share > 0
+    rates = []
+    for seed in range(12):  # misses come in runs (a smooth field): average over draws
+        kp = simulate_detections(j, v, np.random.default_rng(seed), replace(CLEAN, miss_person=(0.0, 1.0)))
+        det = np.nan_to_num(kp[..., 2]) > 0
+        missed = ~det.any(-1) & (in_frame.sum(-1) > 0)
+        assert not missed[share == 0].any()
+        # every detected person keeps all its in-frame joints (no per-joint drops here)
+        assert (det == in_frame)[~missed].all()
+        rates.append(missed[hidden].mean())
+    assert np.mean(rates) == pytest.approx(share[hidden].mean(), abs=0.05)
+
+
+def test_profiles():
+    """ideal is the dataclass default (FLEX's training noise); calibrated is read from
+    detector_profiles.json and is harsher than ideal where BlazePose is (other-person
+    joints); an unknown name is one clear error."""
+    from synth.detector_sim import detector_profile
+    assert detector_profile("ideal") == DetectorNoise()
+    cal = detector_profile("calibrated")
+    assert isinstance(cal, DetectorNoise) and cal != DetectorNoise()
+    with pytest.raises(ValueError, match="unknown detector profile 'best'; choose one of: calibrated, ideal"):
+        detector_profile("best")
