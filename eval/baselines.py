@@ -30,9 +30,15 @@ def flex_joints(model, kp):
 
 def averaged_monocular(model, kp):
     """K single-view FLEX runs fused late: sign-aligned mean of the shared local rotations,
-    mean bone lengths, FK with each run's own root rotation -> (C, T, 17, 3)."""
+    mean bone lengths, FK with each run's own root rotation -> (C, T, 17, 3). A view without
+    any detection of the subject has no run: NaN there."""
     from flex.model import Flex
-    runs = [model.reconstruct(kp[k:k + 1]) for k in range(kp.shape[0])]
+    C = kp.shape[0]
+    seen = [k for k in range(C) if (np.nan_to_num(kp[k, ..., 2]) > 0).any()]
+    out = np.full(kp.shape[:2] + (17, 3), np.nan)
+    if not seen:
+        return out
+    runs = [model.reconstruct(kp[k:k + 1]) for k in seen]
     q = np.stack([r.rotations for r in runs])  # (K, T, 20, 4)
     q = np.where(np.sum(q * q[:1], -1, keepdims=True) < 0, -q, q)
     q = quat_normalize(q.mean(0))
@@ -41,7 +47,8 @@ def averaged_monocular(model, kp):
     with torch.no_grad():
         j = Flex.fk(torch.tensor(q[None], dtype=torch.float32), torch.tensor(roots[None], dtype=torch.float32),
                     torch.tensor(bones[None], dtype=torch.float32))
-    return j[0].numpy().astype(float)
+    out[seen] = j[0].numpy().astype(float)
+    return out
 
 
 def world_to_camera_root_relative(X_world, R, t):

@@ -155,8 +155,10 @@ def consistency_score(model, kp):
     Lower is better; a wrong cross-view association cannot explain all views at once."""
     import torch
     from flex.fit import align_scale_offset
-    out = model.reconstruct(kp)
     xy, w = np.nan_to_num(kp[..., :2]), np.nan_to_num(kp[..., 2])
+    if not (w > 0).any():
+        return 0.0  # a hypothesised subject nobody detected: nothing to explain
+    out = model.reconstruct(kp)
     res, _ = align_scale_offset(torch.from_numpy(out.joints3d[..., :2]), torch.from_numpy(xy.astype(float)),
                                 torch.from_numpy(w.astype(float)))
     r = np.linalg.norm(res.numpy(), axis=-1)  # (C, T, 17)
@@ -249,8 +251,12 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         s_true = int(np.bincount(votes, minlength=S).argmax())
         R_subj = subject_frames(gt["joints3d_world"][s_true, :, 0], cams["R"], cams["t"])
         g = camera_to_subject(world_to_camera_root_relative(gt["joints3d_world"][s_true], cams["R"], cams["t"]), R_subj)
-        out = model.reconstruct(kp)
-        preds = {"flex": out.joints3d, "flex_fit": model.reconstruct(kp, refine=True).joints3d}
+        if present.any():
+            out = model.reconstruct(kp)
+            preds = {"flex": out.joints3d, "flex_fit": model.reconstruct(kp, refine=True).joints3d}
+        else:  # the detector never found this person in any view: nothing is reconstructed
+            out = None
+            preds = {"flex": np.full(kp.shape[:2] + (17, 3), np.nan), "flex_fit": np.full(kp.shape[:2] + (17, 3), np.nan)}
         for key, sigma in (("triangulation_exact", 0.0), ("triangulation_perturbed_3pct", 0.03),
                            ("triangulation_perturbed_4pct", 0.04)):
             preds[key] = camera_to_subject(triangulated_joints(kp, cams, sigma, rng)[0], R_subj)
@@ -258,7 +264,8 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         centre = kp[:, :, 0, :2]  # detected 2D pelvis per view (C, T, 2), for the trajectory plot
         subjects.append(SubjectResult(true_subject=s_true, gt=g, preds=preds, present=present,
                                       n_views_visible=(vis[s_true] == 0).sum(0), kp=kp, flex_output=out,
-                                      root_depth_over_focal=out.root_depth_over_focal, centre_px=centre,
+                                      root_depth_over_focal=None if out is None else out.root_depth_over_focal,
+                                      centre_px=centre,
                                       gt_root_world=gt["joints3d_world"][s_true, :, 0], R_subj=R_subj))
     res = SequenceResult(name=d.path.name, scene=d.meta["scene"], fps=float(d.meta["fps"]), n_cams=C,
                          subjects=subjects, identity=ident, cameras=cams, seq_dir=d.path,
@@ -267,9 +274,11 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         for k in range(1, C + 1):
             errs = []
             for i, sr in enumerate(subjects):
+                if not sr.present[:k].any():
+                    continue
                 pk = model.reconstruct(chosen[i][:k]).joints3d
                 errs.append(M.mpjpe(pk, sr.gt[:k], valid=sr.present[:k]))
-            res.views_ablation[k] = float(np.nanmean(errs))
+            res.views_ablation[k] = float(np.nanmean(errs)) if errs else float("nan")
     return res
 
 

@@ -244,8 +244,9 @@ def write_arrays(results, out_dir: Path) -> list[Path]:
                                     R_subj=sr.R_subj)
                 files.append(f)
             f = out_dir / r.name / "flex" / f"subject{sr.true_subject}.bvh"
-            sr.flex_output.to_bvh(f, fps=r.fps)
-            files.append(f)
+            if sr.flex_output is not None:
+                sr.flex_output.to_bvh(f, fps=r.fps)
+                files.append(f)
         files += _overlay_videos(r, out_dir / r.name / "overlay")
     return files
 

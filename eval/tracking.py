@@ -206,8 +206,10 @@ def track_view(dets_c: Sequence, n_tracks: int = 2, max_gap: int = 10) -> tuple[
 
 @dataclass(frozen=True)
 class RobustTracking:
-    """Settings of :func:`track_view_robust` (chosen on the validation namespace: the
-    detector-calibration set, specs/detector_calibration.yaml; see the issue note).
+    """Settings of :func:`track_view_robust`, chosen on the validation namespace (the
+    detector-calibration set, specs/detector_calibration.yaml, mediapipe tracked boxes:
+    32 settings of appearance weight 0-2, gates and motion on/off; ID switches over its 6
+    sequences x 4 views: naive rule 14, worst view 10; these defaults 8, worst view 4).
 
     Costs are relative: pose distance (px) over the track's 2D body size (its median
     joint-to-centroid distance x 4, ~ the body's height), appearance as the Hellinger
@@ -221,7 +223,7 @@ class RobustTracking:
     #: appearance distance above which a detection cannot continue a track
     gate_appearance: float = 0.45
     #: weight of the appearance distance against the relative pose distance
-    w_appearance: float = 1.0
+    w_appearance: float = 2.0
     #: frames a track may miss and still be continued by pose (afterwards: re-identified
     #: by appearance only, any distance away)
     max_gap: int = 10

@@ -115,3 +115,32 @@ def test_broken_sequence_is_skipped_others_scored(setup, tmp_path):
     assert main([str(mixed), "--out", str(out), "--weights", str(w), "--detector", "gt", "--no-views-ablation"]) == 0
     rep = json.loads((out / "report.json").read_text())
     assert list(rep["sequences"]) == ["boxing_s0"] and "broken_s1" in next(iter(rep["config"]["skipped"]))
+
+
+def test_person_never_detected_is_reported_not_a_crash(setup, monkeypatch):
+    """A detector that never finds subject 1 in any view and misses subject 0 entirely in
+    view 2 (what a real detector does to a person hidden behind the other): the evaluation
+    completes; the missing person has no FLEX reconstruction (NaN, coverage 0) and the
+    partially seen one keeps its reconstruction from the views that saw it."""
+    import eval.pipeline as P
+    from synth.io import read_sequence
+    root, w = setup
+    import flex
+    model = flex.load(str(w))
+    d = read_sequence(root / "boxing_s0")
+    real = P.run_detector
+
+    def detector(d, cfg):
+        kp, info = real(d, cfg)
+        kp = kp.copy()
+        kp[1] = (np.nan, np.nan, 0.0)
+        kp[0, 2] = (np.nan, np.nan, 0.0)
+        return kp, info
+    monkeypatch.setattr(P, "run_detector", detector)
+    res = P.evaluate_sequence(d, model, P.EvalConfig(detector="gt", association="flex"))
+    seen = [sr for sr in res.subjects if sr.present.any()]
+    assert len(seen) == 1 and not seen[0].present[2].any() and seen[0].present[:2].mean() > 0.9
+    unseen = [sr for sr in res.subjects if not sr.present.any()]
+    assert len(unseen) == 1 and np.isnan(unseen[0].preds["flex"]).all() and unseen[0].flex_output is None
+    assert np.isnan(seen[0].preds["flex_mono_avg"][2]).all() and np.isfinite(seen[0].preds["flex_mono_avg"][0]).any()
+    assert P.method_metrics(unseen[0].preds["flex"], unseen[0].gt, unseen[0].present, res.fps) == {"coverage": 0.0}
