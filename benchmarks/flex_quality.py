@@ -86,7 +86,7 @@ def main():
     p.add_argument("--frames", type=int, default=96)
     p.add_argument("--no-fit", action="store_true", help="network only (skip the multi-view 2D fit rows)")
     p.add_argument("--seeds", type=int, nargs=2, default=(SEEDS.start, len(SEEDS)), metavar=("FIRST", "COUNT"),
-                   help="held-out seeds (default 20000 4; the training seeds are < 10,000)")
+                   help="held-out seeds (default 20000 4: validation namespace, synth.seeds; the shipped weights' training seeds are < 10,000)")
     p.add_argument("--json", default=None, help="also write the table as JSON here")
     p.add_argument("--plot", default=None, help="also plot MPJPE against the number of views here (PNG)")
     a = p.parse_args()

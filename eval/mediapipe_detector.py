@@ -28,7 +28,10 @@ Person regions (``boxes``):
     "Other people's pixels" are the other person's detected body drawn as capsules (limb
     thickness from the mannequin's proportions, relative to the detected torso length)
     minus the person's own capsules. Two crops that converge on one person keep the more
-    confident detection; the other slot is searched again.
+    confident detection; the other slot is searched again. A *ghost* (more than
+    ``GHOST_SHARE`` of its landmarks on the other people's detected bodies: BlazePose next
+    to a person who hides the other completely returns a distorted copy of the one in
+    front) is dropped, and the hidden person is missed in that frame.
 ``"oracle"``: the box and the other people's pixels come from the renderer's instance masks
     (``masks/cam{c}.npz``); an *oracle-box* mode, labelled as such in the report: it
     measures the pose network alone, with perfect person detection and segmentation.
@@ -40,6 +43,10 @@ joint takes the minimum of the landmarks it is made from. Rows are in ground-tru
 order: in oracle mode the mask id; in tracks mode each frame's detections are labelled with
 the subject whose true 2D joints the detection matches (:func:`_label_by_pose`), for
 scoring only (the evaluator shuffles the rows before its own tracker sees them).
+
+Each detection also gets an appearance descriptor (:mod:`eval.appearance`: colour
+histograms of its upper and lower body, the other people's bodies left out), used by the
+evaluator's robust tracker and cross-view association.
 
 Detections are cached per sequence in ``detections_mediapipe_<boxes>.npz`` beside the
 sequence's files when that folder is writable, otherwise in ``<cache_dir>/<sequence>/``;

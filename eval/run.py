@@ -4,8 +4,10 @@ ROOT is one sequence folder (written by ``synth.render``) or a folder holding ma
 each sequence: 2D detections (``--detector sim`` = the occlusion-aware simulated detector
 FLEX trains with, ``gt`` = exact 2D, ``mediapipe`` = MediaPipe BlazePose on the rendered
 views, optional extra, person boxes ``--boxes tracks`` or ``oracle`` from the renderer's
-masks), naive nearest-pose tracking per view, cross-view association without cameras
-(``flex`` = keep the view-to-view assignment FLEX explains best, ``oracle`` for ablation),
+masks), per-view tracking (``--tracker robust``: motion, gates and re-identification by
+appearance; ``naive``: the paper's nearest-pose rule; both are scored), cross-view
+association without cameras (``flex`` = keep the view-to-view assignment FLEX explains
+best, with the motion and, for mediapipe, appearance cues; ``oracle`` for ablation),
 FLEX reconstruction per subject (the network alone, and followed by the multi-view 2D fit
 of flex.fit), and the baselines on the same detections (DLT triangulation with exact / 3% /
 4% perturbed extrinsics, averaged monocular FLEX), all scored in each view's

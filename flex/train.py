@@ -216,7 +216,7 @@ def main(argv=None) -> int:
     bar.close()
     if args.export:
         facts = {"steps": step, "batch": args.batch, "window": args.window, "lr": args.lr,
-                 "pool": args.pool, "human_share": args.human_share, "bvh_train": [str(f) for f in bvh_train], "bvh_held_out": [str(f) for f in bvh_held],
+                 "pool": args.pool, "human_share": args.human_share, "noise_profile": args.noise_profile, "bvh_train": [str(f) for f in bvh_train], "bvh_held_out": [str(f) for f in bvh_held],
                  "wall_s_this_run": round(time.time() - t0, 1), "history": history, "loss_weights": asdict(weights)}
         export_weights(args.export, model, cfg, facts)
         print(f"wrote {args.export}")
