@@ -56,6 +56,8 @@ SIM_SEEDS = 3
 CONF_PCT = (0.5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 99.5)
 #: refinement rounds: simulate with the profile, compare, correct each parameter
 ROUNDS = 4
+#: lags (frames) of the error autocorrelation the temporal model is fitted to
+LAGS = (1, 2, 4, 8)
 
 
 def measure(kp, j2d, vis) -> dict:
@@ -91,6 +93,16 @@ def measure(kp, j2d, vis) -> dict:
             "conf_q": [float(v) for v in np.percentile(c, CONF_PCT)] if c.size else [float("nan")] * len(CONF_PCT),
             "conf_error_rank_corr": rho,
         }
+    # temporal autocorrelation of the visible joints' errors (per series, mean removed;
+    # gross errors over 0.1 body sizes left out)
+    ev = np.where((((vis == VISIBLE) & det & fin))[..., None], (kp[..., :2] - j2d) / size[..., None, None], np.nan)
+    ev = ev - np.nanmean(ev, axis=2, keepdims=True)
+    out["autocorr"] = {}
+    for lag in LAGS:
+        a, b = ev[:, :, :-lag], ev[:, :, lag:]
+        m = np.isfinite(a) & np.isfinite(b) & (np.abs(a) < 0.1) & (np.abs(b) < 0.1)
+        den = np.sqrt(np.sum(a[m] ** 2) * np.sum(b[m] ** 2))
+        out["autocorr"][lag] = float(np.sum(a[m] * b[m]) / den) if den > 0 else float("nan")
     other = (vis == OTHER_OCCLUDED) & fin & det
     out["snap_rate"] = float(snapped[other].mean()) if other.any() else 0.0
     if snapped.any():
@@ -156,6 +168,7 @@ def pool(stats: list[dict], weights: list[int]) -> dict:
     for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate", "person_mean_share"):
         out[k] = float(avg([s[k] for s in stats]))
     out["person_miss_fit"] = [float(v) for v in avg([s["person_miss_fit"] for s in stats])]
+    out["autocorr"] = {lag: float(avg([s["autocorr"][lag] for s in stats])) for lag in LAGS}
     if any("snap_err" in s for s in stats):
         out["snap_err"] = float(np.median([s["snap_err"] for s in stats if "snap_err" in s]))
         out["snap_conf_q"] = np.median([s["snap_conf_q"] for s in stats if "snap_conf_q" in s], axis=0).tolist()
@@ -166,7 +179,7 @@ def pool(stats: list[dict], weights: list[int]) -> dict:
 def _mixture_quantiles(sigma, p, k, qs=(0.5, 0.9, 0.99)):
     """Quantiles of |error| for a 2D Gaussian error (std sigma per coordinate) that is, with
     probability p, k times wider (a Rayleigh mixture)."""
-    x = np.geomspace(1e-5, 10.0, 4000)
+    x = np.geomspace(1e-5, 30.0, 6000)
     F = (1 - p) * (1 - np.exp(-x ** 2 / (2 * sigma ** 2))) + p * (1 - np.exp(-x ** 2 / (2 * (k * sigma) ** 2)))
     return np.interp(qs, F, x)
 
@@ -176,8 +189,8 @@ def fit_errors(target: dict, scale: float | None = None) -> tuple[float, float, 
     ``scale`` given, only sigma and p are searched (one scale shared by the classes)."""
     m, q90, q99 = target["err_median"], target["err_p90"], target["err_p99"]
     best = (np.inf, m / 1.177, 0.0, 1.0)
-    for k in ([scale] if scale else np.linspace(1.5, 12, 43)):
-        for p in np.linspace(0, 0.5, 51):
+    for k in ([scale] if scale else np.geomspace(1.5, 40, 40)):
+        for p in np.concatenate([[0.0], np.geomspace(0.002, 0.5, 60)]):
             # sigma from the median (bisection on the monotone median)
             lo, hi = 1e-4, 1.0
             for _ in range(40):
@@ -209,6 +222,22 @@ def _miss_model(mp: dict):
     return best[1:]
 
 
+def fit_temporal(ac: dict) -> tuple[float, float, float]:
+    """(fast sigma, slow share, slow sigma) in frames whose autocorrelation
+    ``(1 - w) exp(-k^2 / 4 sf^2) + w exp(-k^2 / 4 ss^2)`` best matches ``ac`` {lag: rho}."""
+    lags = np.array(list(ac), float)
+    rho = np.array([ac[k] for k in ac])
+    best = (np.inf, 2.0, 0.0, 10.0)
+    for sf in np.linspace(0.3, 3.0, 28):
+        for ss in np.linspace(3.0, 30.0, 28):
+            for w in np.linspace(0.0, 1.0, 41):
+                model = (1 - w) * np.exp(-lags ** 2 / (4 * sf ** 2)) + w * np.exp(-lags ** 2 / (4 * ss ** 2))
+                loss = float(np.sum((model - rho) ** 2))
+                if loss < best[0]:
+                    best = (loss, float(sf), float(w), float(ss))
+    return best[1:]
+
+
 def fit_profile(mp: dict) -> DetectorNoise:
     """A first DetectorNoise from the pooled mediapipe statistics ``mp`` (closed forms and
     1-D searches; :func:`refine` then corrects it by simulation)."""
@@ -217,7 +246,8 @@ def fit_profile(mp: dict) -> DetectorNoise:
     conf = {n: tuple(float(v) for v in np.maximum.accumulate(cls[n]["conf_q"])) for n in CLASSES.values()}
     a, b, p_drop = _miss_model(mp)
     snap_conf = tuple(float(v) for v in np.maximum.accumulate(mp.get("snap_conf_q", conf["other"])))
-    return DetectorNoise(
+    sf, w, ss = fit_temporal(mp["autocorr"])
+    return DetectorNoise(temporal_sigma_frames=sf, slow_share=w, slow_sigma_frames=ss,
         jitter_visible=fits["visible"][0], jitter_self=fits["self"][0], jitter_other=fits["other"][0],
         jitter_snap=float(mp.get("snap_err", 0.05)) / 1.177,
         p_snap_other=float(np.clip(mp["snap_rate"], 0, 1)),
@@ -297,6 +327,8 @@ def table(rows: dict) -> str:
         keys.append((f"{cname}: confidence 10th pct", lambda s, c=cname: s["classes"][c]["conf_q"][1]))
     for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate"):
         keys.append((k, lambda s, k=k: s[k]))
+    for lag in LAGS:
+        keys.append((f"visible error autocorrelation, lag {lag}", lambda s, lag=lag: s["autocorr"][lag]))
     lines = ["| statistic | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
     for label, get in keys:
         lines.append(f"| {label} | " + " | ".join(f"{get(rows[n]):.3f}" for n in names) + " |")

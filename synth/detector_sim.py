@@ -17,9 +17,11 @@ What a real detector does, and how it is imitated (in this order):
    ``jitter_other``, smoothed over time so the error grows gradually as a joint becomes
    occluded), and ``z`` a unit-variance Gaussian field smoothed over time with a Gaussian
    of ``temporal_sigma_frames``: a detector's errors drift smoothly, they are not white
-   (lag-k autocorrelation ``exp(-k^2 / (4 sigma^2))``, 0.94 at lag 1 for sigma = 2).
+   (lag-k autocorrelation ``exp(-k^2 / (4 sigma^2))``, 0.94 at lag 1 for sigma = 2);
+   ``slow_share`` of the variance can come from a second, slower field
+   (``slow_sigma_frames``), as a real detector's errors persist.
    Gross errors (``p_outlier`` per case, a real detector's heavy tail): in runs of frames
-   the std is ``outlier_scale`` times larger.
+   of a person's detection the std is ``outlier_scale`` times larger (all its joints at once).
 2. **Confidence.** Uniform in the case's range (``conf_visible`` / ``conf_self`` /
    ``conf_other``; more than two values are quantiles at equally spaced probabilities of
    a piecewise-linear distribution, as the calibrated profile stores BlazePose's deciles), temporally smooth (a Gaussian copula of a smoothed field) and
@@ -104,6 +106,12 @@ class DetectorNoise:
     jitter_snap: float = 0.02
     #: std, in frames, of the Gaussian that smooths the errors over time (0: white noise)
     temporal_sigma_frames: float = 2.0
+    #: share of the error variance in a slow component (a real detector's error on a pose
+    #: persists for many frames: BlazePose's autocorrelation is 0.75 at lag 1 and still
+    #: 0.41 at lag 8) ...
+    slow_share: float = 0.0
+    #: ... smoothed over time with a Gaussian of this std, in frames
+    slow_sigma_frames: float = 10.0
     #: P(a run of frames in which a joint is other-occluded snaps to the occluder's nearest joint)
     p_snap_other: float = 0.25
     #: P(a (subject, view, frame) detection lies in a whole-body left/right swap run)
@@ -122,8 +130,10 @@ class DetectorNoise:
     #: rank correlation in [0, 1] between low confidence and a large error of the joint
     conf_error_corr: float = 0.5
     #: P(a joint's error is a gross one, ``outlier_scale`` x its case's jitter), per case
-    #: (visible, self-occluded, other-occluded); decided per run of frames (the flag is a
-    #: thresholded smooth field), so a gross error lasts like a real detector's does
+    #: (visible, self-occluded, other-occluded); decided per person, view and run of frames
+    #: (one thresholded smooth field for all the person's joints, nested across cases): a
+    #: real detector's gross errors are whole bad detections (a wrong or distorted person)
+    #: lasting a few frames, not independent joints
     p_outlier: tuple = (0.0, 0.0, 0.0)
     #: how many times the case's jitter a gross error's std is, per case (visible, self, other)
     outlier_scale: tuple = (1.0, 1.0, 1.0)
@@ -138,7 +148,9 @@ class DetectorNoise:
             v = getattr(self, f)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"DetectorNoise.{f}: expected a finite value >= 0, got {v}")
-        for f in ("p_snap_other", "p_swap_lr", "p_swap_limb", "p_drop", "conf_error_corr"):
+        if not (np.isfinite(self.slow_sigma_frames) and self.slow_sigma_frames > 0):
+            raise ValueError(f"DetectorNoise.slow_sigma_frames: expected a finite value > 0, got {self.slow_sigma_frames}")
+        for f in ("p_snap_other", "p_swap_lr", "p_swap_limb", "p_drop", "conf_error_corr", "slow_share"):
             v = getattr(self, f)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"DetectorNoise.{f}: expected a value in [0, 1], got {v}")
@@ -354,8 +366,12 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
     limb_runs = _swap_runs(rng, (G, S, C), T, 1.0 - (1.0 - n.p_swap_limb) ** (1.0 / G), n.swap_frames)
     lr_runs = _swap_runs(rng, (S, C), T, n.p_swap_lr, n.swap_frames)
     # drawn last, and only when used, so profiles without them keep the stream of earlier versions
-    z_outlier = _smooth_normal(rng, (S, C, T, J), sigma) if any(n.p_outlier) else None
-    z_miss = _smooth_normal(rng, (S, C, T), sigma) if any(n.miss_person) else None
+    run_sigma = max(sigma, 2.0)  # gross errors and misses last a few frames at least
+    z_outlier = _smooth_normal(rng, (S, C, T), run_sigma) if any(n.p_outlier) else None
+    z_miss = _smooth_normal(rng, (S, C, T), run_sigma) if any(n.miss_person) else None
+    if n.slow_share > 0:  # a slow part of the error (unit variance kept)
+        w = float(n.slow_share)
+        z_err = np.sqrt(1.0 - w) * z_err + np.sqrt(w) * _smooth_normal(rng, (S, C, T, J, 2), float(n.slow_sigma_frames))
 
     finite = np.isfinite(j2d).all(-1)
     valid = finite & (vis != OUT_OF_FRAME)
@@ -368,7 +384,7 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
     if z_outlier is not None:
         p_out = np.array(list(n.p_outlier) + [n.p_outlier[2]])[vis]
         k_out = np.array(list(n.outlier_scale) + [n.outlier_scale[2]])[vis]
-        std = std * np.where(ndtr(z_outlier) < p_out, k_out, 1.0)
+        std = std * np.where(ndtr(z_outlier)[..., None] < p_out, k_out, 1.0)
     pos = j2d + z_err * (std * size)[..., None]
 
     # 2. confidence: uniform per case, via a Gaussian copula mixing the error's own rank

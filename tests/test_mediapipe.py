@@ -138,3 +138,31 @@ def test_end_to_end_compare_detectors(seq, tmp_path):
     assert set(rep1["detection_2d_error"]["mediapipe"]) == {"visible", "self_occluded", "other_occluded"}
     assert np.isfinite(rep1["table1_mpjpe_mm"]["flex"]["mean"])
     assert "## 2D detections vs the ground-truth 2D" in (out1 / "report.md").read_text()
+
+
+def test_ghost_rule_and_appearance_on_real_detections(seq):
+    """The ghost rule on constructed landmarks: all on the other body -> ghost, a third off
+    it -> kept (GHOST_SHARE 0.8); and on the rendered sequence, every detection carries an
+    appearance descriptor, and the two boxers (different outfits) are farther apart in
+    appearance than one boxer from himself a few frames later in the same view."""
+    from eval.appearance import distance
+    mask = np.zeros((100, 100), bool)
+    mask[20:80, 20:80] = True
+    lm = np.zeros((33, 3))
+    lm[:, 0], lm[:, 1] = np.linspace(25, 75, 33), 50
+    assert MD._is_ghost(lm, mask)
+    lm[:11, 1] = 95  # 11 of 33 landmarks below the other body
+    assert not MD._is_ghost(lm, mask)
+    assert not MD._is_ghost(lm, np.zeros_like(mask))
+    _, path, _ = seq
+    d = read_sequence(path)
+    S, C, T = d.gt["visibility"].shape[:3]
+    kp, info = MD.detect_sequence(path, S, C, T, boxes="oracle")
+    app = info["appearance"]
+    found = (kp[..., 2] > 0).any(-1)
+    assert app.shape[:3] == (S, C, T) and np.isfinite(app[found]).any(-1).all()
+    both = found[0] & found[1]
+    same = [distance(app[s, c, t], app[s, c, t + 3]) for s in range(S) for c in range(C) for t in range(T - 3)
+            if found[s, c, t] and found[s, c, t + 3]]
+    other = [distance(app[0, c, t], app[1, c, t]) for c in range(C) for t in range(T) if both[c, t]]
+    assert np.nanmedian(other) > np.nanmedian(same) + 0.1
