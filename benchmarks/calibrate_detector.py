@@ -11,7 +11,8 @@
    99th percentile), the confidence's quartiles, snaps onto the other person, left/right and
    limb swaps, and whole-person misses against the share of the person hidden by the other.
 4. Fits ``synth.detector_sim.DetectorNoise`` to those numbers (closed forms and 1-D searches,
-   then ROUNDS rounds of simulate-compare-correct, :func:`refine`) and, with ``--write``, stores the profile ``calibrated`` in
+   then ROUNDS rounds of simulate-compare-correct, :func:`refine`, then the share of gross
+   errors by what they cost 3D, :func:`fit_gross_share`) and, with ``--write``, stores the profile ``calibrated`` in
    ``synth/detector_profiles.json`` (the evaluator's default; ``ideal`` is the old one).
 5. Prints mediapipe, calibrated sim and ideal sim side by side (the sims run on the same
    ground truth, 3 seeds each) and writes ``--json``.
@@ -309,6 +310,46 @@ def refine(prof: DetectorNoise, mp: dict, gts, weights, rounds: int = ROUNDS) ->
     return prof
 
 
+def triangulation_mpjpe(kp, d) -> float:
+    """Exact-camera DLT MPJPE (mm, root-relative, camera frames) of detections with their
+    true identities: how much a detector's errors cost 3D, without tracking in the way."""
+    from eval import metrics as M
+    from eval.baselines import triangulated_joints, world_to_camera_root_relative
+    out = []
+    for s in range(kp.shape[0]):
+        X = triangulated_joints(kp[s], d.cameras, 0.0, np.random.default_rng(0))[0]
+        g = world_to_camera_root_relative(d.gt["joints3d_world"][s], d.cameras["R"], d.cameras["t"])
+        ok = ((np.nan_to_num(kp[s, ..., 2]) > 0).sum(-1) >= 4) & np.isfinite(X).all(axis=(-1, -2))
+        out.append(M.mpjpe(np.where(ok[..., None, None], X, g), g, ok))
+    return float(np.nanmean(out))
+
+
+def fit_gross_share(prof: DetectorNoise, target_mm: float, data) -> tuple[DetectorNoise, float]:
+    """Scale the gross-error probabilities of the visible and self-occluded joints so that
+    the simulated detections cost 3D what
+    BlazePose's do: exact-camera triangulation with the true identities (mediapipe:
+    ``target_mm``) on the calibration set, bisection on log(scale) in [0.01, 1]. The
+    quantile fit alone makes gross errors too common: BlazePose's worst joints come in few
+    person-frames and with lower confidence, so they cost triangulation far less (on this
+    set: 207 mm simulated vs 73 mm real at scale 1)."""
+    from dataclasses import replace
+
+    def cost(k):
+        po = prof.p_outlier  # visible and self-occluded only: the hidden joints' errors are the class itself
+        p = replace(prof, p_outlier=(min(1.0, k * po[0]), min(1.0, k * po[1]), po[2]))
+        return p, float(np.mean([triangulation_mpjpe(simulate_detections(d.gt["joints2d"], d.gt["visibility"], 1, p,
+                                                                        image_size=tuple(d.meta["image_size"])), d)
+                                 for d in data]))
+    lo, hi = np.log(0.01), 0.0
+    for _ in range(8):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if cost(float(np.exp(mid)))[1] < target_mm else (lo, mid)
+    k = float(np.exp(0.5 * (lo + hi)))
+    p, mm = cost(k)
+    print(f"gross-error scale {k:.3f}: simulated triangulation {mm:.1f} mm vs mediapipe {target_mm:.1f} mm", flush=True)
+    return p, k
+
+
 # --- driver -----------------------------------------------------------------------------------------
 def render(data: Path):
     cmd = [sys.executable, "-m", "synth.dataset", str(SPEC), "--out", str(data), "--workers", "1"]
@@ -351,7 +392,7 @@ def main():
     if not seqs:
         sys.exit(f"error: no sequences in {data}; run without --no-render")
     from tqdm import tqdm
-    mp_stats, gts, w = [], [], []
+    mp_stats, gts, w, seqdata, tri_mp = [], [], [], [], []
     t0 = time.perf_counter()
     for q in tqdm(seqs, desc="mediapipe on the calibration set", unit="sequence"):
         d = read_sequence(q)
@@ -359,10 +400,13 @@ def main():
         S, C, T = vis.shape[:3]
         kp, _ = detect_sequence(q, S, C, T, boxes="tracks")
         mp_stats.append(measure(kp, d.gt["joints2d"], vis))
+        seqdata.append(d)
+        tri_mp.append(triangulation_mpjpe(kp, d))
         gts.append((q.name, d.gt["joints2d"], vis, tuple(d.meta["image_size"])))
         w.append(S * C * T)
     mp = pool(mp_stats, w)
     prof = refine(fit_profile(mp), mp, gts, w)
+    prof, gross_scale = fit_gross_share(prof, float(np.mean(tri_mp)), seqdata)
     rows = {"mediapipe": mp}
     for name, noise in (("calibrated sim", prof), ("ideal sim", DetectorNoise())):
         rows[name] = simulate_stats(noise, gts, w, SIM_SEEDS)
@@ -385,7 +429,8 @@ def main():
         cur["calibrated"] = {"params": params, "source": {
             "command": "python benchmarks/calibrate_detector.py --write", "spec": SPEC.name,
             "sequences": [q.name for q in seqs], "detector": "mediapipe BlazePose full, tracked boxes",
-            "largest_relative_difference": {"value": rel, "what": what}}}
+            "largest_relative_difference": {"value": rel, "what": what}, "gross_scale": gross_scale,
+            "triangulation_true_ids_mm": {"mediapipe": float(np.mean(tri_mp))}}}
         PROFILES_FILE.write_text(json.dumps(cur, indent=1) + "\n")
         print(f"wrote profile 'calibrated' to {PROFILES_FILE}")
 

@@ -97,3 +97,68 @@ def median_descriptor(feats: np.ndarray) -> np.ndarray:
             m = np.median(rows, axis=0)
             out[p] = m / max(m.sum(), 1e-12)
     return out.ravel()
+
+
+# --- appearance for detectors that give 17 H36M joints only (simulated, exact 2D) ------------
+#: (H36M joint chain, capsule radius / torso length) for the 17-joint body masks
+_H36M_CAPSULES = {
+    "upper": (((11, 12, 13), 0.11), ((14, 15, 16), 0.11), ((11, 14), 0.12)),
+    "lower": (((4, 5, 6), 0.16), ((1, 2, 3), 0.16), ((1, 4), 0.2)),
+}
+
+
+def h36m_part_masks(kp: np.ndarray, shape) -> dict | None:
+    """{"upper", "lower", "whole"} boolean (H, W) masks of a person from 17 H36M joints
+    (x px, y px, conf): the torso quadrilateral and capsules along the limbs, sized by the
+    pelvis-thorax length (as :func:`eval.mediapipe_detector.body_part_masks` does from
+    BlazePose's 33 landmarks). None if the hips and shoulders are not all detected."""
+    import cv2
+    ok = (np.nan_to_num(kp[:, 2]) > 0) & np.isfinite(kp[:, :2]).all(-1)
+    if not ok[[1, 4, 11, 14]].all():
+        return None
+    xy = kp[:, :2]
+    torso = max(float(np.hypot(*(0.5 * (xy[11] + xy[14]) - 0.5 * (xy[1] + xy[4])))), 4.0)
+    masks = {}
+    for part, caps in _H36M_CAPSULES.items():
+        m = np.zeros(shape[:2], np.uint8)
+        if part == "upper":
+            cv2.fillConvexPoly(m, cv2.convexHull(np.round(xy[[11, 14, 1, 4]]).astype(np.int32)), 1)
+        for chain, r in caps:
+            chain = [j for j in chain if ok[j]]
+            if len(chain) >= 2:
+                cv2.polylines(m, [np.round(xy[chain]).astype(np.int32)], False, 1,
+                              thickness=max(1, int(round(2 * r * torso))), lineType=cv2.LINE_8)
+        masks[part] = m.astype(bool)
+    masks["whole"] = masks["upper"] | masks["lower"]
+    return masks
+
+
+def sequence_appearance(seq_dir, kp, progress=None) -> np.ndarray:
+    """Appearance descriptors (S, C, T, N_FEATURES) of 17-joint detections ``kp``
+    (S, C, T, 17, 3, true identity order) from a rendered sequence's views
+    (``views/cam{c}.mp4``); NaN where a person is not detected or a frame is unreadable.
+    The other people's bodies are left out of each person's pixels."""
+    import cv2
+    from pathlib import Path
+    kp = np.asarray(kp, float)
+    S, C, T = kp.shape[:3]
+    out = np.full((S, C, T, N_FEATURES), np.nan, np.float32)
+    for c in range(C):
+        cap = cv2.VideoCapture(str(Path(seq_dir) / "views" / f"cam{c}.mp4"))
+        for t in range(T):
+            ok, img = cap.read()
+            if progress is not None:
+                progress(1)
+            if not ok:
+                continue
+            masks = [h36m_part_masks(kp[s, c, t], img.shape) for s in range(S)]
+            for s, m in enumerate(masks):
+                if m is None:
+                    continue
+                others = np.zeros(img.shape[:2], bool)
+                for o, mo in enumerate(masks):
+                    if o != s and mo is not None:
+                        others |= mo["whole"]
+                out[s, c, t] = describe(img, m, exclude=others)
+        cap.release()
+    return out

@@ -127,12 +127,24 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
     dict (for mediapipe: timings, the cache file). mediapipe raises
     ``mediapipe_detector.NoViews`` for a labels-only sequence."""
     j2, vis = d.gt["joints2d"], d.gt["visibility"]
-    if cfg.detector == "gt":
-        return oracle_detections(j2, vis), {}
-    if cfg.detector == "sim":
-        return simulate_detections(j2, vis, _seq_rng(d.path.name, cfg.seed, "detector"),
-                                   detector_profile(cfg.sim_profile).scaled(cfg.noise_scale),
-                                   image_size=tuple(d.meta["image_size"])), {}
+    if cfg.detector in ("gt", "sim"):
+        if cfg.detector == "gt":
+            kp = oracle_detections(j2, vis)
+        else:
+            kp = simulate_detections(j2, vis, _seq_rng(d.path.name, cfg.seed, "detector"),
+                                     detector_profile(cfg.sim_profile).scaled(cfg.noise_scale),
+                                     image_size=tuple(d.meta["image_size"]))
+        info = {}
+        from .mediapipe_detector import has_views
+        if cfg.appearance and has_views(d.path, vis.shape[1]):
+            # rendered views: the same clothing-colour cue mediapipe's detections carry,
+            # read under these detections, so every 2D source feeds the same tracker and association
+            from tqdm import tqdm
+
+            from .appearance import sequence_appearance
+            with tqdm(total=vis.shape[1] * vis.shape[2], desc=f"appearance {d.path.name}", unit="view-frame", leave=False) as bar:
+                info["appearance"] = sequence_appearance(d.path, kp, progress=bar.update)
+        return kp, info
     if cfg.detector == "mediapipe":
         from . import mediapipe_detector as MD
         S, C, T = vis.shape[:3]
