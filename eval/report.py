@@ -16,6 +16,25 @@ from . import metrics as M
 from .pipeline import METHODS, detector_label, method_metrics
 
 
+def strict_json(obj):
+    """``obj`` made valid JSON: NaN and infinities become null (json.dump would write bare
+    NaN, which strict parsers refuse), numpy scalars and arrays plain Python, keys strings."""
+    if isinstance(obj, dict):
+        return {str(k): strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict_json(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if np.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    return obj
+
+
 def aggregate(results, cfg_dict: dict) -> dict:
     """Every number of the report (JSON-ready)."""
     per_seq, per_scene = {}, defaultdict(lambda: defaultdict(list))
@@ -174,7 +193,7 @@ def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with open(out_dir / "report.json", "w") as f:
-        json.dump(rep, f, indent=1, default=float)
+        json.dump(strict_json(rep), f, indent=1, allow_nan=False)
     t1 = rep["table1_mpjpe_mm"]
     scenes = [k for k in next(iter(t1.values())) if k != "mean"]
     lines = ["# Evaluation report", "",
@@ -441,7 +460,7 @@ def write_combined_report(reps: dict, out_dir: Path) -> list[Path]:
         "detection_2d_error": {d: r["detection_2d_error"][d] for d, r in reps.items()},
     }
     with open(out_dir / "report.json", "w") as f:
-        json.dump(combined, f, indent=1, default=float)
+        json.dump(strict_json(combined), f, indent=1, allow_nan=False)
     lines = ["# Evaluation report: detectors compared", "",
              f"Detectors: {', '.join(f'`{d}`' for d in dets)}; association: `{first['association']}`. Same pipeline "
              "for each (tracking, association, FLEX and the baselines); MPJPE protocol #1 in mm as in each "

@@ -119,6 +119,11 @@ def main(argv=None) -> int:
             except DetectorUnavailable as e:
                 raise EvalError(str(e)) from None
         seqs = find_sequences(Path(a.root))
+        from synth.io import OutputError, check_writable
+        try:  # before any work: a report that cannot be written is known now, not after an hour
+            check_writable(Path(a.out))
+        except OutputError as e:
+            raise EvalError(str(e)) from None
         a.dataset = dataset_info(Path(a.root))
         import flex
         try:
@@ -144,9 +149,11 @@ def _read(seqs, needs_views: bool):
     for path in seqs:
         try:
             d = read_sequence(path)
-        except (OSError, ValueError, KeyError) as e:  # a broken folder is reported and skipped
-            skipped.append((path, str(e)))
-            tqdm.write(f"skipped {path}: {e}")
+            _check_sequence(d)
+        except Exception as e:  # a broken folder (truncated npz, missing key, bad meta) is reported and skipped
+            why = _why(e)
+            skipped.append((path, why))
+            tqdm.write(f"skipped {path}: {why}")
             continue
         from flex.api import RECEPTIVE_FIELD
         if int(d.meta["n_frames"]) < RECEPTIVE_FIELD:
@@ -164,6 +171,35 @@ def _read(seqs, needs_views: bool):
     return data, skipped
 
 
+def _why(e: BaseException) -> str:
+    """One line saying what went wrong."""
+    first = (str(e).strip().splitlines() or [""])[0][:200]
+    return f"{type(e).__name__}: {first}" if first else type(e).__name__
+
+
+def _check_sequence(d):
+    """What the evaluator relies on, checked once per sequence (ValueError names it)."""
+    import numpy as np
+    vis = d.gt["visibility"]
+    if vis.ndim != 4 or vis.shape[-1] != 17:
+        raise ValueError(f"gt.npz visibility has shape {vis.shape}; expected (S, C, T, 17)")
+    S, C, T = vis.shape[:3]
+    for key, shape in (("joints2d", (S, C, T, 17, 2)), ("joints3d_world", (S, T, 17, 3))):
+        if d.gt[key].shape != shape:
+            raise ValueError(f"gt.npz {key} has shape {d.gt[key].shape}; expected {shape}")
+    if not np.isfinite(d.gt["joints3d_world"]).all():
+        raise ValueError("gt.npz joints3d_world has NaN or infinite values")
+    try:
+        n = int(d.meta["n_frames"])
+    except (TypeError, ValueError):
+        raise ValueError(f"meta.json n_frames is {d.meta.get('n_frames')!r}; expected an integer") from None
+    if n != T:
+        raise ValueError(f"meta.json says {n} frames, gt.npz has {T}")
+    for key in ("R", "t", "K"):
+        if key not in d.cameras:
+            raise ValueError(f"cameras.npz has no {key!r}")
+
+
 def _run_many(a, seqs, model) -> int:
     """One full evaluation per detector (OUT/<detector>/), then the comparison report."""
     from .report import write_combined_report
@@ -174,7 +210,11 @@ def _run_many(a, seqs, model) -> int:
         reps[det] = _run(a, seqs, model, det, Path(a.out) / det, data=(data, skipped))
     files = write_combined_report(reps, Path(a.out))
     print(f"wrote {files[1]} (one Table-1 block per detector and the 2D error table) in {Path(a.out)}/")
-    return 0
+    n_skipped = max(len(r["config"]["skipped"]) for r in reps.values())
+    if n_skipped:
+        print(f"up to {n_skipped} sequence(s) skipped per detector, reasons in each OUT/<detector>/report.json "
+              "(config.skipped); exit code 1", file=sys.stderr)
+    return 1 if n_skipped else 0
 
 
 def _run(a, seqs, model, detector: str, out: Path, data=None):
@@ -191,8 +231,15 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     many = data is not None
     loaded, skipped = data if many else _read(seqs, needs_views=detector == "mediapipe")
     results = []
+    skipped = list(skipped)
     for d in tqdm(loaded, desc=f"evaluating ({detector})", unit="sequence"):
-        res = evaluate_sequence(d, model, cfg)
+        try:
+            res = evaluate_sequence(d, model, cfg)
+        except Exception as e:  # detection, tracking, reconstruction or scoring: this sequence only
+            why = _why(e)
+            skipped.append((d.path, why))
+            tqdm.write(f"skipped {d.path.name} ({detector}): {why}")
+            continue
         info = res.detector_info
         if detector == "mediapipe":
             tqdm.write(f"{d.path.name}: mediapipe ({a.boxes} boxes) "
@@ -218,7 +265,10 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     for m in t1:
         print(f"  {METHODS[m]:32s} {t1[m]['mean']:7.1f}")
     print(f"wrote {files[1]} and {len(files) - 1} more files in {out}/")
-    return rep if many else 0
+    if skipped and not many:
+        print(f"{len(skipped)} sequence(s) skipped, their reasons are in report.json (config.skipped) and above; "
+              "exit code 1", file=sys.stderr)
+    return rep if many else (1 if skipped else 0)
 
 
 if __name__ == "__main__":

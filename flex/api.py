@@ -130,16 +130,17 @@ class FlexReconstructor:
 def load(path=None) -> FlexReconstructor:
     """Load FLEX weights: the bundled ``assets/flex_default.pt`` by default, else ``path``
     (an exported file or a training checkpoint ``last.pt``)."""
+    from .weights import WeightsError, read
     path = Path(path) if path is not None else DEFAULT_WEIGHTS
-    if not path.is_file():
-        raise FileNotFoundError(f"FLEX weights not found at {path}; train with `python -m flex.train --export {path}`")
-    st = torch.load(path, map_location="cpu", weights_only=False)
+    st = read(path, "weights")  # weights_only: a crafted file cannot run code (flex/weights.py)
     if "state_dict" in st:  # exported file
-        cfg, state, facts = FlexConfig(**st["config"]), st["state_dict"], st.get("facts", {})
-    elif "model" in st:  # training checkpoint
-        cfg, state, facts = FlexConfig(**st["config"]), st["model"], {"step": st.get("step")}
-    else:
-        raise ValueError(f"{path} is not a FLEX weights file (no state_dict / model entry)")
-    model = Flex(cfg)
-    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
+        state, facts = st["state_dict"], st.get("facts", {})
+    else:  # training checkpoint
+        state, facts = st["model"], {"step": st.get("step")}
+    try:
+        cfg = FlexConfig(**st["config"])
+        model = Flex(cfg)
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
+    except (TypeError, ValueError, RuntimeError) as e:
+        raise WeightsError(f"{path} does not fit this FLEX model: {(str(e).strip().splitlines() or [type(e).__name__])[0][:160]}") from None
     return FlexReconstructor(model, facts)

@@ -88,9 +88,10 @@ def validate(model, val_items) -> dict:
 
 def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history, args, sched_start=0):
     tmp = Path(str(path) + ".tmp")
+    from .weights import plain
     torch.save({"model": model.state_dict(), "disc": disc.state_dict(), "opt_g": opt_g.state_dict(),
-                "opt_d": opt_d.state_dict(), "step": step, "config": cfg.to_dict(), "weights": weights.to_dict(),
-                "history": history, "args": vars(args), "sched_start": sched_start}, tmp)
+                "opt_d": opt_d.state_dict(), "step": step, "config": plain(cfg.to_dict()), "weights": plain(weights.to_dict()),
+                "history": plain(history), "args": plain(vars(args)), "sched_start": sched_start}, tmp)
     tmp.replace(path)
 
 
@@ -100,7 +101,8 @@ def export_weights(path, model, cfg, facts):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(str(path) + ".tmp")
-    torch.save({"format": "flexstudio-flex-v1", "config": cfg.to_dict(), "state_dict": state, "facts": facts}, tmp)
+    from .weights import EXPORT_FORMAT, plain
+    torch.save({"format": EXPORT_FORMAT, "config": plain(cfg.to_dict()), "state_dict": state, "facts": plain(facts)}, tmp)
     tmp.replace(path)
 
 
@@ -160,7 +162,12 @@ def main(argv=None) -> int:
     step, history, sched_start = 0, [], 0
     ckpt = out_dir / "last.pt"
     if args.resume and ckpt.is_file():
-        st = torch.load(ckpt, weights_only=False)
+        from .weights import WeightsError, read
+        try:
+            st = read(ckpt, "checkpoint")
+        except WeightsError as e:
+            print(f"error: cannot resume: {e}", file=sys.stderr)
+            return 2
         model.load_state_dict(st["model"])
         disc.load_state_dict(st["disc"])
         opt_g.load_state_dict(st["opt_g"])
@@ -184,7 +191,7 @@ def main(argv=None) -> int:
     while step < args.steps:
         for g in (opt_g, opt_d):
             for pg in g.param_groups:
-                pg["lr"] = args.lr * sched(step)
+                pg["lr"] = float(args.lr * sched(step))  # a Python float: the checkpoint loads with weights_only
         n_views = int(rng.integers(1, 7))
         b = to_torch(pool.batch(args.batch, args.window, n_views))
         out, nv = forward_batch(model, b)

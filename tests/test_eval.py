@@ -112,7 +112,7 @@ def test_broken_sequence_is_skipped_others_scored(setup, tmp_path):
     bad.mkdir()
     (bad / "meta.json").write_text("{not json")
     out = tmp_path / "rep3"
-    assert main([str(mixed), "--out", str(out), "--weights", str(w), "--detector", "gt", "--no-views-ablation"]) == 0
+    assert main([str(mixed), "--out", str(out), "--weights", str(w), "--detector", "gt", "--no-views-ablation"]) == 1
     rep = json.loads((out / "report.json").read_text())
     assert list(rep["sequences"]) == ["boxing_s0"] and "broken_s1" in next(iter(rep["config"]["skipped"]))
 

@@ -1,0 +1,188 @@
+"""Bad files and damaged inputs: one clear line, the right exit code, nothing run or lost.
+
+(Issue 15, first part: unsafe and damaged weights files.)"""
+from __future__ import annotations
+
+import pickle
+
+import pytest
+import torch
+
+import flex
+from flex.weights import WeightsError
+
+
+class _Exploit:
+    """Unpickling this runs ``open(target, "w")``: what a crafted .pt would do."""
+
+    def __init__(self, target):
+        self.target = str(target)
+
+    def __reduce__(self):
+        return (open, (self.target, "w"))
+
+
+def test_crafted_weights_cannot_run_code(tmp_path):
+    target = tmp_path / "pwned"
+    bad = tmp_path / "evil.pt"
+    torch.save({"config": {}, "state_dict": _Exploit(target)}, bad)
+    with pytest.raises(WeightsError, match="asks to run code or build objects, refused"):
+        flex.load(bad)
+    assert not target.exists()
+    # the same file as a plain pickle (not torch's zip format) is refused too
+    raw = tmp_path / "evil.pkl"
+    raw.write_bytes(pickle.dumps({"config": {}, "state_dict": _Exploit(target)}))
+    with pytest.raises(WeightsError):
+        flex.load(raw)
+    assert not target.exists()
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda p: p.write_bytes(b""), "is empty"),
+    (lambda p: p.write_bytes(b"not a torch file at all"), "is not a loadable FLEX file"),
+    (lambda p: torch.save(torch.zeros(3), p), "holds a Tensor, expected a dict"),
+    (lambda p: torch.save({"config": {}, "facts": {}}, p), "no state_dict or model entry"),
+    (lambda p: torch.save({"config": {"width": 32, "heads": 4}, "state_dict": {"x": torch.zeros(1)}}, p), "does not fit this FLEX model"),
+])
+def test_damaged_weights_are_one_line(tmp_path, make, message):
+    p = tmp_path / "w.pt"
+    make(p)
+    with pytest.raises(WeightsError, match=message) as e:
+        flex.load(p)
+    assert "\n" not in str(e.value) and str(p) in str(e.value)
+
+
+def test_truncated_weights_and_eval_cli(tmp_path, capsys):
+    """A download cut in half: one line from flex.load, exit 2 from eval.run (before any work)."""
+    from eval.run import main
+    good = tmp_path / "good.pt"
+    torch.save({"format": "flexstudio-flex-v1", "config": {}, "state_dict": {}}, good)
+    cut = tmp_path / "cut.pt"
+    cut.write_bytes(good.read_bytes()[: len(good.read_bytes()) // 2])
+    with pytest.raises(WeightsError, match="is not a loadable FLEX file"):
+        flex.load(cut)
+    seqs = tmp_path / "seqs"
+    from synth.render import main as render
+    assert render(["--scene", "boxing", "--cams", "2", "--frames", "20", "--labels-only", "--out", str(seqs)]) == 0
+    capsys.readouterr()
+    assert main([str(seqs), "--weights", str(cut), "--out", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "cut.pt" in err[0]
+    assert not (tmp_path / "rep" / "report.json").exists()
+
+
+def test_shipped_files_load_weights_only():
+    """The bundled weights and the resumable training state are plain data (weights_only)."""
+    from pathlib import Path
+
+    from flex.weights import read
+    assets = Path(flex.__file__).resolve().parents[1] / "assets"
+    assert "state_dict" in read(assets / "flex_default.pt", "weights")
+    assert read(assets / "flex_train_state.pt", "checkpoint")["step"] == 33000
+
+
+# --- the evaluator isolates each sequence ----------------------------------------------------
+@pytest.fixture(scope="module")
+def good_seq(tmp_path_factory):
+    from synth.render import main as render
+    root = tmp_path_factory.mktemp("faults")
+    assert render(["--scene", "boxing", "--cams", "2", "--frames", "20", "--labels-only", "--out", str(root)]) == 0
+    return root / "boxing_s0"
+
+
+def _damage(seq, how):
+    import numpy as np
+    if how == "truncated gt.npz":
+        data = (seq / "gt.npz").read_bytes()
+        (seq / "gt.npz").write_bytes(data[: len(data) // 3])
+    elif how == "truncated cameras.npz":
+        data = (seq / "cameras.npz").read_bytes()
+        (seq / "cameras.npz").write_bytes(data[: len(data) // 3])
+    elif how == "missing visibility":
+        z = dict(np.load(seq / "gt.npz"))
+        del z["visibility"]
+        np.savez_compressed(seq / "gt.npz", **z)
+    elif how == "wrong shape":
+        z = dict(np.load(seq / "gt.npz"))
+        z["joints2d"] = z["joints2d"][:, :, :, :10]
+        np.savez_compressed(seq / "gt.npz", **z)
+    elif how == "n_frames sixty":
+        import json
+        m = json.loads((seq / "meta.json").read_text())
+        m["n_frames"] = "sixty"
+        (seq / "meta.json").write_text(json.dumps(m))
+    elif how == "NaN joints3d_world":
+        z = dict(np.load(seq / "gt.npz"))
+        z["joints3d_world"][0, 3, 5] = np.nan
+        np.savez_compressed(seq / "gt.npz", **z)
+
+
+DAMAGES = ["truncated gt.npz", "truncated cameras.npz", "missing visibility", "wrong shape", "n_frames sixty",
+           "NaN joints3d_world"]
+
+
+def test_one_damaged_sequence_is_skipped_with_its_reason(good_seq, tmp_path, capsys):
+    """Each damage (all crashed the evaluation before, with a traceback and no report) is
+    skipped with a one-line reason; the good sequence is scored, report.json is strict JSON
+    and the exit code is 1 (some skipped)."""
+    import json
+    import shutil
+
+    from eval.run import main
+    mixed = tmp_path / "mixed"
+    shutil.copytree(good_seq, mixed / "boxing_s0")
+    for i, how in enumerate(DAMAGES):
+        shutil.copytree(good_seq, mixed / f"damaged_{i}")
+        _damage(mixed / f"damaged_{i}", how)
+    out = tmp_path / "rep"
+    capsys.readouterr()
+    assert main([str(mixed), "--out", str(out), "--detector", "gt", "--no-views-ablation"]) == 1
+    text = (out / "report.json").read_text()
+
+    def refuse(c):
+        raise AssertionError(f"bare {c} in report.json")
+    rep = json.loads(text, parse_constant=refuse)
+    assert list(rep["sequences"]) == ["boxing_s0"]
+    skipped = rep["config"]["skipped"]
+    assert len(skipped) == len(DAMAGES)
+    assert all(why and "\n" not in why for why in skipped.values())
+    assert "visibility" in skipped[str(mixed / "damaged_2")] and "sixty" in skipped[str(mixed / "damaged_4")]
+    assert "NaN" in skipped[str(mixed / "damaged_5")]
+
+
+def test_a_failure_while_evaluating_skips_that_sequence_only(good_seq, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    import eval.pipeline as P
+    from eval.run import main
+    root = tmp_path / "two"
+    shutil.copytree(good_seq, root / "boxing_s0")
+    shutil.copytree(good_seq, root / "boxing_s9")
+    real = P.evaluate_sequence
+
+    def flaky(d, model, cfg):
+        if d.path.name == "boxing_s9":
+            raise FloatingPointError("reconstruction diverged")
+        return real(d, model, cfg)
+    monkeypatch.setattr(P, "evaluate_sequence", flaky)
+    assert main([str(root), "--out", str(tmp_path / "rep"), "--detector", "gt", "--no-views-ablation"]) == 1
+    cap = capsys.readouterr()
+    assert "skipped boxing_s9 (gt): FloatingPointError: reconstruction diverged" in cap.out + cap.err
+    assert "1 sequence(s) skipped" in cap.err
+    assert (tmp_path / "rep" / "report.json").is_file()
+
+
+def test_out_is_checked_before_any_work(good_seq, tmp_path, capsys, monkeypatch):
+    import eval.pipeline as P
+    from eval.run import main
+    a_file = tmp_path / "taken"
+    a_file.write_text("not a folder")
+
+    def never(*a, **k):
+        raise AssertionError("evaluated although --out is unusable")
+    monkeypatch.setattr(P, "evaluate_sequence", never)
+    capsys.readouterr()
+    assert main([str(good_seq), "--out", str(a_file), "--detector", "gt"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot write to output folder" in err[0]
+    assert a_file.read_text() == "not a folder"
