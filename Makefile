@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m synth.render --scene boxing --cams 4 --overlay
+	$(BIN)/python -m synth.render --scene boxing --cams 4 --overlay --overwrite
 	$(BIN)/python -m eval.run synth_out/
 
 test: $(STAMP)

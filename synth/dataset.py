@@ -190,7 +190,9 @@ def expand_jobs(spec: dict, out_root) -> list[dict]:
         argv += ["--occlusion", occl, "--occlusion-tries", str(spec["occlusion_tries"])] if occl else []
         argv += ["--name", name, "--out", str(Path(out_root))]
         # the job's config is what synth.render makes of its command: one mapping, one validation
-        cfg = dataclasses.replace(parse_config(argv), progress=False)
+        # overwrite: the dataset owns its root and redoes only what its own records call stale
+        # (never a folder that is not a sequence, never rendered views by a labels-only job)
+        cfg = dataclasses.replace(parse_config(argv), progress=False, overwrite=True)
         jobs.append({"name": name, "scene": scene, "seed": seed, "cams": cams, "occlusion": occl, "engine": eng,
                      "config": cfg, "command": "python -m synth.render " + " ".join(shlex.quote(a) for a in argv)})
     return jobs

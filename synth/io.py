@@ -95,17 +95,40 @@ def _jsonable(x):
     return x
 
 
-def write_sequence(seq, out_root: Path, command: str = "", extra_files=None) -> Path:
+def check_replaceable(final: Path, overwrite: bool, rendering: bool):
+    """OutputError (one line) unless ``final`` may be written: it does not exist, or it is a
+    sequence of ours (meta.json, or the gt.npz / cameras.npz of an interrupted one),
+    ``overwrite`` is set, and a labels-only write
+    (``rendering`` False) would not delete rendered views."""
+    final = Path(final)
+    if not final.exists() and not final.is_symlink():
+        return
+    ours = final.is_dir() and any((final / f).is_file() for f in (COMPLETE_MARKER, "gt.npz", "cameras.npz"))
+    if not ours:  # an incomplete sequence of ours still has gt.npz or cameras.npz
+        raise OutputError(f"{str(final)!r} exists and is not a sequence folder of ours (no {COMPLETE_MARKER}, gt.npz "
+                          "or cameras.npz); it is not touched: choose another --out or --name")
+    if not overwrite:
+        raise OutputError(f"{str(final)!r} already holds a sequence; pass --overwrite to replace it, "
+                          "or choose another --out or --name")
+    if not rendering and (final / "views").exists():
+        raise OutputError(f"{str(final)!r} has rendered views that a --labels-only run would delete; not replaced: "
+                          "render without --labels-only, or choose another --out or --name")
+
+
+def write_sequence(seq, out_root: Path, command: str = "", extra_files=None, overwrite: bool = False) -> Path:
     """Write ``seq`` to ``out_root/<scene>_s<seed>/`` atomically.
 
     Files are written into a hidden temporary folder beside the destination, meta.json
     last, and the folder is renamed into place only when complete; an existing sequence
-    of the same name is replaced only after the new one is complete.
+    of the same name is replaced only with ``overwrite`` and only after the new one is
+    complete (:func:`check_replaceable`: never a folder that is not a sequence, never
+    rendered views by a labels-only write).
     ``extra_files``: optional callable(tmp_dir) that adds files (e.g. rendered views)
     before the folder is committed.
     """
     out_root = check_writable(Path(out_root))
     final = out_root / seq.name
+    check_replaceable(final, overwrite, rendering=extra_files is not None)
     tmp = Path(tempfile.mkdtemp(prefix=f".{seq.name}.partial-", dir=out_root))
     try:
         np.savez_compressed(
@@ -129,6 +152,7 @@ def write_sequence(seq, out_root: Path, command: str = "", extra_files=None) -> 
         with open(tmp / COMPLETE_MARKER, "w") as f:
             json.dump(sequence_meta(seq, command), f, indent=1)
         if final.exists():
+            check_replaceable(final, overwrite, rendering=extra_files is not None)  # still ours after the work
             old = Path(tempfile.mkdtemp(prefix=f".{seq.name}.old-", dir=out_root))
             os.replace(final, old / "seq")
             os.replace(tmp, final)

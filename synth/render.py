@@ -43,6 +43,7 @@ class RenderConfig:
     out: str = "synth_out"         #: output root; the sequence goes to OUT/<scene>_s<seed>/
     bvh: tuple = ()                #: up to two BVH files replacing subject 0 (and 1) motion
     labels_only: bool = False      #: write ground truth only, no images
+    overwrite: bool = False        #: replace an existing sequence folder (synth.io.check_replaceable)
     engine: str = "workbench"      #: Blender engine when rendering
     samples: int = 4               #: Cycles samples per pixel (denoised; synth.blender.set_dressing)
     distortion: bool = False       #: give cameras small lens distortion (labels only)
@@ -85,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bvh", nargs="+", default=[], metavar="FILE.bvh",
                    help="one or two BVH files replacing the motion of subject 0 (and 1)")
     p.add_argument("--labels-only", action="store_true", help="write ground truth only, no images (fast)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing sequence folder of the same name (never a folder that is not a sequence, "
+                        "and a --labels-only run never replaces rendered views)")
     p.add_argument("--engine", default=d.engine, help=f"render engine: {', '.join(ENGINES)} (default {d.engine})")
     p.add_argument("--samples", type=int, default=d.samples, help=f"Cycles samples (default {d.samples})")
     p.add_argument("--distortion", action="store_true", help="small random lens distortion per camera (labels only)")
@@ -169,12 +173,13 @@ def parse_config(argv) -> RenderConfig:
                         out=a.out, bvh=tuple(a.bvh), labels_only=a.labels_only, engine=a.engine,
                         samples=a.samples, distortion=a.distortion, png=a.png, overlay=a.overlay, blend=a.blend,
                         character=tuple(a.character), character_map=character_map, occlusion=a.occlusion,
-                        occlusion_tries=a.occlusion_tries, name=a.name, sequences=a.sequences, workers=a.workers)
+                        occlusion_tries=a.occlusion_tries, name=a.name, sequences=a.sequences, workers=a.workers,
+                        overwrite=a.overwrite)
 
 
 def run(cfg: RenderConfig, command: str = "") -> Path:
     """Generate (and, unless labels_only, render) one sequence; returns its folder."""
-    from .io import check_writable, write_sequence
+    from .io import check_replaceable, check_writable, write_sequence
     from .motion.library import make_scene
     from .sequence import build_sequence
 
@@ -185,6 +190,8 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
         from .blender.character import character_spec
         character = character_spec(cfg.character, cfg.character_map)  # ValueError: one line
     check_writable(Path(cfg.out))  # fail before any work is done
+    expected = cfg.name or f"{cfg.scene}_s{cfg.seed}" + (f"_{cfg.occlusion}" if cfg.occlusion else "")
+    check_replaceable(Path(cfg.out) / expected, cfg.overwrite, rendering=not cfg.labels_only)
     scene = make_scene(cfg.scene, cfg.seed, cfg.frames, cfg.fps, bvh=list(cfg.bvh), body=cfg.body)
     if cfg.occlusion:
         from .difficulty import search_sequence
@@ -212,7 +219,7 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
             if cfg.progress:
                     print(f"rendered {stats.n_view_frames} view-frames: {stats.total_s / stats.n_view_frames:.3f} s each "
                       f"({stats.overhead_share:.0%} outside the render call)", file=sys.stderr)
-    path = write_sequence(seq, Path(cfg.out), command=command, extra_files=extra)
+    path = write_sequence(seq, Path(cfg.out), command=command, extra_files=extra, overwrite=cfg.overwrite)
     if cfg.overlay:
         from .overlay import overlay_sequence
         overlay_sequence(path)

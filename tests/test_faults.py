@@ -186,3 +186,52 @@ def test_out_is_checked_before_any_work(good_seq, tmp_path, capsys, monkeypatch)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot write to output folder" in err[0]
     assert a_file.read_text() == "not a folder"
+
+
+# --- synth.render never replaces a folder silently ---------------------------------------------
+def _render(out, *extra):
+    from synth.render import main as render
+    return render(["--scene", "dance", "--cams", "2", "--frames", "12", "--labels-only", "--out", str(out), *extra])
+
+
+def test_existing_sequence_needs_overwrite(tmp_path, capsys):
+    assert _render(tmp_path) == 0
+    seq = tmp_path / "dance_s0"
+    before = (seq / "gt.npz").read_bytes()
+    (seq / "notes.txt").write_text("mine")
+    capsys.readouterr()
+    assert _render(tmp_path) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "already holds a sequence; pass --overwrite" in err[0]
+    assert (seq / "notes.txt").read_text() == "mine" and (seq / "gt.npz").read_bytes() == before
+    assert _render(tmp_path, "--overwrite") == 0
+    assert not (seq / "notes.txt").exists() and (seq / "meta.json").is_file()
+
+
+def test_labels_only_never_deletes_rendered_views(tmp_path, capsys):
+    assert _render(tmp_path) == 0
+    views = tmp_path / "dance_s0" / "views"
+    views.mkdir()
+    (views / "cam0.mp4").write_bytes(b"rendered video")
+    capsys.readouterr()
+    assert _render(tmp_path, "--overwrite") == 2
+    assert "has rendered views that a --labels-only run would delete" in capsys.readouterr().err
+    assert (views / "cam0.mp4").read_bytes() == b"rendered video"
+
+
+@pytest.mark.parametrize("kind", ["folder", "file"])
+def test_a_folder_that_is_not_ours_is_never_touched(tmp_path, capsys, kind):
+    target = tmp_path / "dance_s0"
+    if kind == "folder":
+        target.mkdir()
+        (target / "thesis.tex").write_text("years of work")
+    else:
+        target.write_text("a file named like the sequence")
+    capsys.readouterr()
+    assert _render(tmp_path, "--overwrite") == 2
+    assert "is not a sequence folder of ours" in capsys.readouterr().err
+    if kind == "folder":
+        assert (target / "thesis.tex").read_text() == "years of work"
+    else:
+        assert target.read_text() == "a file named like the sequence"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no partial folder left behind
