@@ -115,8 +115,9 @@ def test_end_to_end_compare_detectors(seq, tmp_path):
     assert render(["--scene", "boxing", "--cams", "2", "--frames", str(FRAMES), "--seed", "1", "--labels-only",
                    "--out", str(root / "seqs")]) == 0
     out = tmp_path / "cmp"
+    # exit 1: the labels-only sequence was skipped (the rendered one is scored)
     assert eval_main([str(root / "seqs"), "--out", str(out), "--detector", "sim,gt,mediapipe", "--boxes", "oracle",
-                      "--weights", str(w), "--no-views-ablation"]) == 0
+                      "--weights", str(w), "--no-views-ablation"]) == 1
     rep = json.loads((out / "report.json").read_text())
     assert rep["config"]["detectors"] == ["sim", "gt", "mediapipe"]
     assert all(rep["config"]["sequences"][d] == ["boxing_s0"] for d in ("sim", "gt", "mediapipe"))
