@@ -118,6 +118,8 @@ def main(argv=None) -> int:
                 check_available()
             except DetectorUnavailable as e:
                 raise EvalError(str(e)) from None
+        if not str(a.out).strip():
+            raise EvalError("--out is empty; name the report folder, e.g. --out eval_out")
         seqs = find_sequences(Path(a.root))
         from synth.io import OutputError, check_writable
         try:  # before any work: a report that cannot be written is known now, not after an hour

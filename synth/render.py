@@ -60,6 +60,10 @@ class RenderConfig:
     workers: int = 0               #: with --sequences: parallel processes (0 = CPU count)
 
 
+#: the longest sequence accepted (a typo such as 1e8 would run for days)
+MAX_FRAMES = 100_000
+
+
 def _res(text: str):
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -122,8 +126,10 @@ def parse_config(argv) -> RenderConfig:
         raise CliError(f"unknown --body {a.body!r}; choose one of: {', '.join(BODIES)}")
     if not 1 <= a.cams <= 16:
         raise CliError(f"--cams must be between 1 and 16, got {a.cams}")
-    if a.frames < 2:
-        raise CliError(f"--frames must be at least 2, got {a.frames}")
+    if not 2 <= a.frames <= MAX_FRAMES:
+        raise CliError(f"--frames must be in 2..{MAX_FRAMES} (about an hour at 25 fps), got {a.frames}")
+    if not str(a.out).strip():
+        raise CliError("--out is empty; name the output folder, e.g. --out synth_out")
     if not (0 <= a.seed and a.seed + max(a.sequences, 1) <= USER_SEED_LIMIT):
         raise CliError(f"--seed must be in 0..{USER_SEED_LIMIT - 1} (larger seeds are the training pool's namespace), got {a.seed}")
     if not 1.0 <= a.fps <= 240.0:

@@ -235,3 +235,26 @@ def test_a_folder_that_is_not_ours_is_never_touched(tmp_path, capsys, kind):
     else:
         assert target.read_text() == "a file named like the sequence"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no partial folder left behind
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--frames", "100000000"], "--frames must be in 2..100000"),
+    (["--out", ""], "--out is empty"),
+    (["--seed", "-1"], "--seed must be in 0..2147483647"),
+])
+def test_typos_that_would_cost_hours_are_one_line(tmp_path, capsys, monkeypatch, argv, message):
+    from synth.render import main as render
+    monkeypatch.chdir(tmp_path)  # --out "" must not write into the working directory
+    capsys.readouterr()
+    assert render(["--labels-only", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not any(tmp_path.iterdir())
+
+
+def test_eval_out_empty_is_one_line(good_seq, tmp_path, capsys, monkeypatch):
+    from eval.run import main
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    assert main([str(good_seq), "--out", ""]) == 2
+    assert "--out is empty" in capsys.readouterr().err and not any(tmp_path.iterdir())
