@@ -95,6 +95,8 @@ def load_spec(path) -> dict:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
         raise SpecError(f"{path} is not valid YAML: {str(e).splitlines()[0]}") from None
+    except UnicodeDecodeError:
+        raise SpecError(f"{path} is not a text file (not UTF-8); a spec is YAML, e.g. specs/occlusion_stress.yaml") from None
     return resolve_spec(raw, source=str(path))
 
 
@@ -408,6 +410,8 @@ def main(argv=None) -> int:
         a = p.parse_args(argv)
         if a.workers < 1:
             raise SpecError(f"--workers must be >= 1, got {a.workers}")
+        if a.dask is not None and a.dask != "local" and not a.dask.startswith(("tcp://", "tls://")):
+            raise SpecError(f"--dask must be local or a scheduler address tcp://HOST:PORT, got {a.dask!r}")
         spec = load_spec(a.spec)
         if a.dry_run:
             jobs = expand_jobs(spec, a.out)

@@ -258,3 +258,18 @@ def test_eval_out_empty_is_one_line(good_seq, tmp_path, capsys, monkeypatch):
     capsys.readouterr()
     assert main([str(good_seq), "--out", ""]) == 2
     assert "--out is empty" in capsys.readouterr().err and not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("make, extra, message", [
+    (lambda p: p.write_bytes(bytes(range(128, 256)) * 3), [], "is not a text file"),
+    (lambda p: p.write_text("name: x\nscenes: [boxing]\nseeds: [0]\n"), ["--dask", "foo"], "--dask must be local or a scheduler address"),
+])
+def test_dataset_one_liners(tmp_path, capsys, make, extra, message):
+    from synth.dataset import main
+    spec = tmp_path / "spec.yaml"
+    make(spec)
+    capsys.readouterr()
+    assert main([str(spec), "--out", str(tmp_path / "ds"), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "ds").exists()
