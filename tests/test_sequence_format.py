@@ -104,7 +104,7 @@ def test_same_command_same_bytes(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--scene", "boxin"], "unknown scene 'boxin'; choose one of: boxing, dance, crossing"),
     (["--cams", "0"], "--cams must be between 1 and 16, got 0"),
-    (["--frames", "-5"], "--frames must be at least 2, got -5"),
+    (["--frames", "-5"], "--frames must be in 2..100000 (about an hour at 25 fps), got -5"),
     (["--res", "640by480"], "--res must look like 640x480"),
     (["--bvh", "/nonexistent/A.bvh"], "--bvh file not found: /nonexistent/A.bvh"),
     (["--engine", "eevee"], "unknown --engine 'eevee'; choose one of: workbench, cycles"),
