@@ -99,6 +99,46 @@ def median_descriptor(feats: np.ndarray) -> np.ndarray:
     return out.ravel()
 
 
+# --- body masks from 2D joints, and the descriptors of everybody in a frame ----------------------
+def limb_masks(xy: np.ndarray, ok: np.ndarray, quad, capsules: dict, torso: float, shape) -> dict:
+    """{part: (H, W) bool}: for each part of ``capsules`` ({part: ((joint chain, radius /
+    torso length), ...)}) the capsules drawn through the chain's joints that ``ok`` marks,
+    sized by ``torso`` px; the quadrilateral of the joints ``quad`` filled into "upper".
+    Shared by the BlazePose (33 landmarks) and the 17-joint masks."""
+    import cv2
+    out = {}
+    for part, caps in capsules.items():
+        m = np.zeros(shape[:2], np.uint8)
+        if part == "upper":
+            cv2.fillConvexPoly(m, cv2.convexHull(np.round(xy[list(quad)]).astype(np.int32)), 1)
+        for chain, r in caps:
+            chain = [j for j in chain if ok[j]]
+            if len(chain) >= 2:
+                cv2.polylines(m, [np.round(xy[chain]).astype(np.int32)], False, 1,
+                              thickness=max(1, int(round(2 * r * torso))), lineType=cv2.LINE_8)
+        out[part] = m.astype(bool)
+    return out
+
+
+def frame_descriptors(img_bgr: np.ndarray, parts: list) -> list:
+    """Descriptors of every person in one frame: ``parts`` lists each person's part masks
+    (a dict, "upper" and "lower" described, every entry counted as body) or None; each
+    person is described without the other people's bodies. Returns (N_FEATURES,) arrays
+    (NaN for None)."""
+    whole = [None if p is None else np.logical_or.reduce(list(p.values())) for p in parts]
+    out = []
+    for k, p in enumerate(parts):
+        if p is None:
+            out.append(np.full(N_FEATURES, np.nan))
+            continue
+        others = np.zeros(img_bgr.shape[:2], bool)
+        for j, w in enumerate(whole):
+            if j != k and w is not None:
+                others |= w
+        out.append(describe(img_bgr, p, exclude=others))
+    return out
+
+
 # --- appearance for detectors that give 17 H36M joints only (simulated, exact 2D) ------------
 #: (H36M joint chain, capsule radius / torso length) for the 17-joint body masks
 _H36M_CAPSULES = {
@@ -108,29 +148,16 @@ _H36M_CAPSULES = {
 
 
 def h36m_part_masks(kp: np.ndarray, shape) -> dict | None:
-    """{"upper", "lower", "whole"} boolean (H, W) masks of a person from 17 H36M joints
-    (x px, y px, conf): the torso quadrilateral and capsules along the limbs, sized by the
+    """{"upper", "lower"} boolean (H, W) masks of a person from 17 H36M joints (x px, y px,
+    conf): the torso quadrilateral and capsules along the limbs, sized by the
     pelvis-thorax length (as :func:`eval.mediapipe_detector.body_part_masks` does from
     BlazePose's 33 landmarks). None if the hips and shoulders are not all detected."""
-    import cv2
     ok = (np.nan_to_num(kp[:, 2]) > 0) & np.isfinite(kp[:, :2]).all(-1)
     if not ok[[1, 4, 11, 14]].all():
         return None
     xy = kp[:, :2]
     torso = max(float(np.hypot(*(0.5 * (xy[11] + xy[14]) - 0.5 * (xy[1] + xy[4])))), 4.0)
-    masks = {}
-    for part, caps in _H36M_CAPSULES.items():
-        m = np.zeros(shape[:2], np.uint8)
-        if part == "upper":
-            cv2.fillConvexPoly(m, cv2.convexHull(np.round(xy[[11, 14, 1, 4]]).astype(np.int32)), 1)
-        for chain, r in caps:
-            chain = [j for j in chain if ok[j]]
-            if len(chain) >= 2:
-                cv2.polylines(m, [np.round(xy[chain]).astype(np.int32)], False, 1,
-                              thickness=max(1, int(round(2 * r * torso))), lineType=cv2.LINE_8)
-        masks[part] = m.astype(bool)
-    masks["whole"] = masks["upper"] | masks["lower"]
-    return masks
+    return limb_masks(xy, ok, (11, 14, 1, 4), _H36M_CAPSULES, torso, shape)
 
 
 def sequence_appearance(seq_dir, kp, progress=None) -> np.ndarray:
@@ -151,14 +178,6 @@ def sequence_appearance(seq_dir, kp, progress=None) -> np.ndarray:
                 progress(1)
             if not ok:
                 continue
-            masks = [h36m_part_masks(kp[s, c, t], img.shape) for s in range(S)]
-            for s, m in enumerate(masks):
-                if m is None:
-                    continue
-                others = np.zeros(img.shape[:2], bool)
-                for o, mo in enumerate(masks):
-                    if o != s and mo is not None:
-                        others |= mo["whole"]
-                out[s, c, t] = describe(img, m, exclude=others)
+            out[:, c, t] = frame_descriptors(img, [h36m_part_masks(kp[s, c, t], img.shape) for s in range(S)])
         cap.release()
     return out

@@ -127,14 +127,14 @@ assert tuple(MAPPING) == H36M_JOINTS
 
 # capsules drawn to grey out a detected person: (landmark chain, radius / torso length),
 # from the mannequin's radii (synth/body.py) over its pelvis->thorax length (0.49 m)
-_CAPSULES = (
-    ((L_SHOULDER, L_ELBOW, L_WRIST, L_INDEX), 0.11),
-    ((R_SHOULDER, R_ELBOW, R_WRIST, R_INDEX), 0.11),
-    ((L_HIP, L_KNEE, L_ANKLE, L_FOOT), 0.16),
-    ((R_HIP, R_KNEE, R_ANKLE, R_FOOT), 0.16),
-    ((L_SHOULDER, R_SHOULDER), 0.12),
-    ((L_HIP, R_HIP), 0.2),
-)
+_CAPSULES = {
+    "upper": (((L_SHOULDER, L_ELBOW, L_WRIST, L_INDEX), 0.11),
+              ((R_SHOULDER, R_ELBOW, R_WRIST, R_INDEX), 0.11),
+              ((L_SHOULDER, R_SHOULDER), 0.12)),
+    "lower": (((L_HIP, L_KNEE, L_ANKLE, L_FOOT), 0.16),
+              ((R_HIP, R_KNEE, R_ANKLE, R_FOOT), 0.16),
+              ((L_HIP, R_HIP), 0.2)),
+}
 
 
 class DetectorUnavailable(RuntimeError):
@@ -215,20 +215,16 @@ def body_part_masks(lm: np.ndarray, shape) -> dict:
     detected torso length: ``upper`` (torso quadrilateral, shoulders, arms), ``lower`` (hips
     and legs) and ``head`` (a disc)."""
     import cv2
-    upper, lower, head = (np.zeros(shape[:2], np.uint8) for _ in range(3))
     xy = lm[:, :2]
     if not np.isfinite(xy).all():
-        return {"upper": upper.astype(bool), "lower": lower.astype(bool), "head": head.astype(bool)}
+        empty = np.zeros(shape[:2], bool)
+        return {"upper": empty, "lower": empty.copy(), "head": empty.copy()}
     torso = max(torso_length(lm), 4.0)
-    quad = np.round(xy[[L_SHOULDER, R_SHOULDER, R_HIP, L_HIP]]).astype(np.int32)
-    cv2.fillConvexPoly(upper, cv2.convexHull(quad), 1)
-    for chain, r in _CAPSULES:
-        pts = np.round(xy[list(chain)]).astype(np.int32)
-        target = lower if chain[0] in (L_HIP, R_HIP) else upper
-        cv2.polylines(target, [pts], False, 1, thickness=max(1, int(round(2 * r * torso))), lineType=cv2.LINE_8)
+    parts = A.limb_masks(xy, np.ones(len(xy), bool), (L_SHOULDER, R_SHOULDER, R_HIP, L_HIP), _CAPSULES, torso, shape)
+    head = np.zeros(shape[:2], np.uint8)
     centre = 0.5 * (0.5 * (xy[L_EAR] + xy[R_EAR]) + xy[NOSE])
     cv2.circle(head, tuple(int(v) for v in np.round(centre)), max(1, int(round(0.26 * torso))), 1, -1)
-    return {"upper": upper.astype(bool), "lower": lower.astype(bool), "head": head.astype(bool)}
+    return parts | {"head": head.astype(bool)}
 
 
 def capsule_mask(lm: np.ndarray, shape) -> np.ndarray:
@@ -332,11 +328,11 @@ def _track_frame(model, img, prev, margin):
         if box is None:
             continue
         others = [dets[j] if dets[j] is not None else prev[j] for j in range(S) if j != k]
-        grey = np.zeros(shape[:2], bool)
+        others_body = np.zeros(shape[:2], bool)
         for o in others:
             if o is not None:
-                grey |= capsule_mask(o, shape)
-        grey &= ~capsule_mask(prev[k], shape)
+                others_body |= capsule_mask(o, shape)
+        grey = others_body & ~capsule_mask(prev[k], shape)
         lm = _run_crop(model, img, box, grey, margin)
         if lm is None or torso_length(lm) < SHRINK * torso_length(prev[k]):
             # lost, or collapsed onto a small false "person" (raised fists under the head):
@@ -344,10 +340,6 @@ def _track_frame(model, img, prev, margin):
             alt = _run_crop(model, img, box, grey, 2 * margin)
             if alt is not None and (lm is None or torso_length(alt) > torso_length(lm)):
                 lm = alt
-        others_body = np.zeros(shape[:2], bool)
-        for o in others:
-            if o is not None:
-                others_body |= capsule_mask(o, shape)
         dets[k] = None if _is_ghost(lm, others_body) else lm
     # duplicates: two crops locked onto the same person -> keep the more confident one
     for a in range(S):
@@ -455,20 +447,7 @@ def _label_by_pose(lms, joints2d_t, S, W, H):
 def _appearance(img, dets):
     """eval.appearance descriptor of each detection (None -> NaN), the other detections'
     bodies left out."""
-    shape = img.shape
-    parts = [None if lm is None else body_part_masks(lm, shape) for lm in dets]
-    whole = [None if p is None else p["upper"] | p["lower"] | p["head"] for p in parts]
-    out = []
-    for k, p in enumerate(parts):
-        if p is None:
-            out.append(np.full(A.N_FEATURES, np.nan))
-            continue
-        others = np.zeros(shape[:2], bool)
-        for j, w in enumerate(whole):
-            if j != k and w is not None:
-                others |= w
-        out.append(A.describe(img, p, exclude=others))
-    return out
+    return A.frame_descriptors(img, [None if lm is None else body_part_masks(lm, img.shape) for lm in dets])
 
 
 def _to_h36m_image(lm, W, H):

@@ -144,14 +144,14 @@ def _read(seqs, needs_views: bool):
     """Read every sequence; (data list, [(path, why skipped)])."""
     from tqdm import tqdm
 
-    from synth.io import read_sequence
+    from synth.io import check_sequence, read_sequence
 
     from .mediapipe_detector import has_views
     data, skipped = [], []
     for path in seqs:
         try:
             d = read_sequence(path)
-            _check_sequence(d)
+            check_sequence(d)
         except Exception as e:  # a broken folder (truncated npz, missing key, bad meta) is reported and skipped
             why = _why(e)
             skipped.append((path, why))
@@ -177,29 +177,6 @@ def _why(e: BaseException) -> str:
     """One line saying what went wrong."""
     first = (str(e).strip().splitlines() or [""])[0][:200]
     return f"{type(e).__name__}: {first}" if first else type(e).__name__
-
-
-def _check_sequence(d):
-    """What the evaluator relies on, checked once per sequence (ValueError names it)."""
-    import numpy as np
-    vis = d.gt["visibility"]
-    if vis.ndim != 4 or vis.shape[-1] != 17:
-        raise ValueError(f"gt.npz visibility has shape {vis.shape}; expected (S, C, T, 17)")
-    S, C, T = vis.shape[:3]
-    for key, shape in (("joints2d", (S, C, T, 17, 2)), ("joints3d_world", (S, T, 17, 3))):
-        if d.gt[key].shape != shape:
-            raise ValueError(f"gt.npz {key} has shape {d.gt[key].shape}; expected {shape}")
-    if not np.isfinite(d.gt["joints3d_world"]).all():
-        raise ValueError("gt.npz joints3d_world has NaN or infinite values")
-    try:
-        n = int(d.meta["n_frames"])
-    except (TypeError, ValueError):
-        raise ValueError(f"meta.json n_frames is {d.meta.get('n_frames')!r}; expected an integer") from None
-    if n != T:
-        raise ValueError(f"meta.json says {n} frames, gt.npz has {T}")
-    for key in ("R", "t", "K"):
-        if key not in d.cameras:
-            raise ValueError(f"cameras.npz has no {key!r}")
 
 
 def _run_many(a, seqs, model) -> int:

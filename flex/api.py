@@ -130,7 +130,7 @@ class FlexReconstructor:
 def load(path=None) -> FlexReconstructor:
     """Load FLEX weights: the bundled ``assets/flex_default.pt`` by default, else ``path``
     (an exported file or a training checkpoint ``last.pt``)."""
-    from .weights import WeightsError, read
+    from .weights import WeightsError, first_line, read
     path = Path(path) if path is not None else DEFAULT_WEIGHTS
     st = read(path, "weights")  # weights_only: a crafted file cannot run code (flex/weights.py)
     if "state_dict" in st:  # exported file
@@ -142,5 +142,5 @@ def load(path=None) -> FlexReconstructor:
         model = Flex(cfg)
         model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
     except (TypeError, ValueError, RuntimeError) as e:
-        raise WeightsError(f"{path} does not fit this FLEX model: {(str(e).strip().splitlines() or [type(e).__name__])[0][:160]}") from None
+        raise WeightsError(f"{path} does not fit this FLEX model: {first_line(e)}") from None
     return FlexReconstructor(model, facts)

@@ -22,6 +22,11 @@ class WeightsError(ValueError):
     """A FLEX file that cannot be used (the message is one line)."""
 
 
+def first_line(e: BaseException, limit: int = 160) -> str:
+    """The first line of an exception's message (its type name when it has none)."""
+    return (str(e).strip().splitlines() or [type(e).__name__])[0][:limit]
+
+
 def plain(obj):
     """``obj`` with numpy scalars and other non-JSON leaves turned into plain Python
     (history records, argparse values), so the file it goes into loads with weights_only."""
@@ -41,7 +46,7 @@ def read(path, kind: str = "weights") -> dict:
     try:
         st = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # pickle, zip, EOF and torch's own errors: all mean "not a usable file"
-        first = (str(e).strip().splitlines() or [type(e).__name__])[0][:160]
+        first = first_line(e)
         if "Weights only load failed" in first or "Unsupported global" in str(e):
             first = "it asks to run code or build objects, refused (only tensors, dicts, lists, strings and numbers load)"
         raise WeightsError(f"{path} is not a loadable FLEX file: {first}") from None

@@ -175,6 +175,30 @@ class SequenceData:
     cameras: dict
 
 
+def check_sequence(d: SequenceData):
+    """ValueError (one line) unless a read-back sequence is consistent: the shapes of gt.npz
+    agree with each other and with meta.json's n_frames, the 3D joints are finite, and
+    cameras.npz has K, R, t (what the evaluator and the benchmarks rely on)."""
+    vis = d.gt["visibility"]
+    if vis.ndim != 4 or vis.shape[-1] != 17:
+        raise ValueError(f"gt.npz visibility has shape {vis.shape}; expected (S, C, T, 17)")
+    S, C, T = vis.shape[:3]
+    for key, shape in (("joints2d", (S, C, T, 17, 2)), ("joints3d_world", (S, T, 17, 3))):
+        if d.gt[key].shape != shape:
+            raise ValueError(f"gt.npz {key} has shape {d.gt[key].shape}; expected {shape}")
+    if not np.isfinite(d.gt["joints3d_world"]).all():
+        raise ValueError("gt.npz joints3d_world has NaN or infinite values")
+    try:
+        n = int(d.meta["n_frames"])
+    except (TypeError, ValueError):
+        raise ValueError(f"meta.json n_frames is {d.meta.get('n_frames')!r}; expected an integer") from None
+    if n != T:
+        raise ValueError(f"meta.json says {n} frames, gt.npz has {T}")
+    for key in ("R", "t", "K"):
+        if key not in d.cameras:
+            raise ValueError(f"cameras.npz has no {key!r}")
+
+
 def read_sequence(path) -> SequenceData:
     """Read a sequence folder written by :func:`write_sequence` (or the renderer)."""
     path = Path(path)
