@@ -29,8 +29,8 @@ from .normalize import normalize_views
 VAL_SEED0 = 10_000
 
 
-def to_torch(batch: dict) -> dict:
-    return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in batch.items()}
+def to_torch(batch: dict, device="cpu") -> dict:
+    return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
 
 
 def forward_batch(model, batch):
@@ -73,11 +73,21 @@ def build_val_set(window: int, bvh_held=(), n_views=(1, 4)):
 
 
 @torch.no_grad()
-def validate(model, val_items) -> dict:
+def validation_clips(files, n: int = 2) -> list:
+    """The real clips the training validation set uses: the first CMU and the first other
+    validation clip (e.g. salsa 60_07 and a Bandai-Namco take 005), else the first ``n``."""
+    cmu = [f for f in files if "cmu" in Path(f).parts]
+    rest = [f for f in files if "cmu" not in Path(f).parts]
+    picked = cmu[:1] + rest[:1]
+    return picked if len(picked) == n else list(files[:n])
+
+
+@torch.no_grad()
+def validate(model, val_items, device="cpu") -> dict:
     model.eval()
     res = {}
     for det, nv, item in val_items:
-        b = to_torch({k: v[None] for k, v in item.items()})
+        b = to_torch({k: v[None] for k, v in item.items()}, device)
         out, n = forward_batch(model, b)
         s, r = mpjpe_scaled_mm(out.joints3d, b["joints_subj"], n["view_mask"])
         res.setdefault(f"{det}_{nv}v", []).append(s)
@@ -97,7 +107,7 @@ def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history
 
 def export_weights(path, model, cfg, facts):
     """The shipped file: generator weights (fp16 to stay small), config and training facts."""
-    state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
+    state = {k: (v.half() if v.is_floating_point() else v).cpu() for k, v in model.state_dict().items()}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(str(path) + ".tmp")
@@ -116,7 +126,15 @@ def main(argv=None) -> int:
     p.add_argument("--dropout", type=float, default=FlexConfig.dropout, help="dropout after temporal convolutions (default 0.25, the paper's)")
     p.add_argument("--pool", type=int, default=120, help="sequences in the data pool (default 120)")
     p.add_argument("--refresh-every", type=int, default=10, help="replace one pool sequence every N steps")
-    p.add_argument("--bvh-dir", default=None, help="folder of BVH files mixed into the data (e.g. ../shared/mocap)")
+    p.add_argument("--bvh-dir", default=None,
+                   help="folder of BVH files mixed into the data (e.g. ../shared/mocap); split into train / "
+                        "validation / test clips by synth.training.split_real_clips")
+    p.add_argument("--real-share", type=float, default=0.35,
+                   help="share of pool sequences whose subject 0 performs a real clip (default 0.35)")
+    p.add_argument("--second-clip", type=float, default=0.0,
+                   help="of those, the share whose subject 1 performs another real clip too (captured pairs "
+                        "always come as pairs; default 0)")
+    p.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
     p.add_argument("--val-every", type=int, default=500, help="validate + checkpoint every N steps")
     p.add_argument("--out", default="runs/flex", help="checkpoint folder (default runs/flex)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
@@ -136,27 +154,39 @@ def main(argv=None) -> int:
     if not 0.0 <= args.human_share <= 1.0:
         print(f"error: --human-share must be in [0, 1], got {args.human_share}", file=sys.stderr)
         return 2
+    for name in ("real_share", "second_clip"):
+        if not 0.0 <= getattr(args, name) <= 1.0:
+            print(f"error: --{name.replace('_', '-')} must be in [0, 1], got {getattr(args, name)}", file=sys.stderr)
+            return 2
+    if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
+        print(f"error: --device must be cpu, cuda or cuda:N, got {args.device!r}", file=sys.stderr)
+        return 2
+    if args.device != "cpu" and not torch.cuda.is_available():
+        print(f"error: --device {args.device}: torch sees no CUDA device here (torch {torch.__version__})", file=sys.stderr)
+        return 2
     if args.steps < 1 or args.batch < 1 or args.window < 16:
         print("error: --steps and --batch must be >= 1 and --window >= 16", file=sys.stderr)
         return 2
     from tqdm import tqdm
-    from synth.training import Pool, split_bvh_files
+    from synth.training import Pool, split_real_clips
 
     torch.manual_seed(args.seed)
     if args.threads:
         torch.set_num_threads(args.threads)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    bvh_train, bvh_held = ([], [])
+    bvh_train, bvh_val, bvh_test = [], [], []
     if args.bvh_dir:
         try:
-            bvh_train, bvh_held = split_bvh_files(args.bvh_dir)
+            split = split_real_clips(args.bvh_dir)
         except FileNotFoundError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
+        bvh_train, bvh_val, bvh_test = split.train, split.validation, split.test
+    dev = torch.device(args.device)
     cfg = FlexConfig(width=args.width, dropout=args.dropout)
     weights = LossWeights()
-    model, disc = Flex(cfg), JointDiscriminators(cfg)
+    model, disc = Flex(cfg).to(dev), JointDiscriminators(cfg).to(dev)
     opt_g = torch.optim.Adam(model.parameters(), lr=args.lr)
     opt_d = torch.optim.Adam(disc.parameters(), lr=args.lr)
     step, history, sched_start = 0, [], 0
@@ -182,8 +212,10 @@ def main(argv=None) -> int:
         return 0.5 * (1 + np.cos(np.pi * frac)) * 0.95 + 0.05
 
     pool = Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_train,
+                p_bvh=args.real_share, p_second=args.second_clip, min_frames=args.window + 8,
                 rig_knobs=args.rig_knobs, human_share=args.human_share, noise_profile=args.noise_profile)
-    val = build_val_set(args.window * 2, bvh_held=bvh_held[:2])
+    val = build_val_set(args.window * 2, bvh_held=validation_clips(bvh_val))
+    timing = {"data": 0.0, "model": 0.0, "refresh": 0.0, "steps": 0}
     t0 = time.time()
     bar = tqdm(total=args.steps, initial=step, desc="training FLEX", unit="step")
     rng = np.random.default_rng(args.seed + 17 + step)
@@ -193,7 +225,9 @@ def main(argv=None) -> int:
             for pg in g.param_groups:
                 pg["lr"] = float(args.lr * sched(step))  # a Python float: the checkpoint loads with weights_only
         n_views = int(rng.integers(1, 7))
-        b = to_torch(pool.batch(args.batch, args.window, n_views))
+        t_a = time.perf_counter()
+        b = to_torch(pool.batch(args.batch, args.window, n_views), dev)
+        t_b = time.perf_counter()
         out, nv = forward_batch(model, b)
         # discriminator: real = ground-truth local rotations, fake = generated
         opt_d.zero_grad()
@@ -205,16 +239,27 @@ def main(argv=None) -> int:
         terms["total"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
         opt_g.step()
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+        t_c = time.perf_counter()
         step += 1
         bar.update(1)
         if step % 10 == 0:
             bar.set_postfix(P=f"{terms['P'].item() * 100:.0f}mm", D=f"{loss_d.item():.2f}")
         if step % args.refresh_every == 0:
             pool.refresh(1)
+        timing["data"] += t_b - t_a
+        timing["model"] += t_c - t_b
+        timing["refresh"] += time.perf_counter() - t_c
+        timing["steps"] += 1
         if step % args.val_every == 0 or step == args.steps:
-            v = validate(model, val)
+            v = validate(model, val, dev)
+            n_t = max(timing["steps"], 1)
             rec = {"step": step, "wall_s": round(time.time() - t0, 1), "loss": {k: round(float(x), 4) for k, x in terms.items()},
-                   "loss_D": round(float(loss_d), 4), "val_mpjpe_mm": {k: round(x, 1) for k, x in v.items()}}
+                   "loss_D": round(float(loss_d), 4), "val_mpjpe_mm": {k: round(x, 1) for k, x in v.items()},
+                   "step_time_s": {k: round(timing[k] / n_t, 4) for k in ("data", "model", "refresh")},
+                   "device": str(dev)}
+            timing = {"data": 0.0, "model": 0.0, "refresh": 0.0, "steps": 0}
             history.append(rec)
             log.write(json.dumps(rec) + "\n")
             log.flush()
@@ -223,7 +268,9 @@ def main(argv=None) -> int:
     bar.close()
     if args.export:
         facts = {"steps": step, "batch": args.batch, "window": args.window, "lr": args.lr,
-                 "pool": args.pool, "human_share": args.human_share, "noise_profile": args.noise_profile, "bvh_train": [str(f) for f in bvh_train], "bvh_held_out": [str(f) for f in bvh_held],
+                 "pool": args.pool, "human_share": args.human_share, "noise_profile": args.noise_profile, "real_share": args.real_share, "second_clip": args.second_clip,
+                 "bvh_train": [str(f) for f in bvh_train], "bvh_validation": [str(f) for f in bvh_val],
+                 "bvh_test": [str(f) for f in bvh_test],
                  "wall_s_this_run": round(time.time() - t0, 1), "history": history, "loss_weights": asdict(weights)}
         export_weights(args.export, model, cfg, facts)
         print(f"wrote {args.export}")

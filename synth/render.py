@@ -42,6 +42,7 @@ class RenderConfig:
     body: str = "human"            #: realistic anny bodies ("human") or the capsule mannequin ("capsule")
     out: str = "synth_out"         #: output root; the sequence goes to OUT/<scene>_s<seed>/
     bvh: tuple = ()                #: up to two BVH files replacing subject 0 (and 1) motion
+    bvh_map: str = ""              #: JSON joint map for --bvh ({H36M joint: BVH joint}, units, up); "" = automatic
     labels_only: bool = False      #: write ground truth only, no images
     overwrite: bool = False        #: replace an existing sequence folder (synth.io.check_replaceable)
     engine: str = "workbench"      #: Blender engine when rendering
@@ -88,7 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "labels from their skinned meshes; capsule = the mannequin of earlier versions)")
     p.add_argument("--out", default=d.out, help=f"output root folder (default {d.out}/)")
     p.add_argument("--bvh", nargs="+", default=[], metavar="FILE.bvh",
-                   help="one or two BVH files replacing the motion of subject 0 (and 1)")
+                   help="one or two BVH files replacing the motion of subject 0 (and 1); any humanoid skeleton "
+                        "(joints found by name and structure; Y or Z up; m, cm, mm or inches)")
+    p.add_argument("--bvh-map", default="", metavar="MAP.json",
+                   help="joint map for --bvh when the automatic one fails or guesses wrong: a JSON object "
+                        "{H36M joint: BVH joint name} (any subset) plus optional \"units\" (m|cm|mm|inch) and \"up\" (y|z)")
     p.add_argument("--labels-only", action="store_true", help="write ground truth only, no images (fast)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing sequence folder of the same name (never a folder that is not a sequence, "
@@ -143,6 +148,11 @@ def parse_config(argv) -> RenderConfig:
     for f in a.bvh:
         if not Path(f).is_file():
             raise CliError(f"--bvh file not found: {f}")
+    if a.bvh_map:
+        if not a.bvh:
+            raise CliError("--bvh-map needs --bvh")
+        from .motion.bvh import load_bvh_map
+        load_bvh_map(a.bvh_map)  # BvhError (a ValueError): one line
     if a.distortion and not a.labels_only:
         raise CliError("--distortion cannot be rendered (Blender has no OpenCV lens model); add --labels-only")
     if a.labels_only and (a.png or a.overlay or a.blend):
@@ -176,7 +186,7 @@ def parse_config(argv) -> RenderConfig:
         except ValueError as e:
             raise CliError(str(e)) from None
     return RenderConfig(scene=a.scene, cams=a.cams, frames=a.frames, fps=a.fps, res=a.res, seed=a.seed, body=a.body,
-                        out=a.out, bvh=tuple(a.bvh), labels_only=a.labels_only, engine=a.engine,
+                        out=a.out, bvh=tuple(a.bvh), bvh_map=a.bvh_map, labels_only=a.labels_only, engine=a.engine,
                         samples=a.samples, distortion=a.distortion, png=a.png, overlay=a.overlay, blend=a.blend,
                         character=tuple(a.character), character_map=character_map, occlusion=a.occlusion,
                         occlusion_tries=a.occlusion_tries, name=a.name, sequences=a.sequences, workers=a.workers,
@@ -198,7 +208,11 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
     check_writable(Path(cfg.out))  # fail before any work is done
     expected = cfg.name or f"{cfg.scene}_s{cfg.seed}" + (f"_{cfg.occlusion}" if cfg.occlusion else "")
     check_replaceable(Path(cfg.out) / expected, cfg.overwrite, rendering=not cfg.labels_only)
-    scene = make_scene(cfg.scene, cfg.seed, cfg.frames, cfg.fps, bvh=list(cfg.bvh), body=cfg.body)
+    bvh_map = None
+    if cfg.bvh_map:
+        from .motion.bvh import load_bvh_map
+        bvh_map = load_bvh_map(cfg.bvh_map)
+    scene = make_scene(cfg.scene, cfg.seed, cfg.frames, cfg.fps, bvh=list(cfg.bvh), body=cfg.body, bvh_map=bvh_map)
     if cfg.occlusion:
         from .difficulty import search_sequence
         seq = search_sequence(scene, cfg.cams, cfg.occlusion, image_size=cfg.res, distortion=cfg.distortion,

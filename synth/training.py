@@ -38,9 +38,47 @@ class PoolSequence:
     fps: float
 
 
+#: retargeting source joints (axes, units, resampling, twist hints) per (file, fps): the
+#: body-independent part of retargeting, computed once per clip for a training run
+_SOURCE_CACHE: dict = {}
+
+
+def _source(path, fps: float):
+    from .motion.bvh import bvh_to_h36m
+    key = (str(path), float(fps))
+    if key not in _SOURCE_CACHE:
+        _SOURCE_CACHE[key] = bvh_to_h36m(path, fps)
+    return _SOURCE_CACHE[key]
+
+
+def _as_files(bvh) -> tuple:
+    if bvh is None:
+        return ()
+    if isinstance(bvh, (str, Path)):
+        return (str(bvh),)
+    files = tuple(str(f) for f in bvh)
+    if len(files) > 2:
+        raise ValueError(f"at most two BVH files (one per subject), got {len(files)}")
+    return files
+
+
+#: two single clips put in one scene: their pelvises stay at least this far apart (m)
+MIN_SEPARATION_M = 0.8
+
+
 def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.0,
-             bvh: str | Path | None = None, rig_knobs: bool = False, body: str = "capsule") -> PoolSequence:
-    """One pool sequence; with ``bvh`` subject 0 performs that clip (random start).
+             bvh=None, rig_knobs: bool = False, body: str = "capsule", pair: bool = False,
+             min_frames: int | None = None) -> PoolSequence:
+    """One pool sequence; with ``bvh`` (a file or up to two, one per subject) subject k
+    performs clip k from a random start.
+
+    pair: the two clips were captured together (CMU salsa 60_NN / 61_NN): one start, one
+    common offset, so the couple keeps its spacing. Otherwise a second clip is placed
+    1.5-3 m from the first (further, in 0.5 m steps, until their pelvises stay
+    ``MIN_SEPARATION_M`` apart over the sequence); with one clip the procedural partner is
+    placed so. min_frames: a clip shorter than ``n_frames`` gives a sequence of its own
+    length (at least ``min_frames``; past its end the last frame is held) instead of a
+    held pose filling ``n_frames``; None = always ``n_frames``.
 
     body: the bodies' model (synth.motion.library.BODIES). FLEX's pool uses the capsule
     bodies by default: the shipped weights were trained on their proportions, and the pool
@@ -50,22 +88,41 @@ def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.
     (``make_rig``'s ``difficulty`` and ``axis_pull``, uniform in [-1, 1], seeded by
     (scene, seed)), so the model also sees the high, loosely framed and the eye-level,
     tightly framed rigs the occlusion bands of ``synth.difficulty`` use."""
-    if bvh is None:
+    files = _as_files(bvh)
+    if not files:
         sc = make_scene(scene, seed, n_frames, fps, body=body)
     else:
         from .motion.bvh import retarget
-        base = make_scene(scene, seed, n_frames, fps, body=body)
         rng = scene_rng(scene, seed, "bvh-offset")
-        clip = retarget(bvh, base.bodies[0].bone_lengths, fps=fps, ankle_height=base.bodies[0].ankle_height_m,
-                        name=f"bvh:{Path(bvh).name}")
-        start = int(rng.integers(0, max(1, clip.n_frames - n_frames)))
-        idx = np.minimum(np.arange(start, start + n_frames), clip.n_frames - 1)
-        clip.rotations, clip.root_pos, clip.foot_contact = clip.rotations[idx], clip.root_pos[idx], clip.foot_contact[idx]
-        # keep the partner 1.5-3 m away from the BVH subject's mean position
-        other = base.clips[1]
-        shift = clip.root_pos[:, :2].mean(0) - other.root_pos[:, :2].mean(0) + rng.uniform(1.5, 3.0) * _unit2(rng)
-        other.root_pos[:, :2] += shift
-        sc = Scene(name=scene, seed=seed, fps=fps, bodies=base.bodies, clips=[clip, other], info={"bvh": str(bvh)})
+        sources = [_source(f, fps) for f in files]
+        n_src = min(len(s.joints17) for s in sources)
+        n = n_frames if min_frames is None else max(min(n_frames, n_src), int(min_frames))
+        base = make_scene(scene, seed, n, fps, body=body)
+        clips = []
+        start = int(rng.integers(0, max(1, n_src - n)))
+        for k, (f, src) in enumerate(zip(files, sources)):
+            clip = retarget(src, base.bodies[k].bone_lengths, fps=fps, ankle_height=base.bodies[k].ankle_height_m,
+                            name=f"bvh:{Path(f).name}")
+            s0 = start if (pair or k == 0) else int(rng.integers(0, max(1, clip.n_frames - n)))
+            idx = np.minimum(np.arange(s0, s0 + n), clip.n_frames - 1)
+            clip.rotations, clip.root_pos, clip.foot_contact = clip.rotations[idx], clip.root_pos[idx], clip.foot_contact[idx]
+            clips.append(clip)
+        if len(clips) == 1:
+            clips.append(base.clips[1])
+        if not pair:
+            # the second subject (procedural or another clip) 1.5-3 m from the first, further
+            # until the two pelvises keep MIN_SEPARATION_M apart
+            other = clips[1]
+            d, u = rng.uniform(1.5, 3.0), _unit2(rng)
+            base_shift = clips[0].root_pos[:, :2].mean(0) - other.root_pos[:, :2].mean(0)
+            for _ in range(8):
+                gap = np.linalg.norm(clips[0].root_pos[:, :2] - (other.root_pos[:, :2] + base_shift + d * u), axis=-1)
+                if gap.min() >= MIN_SEPARATION_M:
+                    break
+                d += 0.5
+            other.root_pos[:, :2] += base_shift + d * u
+        sc = Scene(name=scene, seed=seed, fps=fps, bodies=base.bodies, clips=clips,
+                   info={"bvh": list(files), "pair": bool(pair)})
     d = p = 0.0
     if rig_knobs:
         krng = scene_rng(scene, seed, "rig-knobs")
@@ -73,7 +130,8 @@ def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.
             d, p = (float(v) for v in krng.uniform(-1.0, 1.0, 2))
     seq = build_sequence(sc, n_cams, rig_difficulty=d, rig_axis_pull=p)
     cam = seq.cameras
-    return PoolSequence(name=f"{seq.name}" + (f"+{Path(bvh).stem}" if bvh else ""), joints2d=seq.joints2d,
+    tag = "".join(f"+{Path(f).stem}" for f in files)
+    return PoolSequence(name=f"{seq.name}{tag}", joints2d=seq.joints2d,
                         visibility=seq.visibility, joints3d=seq.joints3d_world, rotations=seq.rotations,
                         bones=seq.bone_lengths, contact=seq.foot_contact, K=cam.K, R=cam.R, t=cam.t, fps=fps)
 
@@ -136,19 +194,31 @@ class Pool:
 
     def __init__(self, size: int, n_frames: int, seed: int, bvh_files=(), p_bvh: float = 0.35,
                  train_index_range=(0, 10_000), n_cams: int = 6, progress: bool = True, rig_knobs: bool = False,
-                 human_share: float = 0.0, noise_profile: str = "ideal"):
+                 human_share: float = 0.0, noise_profile: str = "ideal", p_second: float = 0.0,
+                 min_frames: int | None = None):
         """human_share: share of the sequences with realistic bodies (synth.human: their
         proportions, their mesh visibility); the rest use the capsule mannequins. At 0 the
         pool's random stream is the one of earlier versions. noise_profile: the simulated
         detector's profile (synth.detector_sim.PROFILE_NAMES; default ideal).
 
+        Real motion: a sequence performs a clip of ``bvh_files`` with probability
+        ``p_bvh`` (subject 0). A clip with a partner captured with it (:func:`partner_of`,
+        CMU salsa pairs) brings its partner as subject 1 (either may be subject 0); else,
+        with probability ``p_second``, subject 1 performs another random clip (two single
+        clips composed into one scene, kept apart, see :func:`generate`), otherwise its
+        procedural motion. At p_second = 0 and no pairs in ``bvh_files`` the random stream
+        is the one of earlier versions. min_frames: see :func:`generate`.
+
         Sequence seeds are ``synth.seeds.train_seed(i)`` for i drawn in ``train_index_range``:
         the training namespace, which no user, validation or test seed can reach."""
         self.n_frames, self.n_cams, self.p_bvh, self.rig_knobs = n_frames, n_cams, p_bvh, rig_knobs
+        self.p_second, self.min_frames = float(p_second), min_frames
         self.human_share = float(human_share)
         from .detector_sim import detector_profile
         self.noise = detector_profile(noise_profile)
         self.bvh_files = [str(f) for f in bvh_files]
+        listed = set(self.bvh_files)
+        self.partners = {f: str(q) for f in self.bvh_files if (q := partner_of(f)) is not None and str(q) in listed}
         self.rng = np.random.default_rng(seed)
         self.train_index_range = train_index_range
         from tqdm import tqdm
@@ -157,11 +227,18 @@ class Pool:
     def _new(self) -> PoolSequence:
         scene = str(self.rng.choice(sorted(SCENES)))
         seed = train_seed(int(self.rng.integers(*self.train_index_range)))
-        bvh = None
+        bvh, pair = None, False
         if self.bvh_files and self.rng.random() < self.p_bvh:
-            bvh = self.bvh_files[int(self.rng.integers(len(self.bvh_files)))]
+            first = self.bvh_files[int(self.rng.integers(len(self.bvh_files)))]
+            bvh = (first,)
+            if first in self.partners:
+                pair = True
+                bvh = (first, self.partners[first]) if self.rng.random() < 0.5 else (self.partners[first], first)
+            elif self.p_second > 0 and self.rng.random() < self.p_second:
+                bvh = (first, self.bvh_files[int(self.rng.integers(len(self.bvh_files)))])
         body = "human" if self.human_share > 0 and self.rng.random() < self.human_share else "capsule"
-        return generate(scene, seed, self.n_frames, self.n_cams, bvh=bvh, rig_knobs=self.rig_knobs, body=body)
+        return generate(scene, seed, self.n_frames, self.n_cams, bvh=bvh, rig_knobs=self.rig_knobs, body=body,
+                        pair=pair, min_frames=self.min_frames)
 
     def refresh(self, n: int = 1):
         for _ in range(n):
@@ -177,11 +254,70 @@ class Pool:
         return {k: np.stack([o[k] for o in out]) for k in out[0]}
 
 
-def split_bvh_files(folder, every: int = 6):
-    """All .bvh files under ``folder`` sorted by path, split into (train, held_out): every
-    ``every``-th file is held out for validation (deterministic)."""
+def partner_of(path) -> Path | None:
+    """The clip captured together with ``path``, if any: in a folder whose name contains
+    "pair", the file with the same name after its first "_" and another prefix (CMU salsa:
+    60_07 <-> 61_07). None when there is none or it does not exist."""
+    p = Path(path)
+    if "pair" not in p.parent.name or "_" not in p.stem:
+        return None
+    head, tail = p.stem.split("_", 1)
+    others = [q for q in sorted(p.parent.glob(f"*_{tail}{p.suffix}")) if q.stem.split("_", 1)[0] != head]
+    return others[0] if len(others) == 1 else None
+
+
+#: real clips never trained on, by (folder, stem) of CMU in ../shared/mocap: validation
+#: (choosing settings) and test (reporting). Test: the two CMU clips that no shipped model
+#: has trained on (held out in every run). Validation: run 5's other held-out clips, the
+#: salsa pair 07 as a pair.
+CMU_VALIDATION = ("everyday/06_01", "everyday/09_01", "everyday/13_39", "fight_karate/135_07",
+                  "salsa_pairs/60_07", "salsa_pairs/61_07")
+CMU_TEST = ("dance_indian/94_04", "dance_indian_aclstm/14")
+#: Bandai-Namco dataset-2 has takes 001-006 of each action x style: 005 validation, 006 test
+BANDAI_TAKES = {"005": "validation", "006": "test"}
+
+
+@dataclass
+class RealSplit:
+    """Real-motion clips by role; whole clips (and captured pairs) never straddle roles."""
+
+    train: list
+    validation: list
+    test: list
+
+
+def split_real_clips(folder) -> RealSplit:
+    """All .bvh files under ``folder`` (sorted) by role: CMU (a ``cmu`` folder) by
+    :data:`CMU_VALIDATION` / :data:`CMU_TEST`, else train; Bandai-Namco by take
+    (:data:`BANDAI_TAKES`); any other file by its
+    rank among the others (every 6th validation, every 6th from the 4th test), a captured
+    partner always with its pair's first file. Raises FileNotFoundError when there is none."""
     files = sorted(Path(folder).rglob("*.bvh"))
     if not files:
         raise FileNotFoundError(f"no .bvh files under {folder}")
-    held = files[::every]
-    return [f for f in files if f not in held], held
+    role, other = {}, []
+    for f in files:
+        key = f"{f.parent.name}/{f.stem}"
+        take = f.stem.rsplit("_", 1)[-1]
+        if key in CMU_VALIDATION:
+            role[f] = "validation"
+        elif key in CMU_TEST:
+            role[f] = "test"
+        elif f.stem.startswith("dataset-2_") and take.isdigit():
+            role[f] = BANDAI_TAKES.get(take, "train")
+        elif "cmu" in (p.name for p in f.parents):
+            role[f] = "train"
+        else:
+            other.append(f)
+    k = 0
+    for f in other:
+        q = partner_of(f)
+        if q is not None and q in role:
+            role[f] = role[q]
+            continue
+        role[f] = "validation" if k % 6 == 0 else "test" if k % 6 == 3 else "train"
+        k += 1
+    out = RealSplit([], [], [])
+    for f in files:
+        getattr(out, role[f]).append(f)
+    return out

@@ -51,7 +51,7 @@ class Scene:
 
 
 def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str | Path] | None = None,
-               body: str = "human") -> Scene:
+               body: str = "human", bvh_map: dict | None = None) -> Scene:
     """Generate scene ``scene`` with ``seed``.
 
     body: "human" (realistic anny bodies, synth.human) or "capsule" (the mannequin; the
@@ -59,7 +59,8 @@ def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str |
 
     bvh: up to two BVH files; file k replaces subject k's procedural motion (retargeted
     onto that subject's body, resampled to ``fps``, trimmed or padded by holding the last
-    frame to ``n_frames``). The other subject keeps its procedural motion.
+    frame to ``n_frames``). The other subject keeps its procedural motion. bvh_map: joint
+    map for the BVH files (synth.motion.bvh.load_bvh_map); None = automatic.
     """
     if scene not in SCENES:
         raise SceneError(f"unknown scene {scene!r}; choose one of: {', '.join(SCENES)}")
@@ -82,7 +83,7 @@ def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str |
     for k, path in enumerate(bvh):
         from .bvh import retarget  # imported here: the procedural path does not need it
         clip = retarget(path, bodies[k].bone_lengths, fps=float(fps), ankle_height=bodies[k].ankle_height_m,
-                        name=f"bvh:{Path(path).name}")
+                        name=f"bvh:{Path(path).name}", joint_map=bvh_map)
         retargeted[k] = _fit_length(clip, n_frames)
         info.setdefault("bvh", {})[k] = str(path)
     if retargeted:
