@@ -225,10 +225,20 @@ class Pool:
         self.items = [self._new() for _ in tqdm(range(size), desc="generating training pool", disable=not progress)]
 
     def _new(self) -> PoolSequence:
+        """A new sequence; one where a subject's root comes closer than ``MIN_DEPTH_M`` to
+        a camera's image plane or behind it (a long real walk leaving the rig) is drawn
+        again, at most 6 times, then a procedural one is taken."""
+        for _ in range(6):
+            ps = self._draw(allow_bvh=True)
+            if roots_in_front(ps):
+                return ps
+        return self._draw(allow_bvh=False)
+
+    def _draw(self, allow_bvh: bool) -> PoolSequence:
         scene = str(self.rng.choice(sorted(SCENES)))
         seed = train_seed(int(self.rng.integers(*self.train_index_range)))
         bvh, pair = None, False
-        if self.bvh_files and self.rng.random() < self.p_bvh:
+        if allow_bvh and self.bvh_files and self.rng.random() < self.p_bvh:
             first = self.bvh_files[int(self.rng.integers(len(self.bvh_files)))]
             bvh = (first,)
             if first in self.partners:
@@ -252,6 +262,17 @@ class Pool:
             out.append(sample_window(ps, self.rng, window, n_views, detector=det,
                                      noise_scale=float(self.rng.uniform(0.5, 1.5)), noise=self.noise))
         return {k: np.stack([o[k] for o in out]) for k in out[0]}
+
+
+#: a training sequence's roots stay at least this far in front of every camera (m)
+MIN_DEPTH_M = 0.5
+
+
+def roots_in_front(ps: PoolSequence, min_depth: float = MIN_DEPTH_M) -> bool:
+    """Every subject's root in front of every camera (depth >= ``min_depth``) in every frame."""
+    root = ps.joints3d[:, :, 0]                                             # (S, T, 3) world
+    z = np.einsum("ctj,stj->sct", ps.R[:, :, 2], root) + ps.t[None, :, :, 2]  # (S, C, T) depth
+    return bool(np.all(z >= min_depth))
 
 
 def partner_of(path) -> Path | None:

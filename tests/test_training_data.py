@@ -137,3 +137,15 @@ def test_train_logs_step_time(tmp_path):
     rec = json.loads((tmp_path / "run" / "log.jsonl").read_text().splitlines()[-1])
     assert rec["device"] == "cpu" and set(rec["step_time_s"]) == {"data", "model", "refresh"}
     assert all(v > 0 for v in rec["step_time_s"].values())
+
+
+def test_roots_in_front_rejects_a_root_behind_a_camera(tmp_path):
+    """roots_in_front: a generated boxing sequence has every root >= 0.5 m in front of
+    every camera; moving subject 0 to camera 0's position in one frame (depth 0) fails it.
+    The pool redraws such sequences (a long real walk can leave the camera rig)."""
+    from synth.training import roots_in_front
+    ps = generate("boxing", T.train_seed(5), 30, 3)
+    assert roots_in_front(ps)
+    cam0 = -np.einsum("ji,j->i", ps.R[0, 10], ps.t[0, 10])   # camera centre, world
+    ps.joints3d[0, 10, 0] = cam0
+    assert not roots_in_front(ps)
