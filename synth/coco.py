@@ -18,15 +18,24 @@ from geometry.skeleton import H36M_JOINTS, H36M_PARENTS
 COCO_FLAG = np.array([2, 1, 1, 0], dtype=np.int64)  # indexed by our visibility code 0..3
 
 
-def coco_for_camera(seq, cam: int) -> dict:
-    """The COCO dict of one camera of a :class:`synth.sequence.Sequence`."""
+def coco_for_camera(seq, cam: int, images_as: str | None = "png") -> dict:
+    """The COCO dict of one camera of a :class:`synth.sequence.Sequence`.
+
+    images_as: what the sequence folder holds for this camera, so that ``file_name``
+    names a file that exists: "png" (``views/cam{c}/NNNNNN.png``), "video"
+    (``views/cam{c}.mp4``, the frame in ``frame_index``), or None (labels only: no image
+    file; ``file_name`` and ``video`` are null)."""
+    if images_as not in ("png", "video", None):
+        raise ValueError(f"images_as must be 'png', 'video' or None, got {images_as!r}")
     S, C, T = seq.visibility.shape[:3]
     W, H = seq.cameras.image_size
     images, anns = [], []
+    video = f"views/cam{cam}.mp4" if images_as else None
     for t in range(T):
         image_id = t + 1
+        name = f"views/cam{cam}/{t:06d}.png" if images_as == "png" else video
         images.append({"id": image_id, "width": int(W), "height": int(H), "frame_index": t,
-                       "file_name": f"views/cam{cam}/{t:06d}.png", "video": f"views/cam{cam}.mp4"})
+                       "file_name": name, "video": video})
         for s in range(S):
             flag = COCO_FLAG[seq.visibility[s, cam, t]]
             xy = np.where(flag[:, None] > 0, seq.joints2d[s, cam, t], 0.0)
@@ -50,9 +59,13 @@ def coco_for_camera(seq, cam: int) -> dict:
 
 
 def write_coco(seq, folder: Path) -> None:
-    """Write ``folder/coco/cam{c}.json`` for every camera."""
-    out = Path(folder) / "coco"
+    """Write ``folder/coco/cam{c}.json`` for every camera; ``file_name`` names the PNG
+    frames if ``folder`` has them, else the camera's video if it has one, else null."""
+    folder = Path(folder)
+    out = folder / "coco"
     out.mkdir(parents=True, exist_ok=True)
     for c in range(seq.cameras.n_cams):
+        images_as = ("png" if (folder / "views" / f"cam{c}" / f"{0:06d}.png").is_file()
+                     else "video" if (folder / "views" / f"cam{c}.mp4").is_file() else None)
         with open(out / f"cam{c}.json", "w") as f:
-            json.dump(coco_for_camera(seq, c), f, separators=(",", ":"))
+            json.dump(coco_for_camera(seq, c, images_as), f, separators=(",", ":"))

@@ -23,10 +23,15 @@ A spec (YAML) is the cross product of its list-valued axes; every entry becomes 
 The output root gets ``dataset.json`` (the resolved spec, the job list with each job's
 exact ``synth.render`` command, per-sequence occlusion statistics, a per-band summary,
 versions, the command and ``status``). Reruns are idempotent: a sequence whose folder is
-complete (has ``meta.json``) and was made by the same command is skipped; anything else
-is (re)generated. Sequence folders are written atomically by ``synth.io.write_sequence``,
-and ``dataset.json`` says ``"status": "running"`` until every job succeeded, so an
-interrupted run never looks complete.
+complete (has ``meta.json``), was made by the same command and whose files all match
+the sizes and checksums meta.json records is skipped; anything else (a truncated
+``gt.npz``, a deleted ``cameras.npz``) is (re)generated and named in
+``this_run.redone_damaged``. Sequence folders are written atomically by
+``synth.io.write_sequence``, and ``dataset.json`` says ``"status": "running"`` until every
+job succeeded (``failed`` with the error when the run itself stopped, e.g. no Dask
+scheduler), so an interrupted run never looks complete. One run per root at a time (a
+lock file, ``.synth-dataset.lock``); local workers exit when the main process dies. A
+spec of more than 10,000 sequences needs ``--yes``.
 
 Parallelism is per sequence. ``--workers N`` (default: CPU count) runs jobs in N local
 processes; a job that renders gets a fresh process (bpy is process-global). ``--dask
@@ -53,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import COMPLETE_MARKER, check_writable
+from .io import COMPLETE_MARKER, check_writable, verify_sequence
 from .motion.library import BODIES, SCENES
 from .occlusion import BANDS, Difficulty
 from .seeds import USER_SEED_LIMIT
@@ -61,6 +66,9 @@ from .render import ENGINES, CliError, parse_config, run
 
 DATASET_FILE = "dataset.json"
 DATASET_FORMAT = 1
+#: a spec asking for more sequences than this is refused unless --yes (a typo such as
+#: seeds: {start: 0, count: 1000000} would otherwise run for days)
+MAX_JOBS = 10_000
 ENGINE_CHOICES = ("labels",) + ENGINES
 SPEC_KEYS = {"name", "scenes", "seeds", "cams", "occlusion", "engine", "frames", "fps", "resolution", "samples",
              "distortion", "occlusion_tries", "body"}
@@ -177,8 +185,19 @@ def job_name(scene, seed, cams, occlusion, engine, many_engines: bool) -> str:
     return name + (f"_{engine}" if many_engines else "")
 
 
-def expand_jobs(spec: dict, out_root) -> list[dict]:
-    """The spec's jobs in a fixed order: each {name, config (RenderConfig fields), command}."""
+def n_jobs(spec: dict) -> int:
+    """Number of sequences a resolved spec asks for (the product of its axes)."""
+    return int(np.prod([len(spec[k]) for k in ("scenes", "seeds", "cams", "occlusion", "engine")], dtype=np.int64))
+
+
+def expand_jobs(spec: dict, out_root, max_jobs: int | None = MAX_JOBS) -> list[dict]:
+    """The spec's jobs in a fixed order: each {name, config (RenderConfig fields), command}.
+    SpecError when there are more than ``max_jobs`` (None = no bound; ``--yes``)."""
+    n = n_jobs(spec)
+    if max_jobs is not None and n > max_jobs:
+        raise SpecError(f"the spec asks for {n:,} sequences (more than {max_jobs:,}; "
+                        + " x ".join(f"{len(spec[k])} {k}" for k in ("scenes", "seeds", "cams", "occlusion", "engine"))
+                        + "); check it for a typo, or pass --yes to generate them all")
     jobs = []
     many = len(spec["engine"]) > 1
     for scene, seed, cams, occl, eng in itertools.product(spec["scenes"], spec["seeds"], spec["cams"],
@@ -202,15 +221,29 @@ def expand_jobs(spec: dict, out_root) -> list[dict]:
 
 # ----------------------------------------------------------------------------- running
 
-def is_complete(out_root: Path, job: dict) -> bool:
-    """The job's folder is a finished sequence made by exactly this job's command."""
-    meta = Path(out_root) / job["name"] / COMPLETE_MARKER
+def is_complete(out_root: Path, job: dict, verify: bool = True) -> bool:
+    """The job's folder is a finished sequence made by exactly this job's command and,
+    with ``verify``, every file its meta.json lists is there with its size and checksum
+    (:func:`synth.io.verify_sequence`), so a truncated or deleted file is redone."""
+    return job_state(out_root, job, verify) == "complete"
+
+
+def job_state(out_root: Path, job: dict, verify: bool = True) -> str:
+    """"complete", "missing" (no meta.json, or another command's) or "damaged: <why>"."""
+    folder = Path(out_root) / job["name"]
+    meta = folder / COMPLETE_MARKER
     if not meta.is_file():
-        return False
+        return "missing"
     try:
-        return json.loads(meta.read_text()).get("command") == job["command"]
+        if json.loads(meta.read_text()).get("command") != job["command"]:
+            return "missing"
     except (OSError, ValueError):
-        return False
+        return "damaged: meta.json unreadable"
+    if verify:
+        why = verify_sequence(folder)
+        if why is not None:
+            return f"damaged: {why}"
+    return "complete"
 
 
 def _drop_inherited_bpy_paths() -> None:
@@ -222,6 +255,78 @@ def _drop_inherited_bpy_paths() -> None:
     if "bpy" in sys.modules:
         return
     sys.path[:] = [p for p in sys.path if not ("bpy" in Path(p).parts and "scripts" in Path(p).parts)]
+
+
+def _worker_init(parent_pid: int) -> None:
+    """In each local worker: exit when the main process dies (even by SIGKILL). Linux:
+    the kernel's parent-death signal; elsewhere a watcher thread polls the parent pid."""
+    import signal
+    import threading
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+class DatasetLock:
+    """One run per dataset root: ``OUT/.synth-dataset.lock`` holds the pid and host of the
+    run that writes there. A second run refuses with one line (SpecError) while that
+    process lives; a lock left by a dead process on this host is taken over."""
+
+    NAME = ".synth-dataset.lock"
+
+    def __init__(self, out_root: Path):
+        self.path = Path(out_root) / self.NAME
+        self.held = False
+
+    def __enter__(self):
+        import socket
+        me = {"pid": os.getpid(), "host": socket.gethostname()}
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                try:
+                    other = json.loads(self.path.read_text())
+                except (OSError, ValueError):
+                    other = {}
+                if other.get("host") == me["host"] and not _alive(other.get("pid")):
+                    self.path.unlink(missing_ok=True)  # stale: its process is gone
+                    continue
+                raise SpecError(f"another synth.dataset run (pid {other.get('pid')} on {other.get('host')}) is "
+                                f"writing to {str(self.path.parent)!r}; wait for it to finish, or remove "
+                                f"{self.path} if it is not running") from None
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+            self.held = True
+            return self
+        raise SpecError(f"cannot take the lock {self.path}")
+
+    def __exit__(self, *exc):
+        if self.held:
+            self.path.unlink(missing_ok=True)
+            self.held = False
+
+
+def _alive(pid) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except (TypeError, ValueError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def run_job(job: dict) -> dict:
@@ -298,18 +403,28 @@ def summarize(out_root: Path, jobs: list[dict]) -> tuple[list[dict], dict]:
 
 
 def generate(spec: dict, out_root, workers: int = 1, dask: str | None = None, command: str = "",
-             progress: bool = True) -> dict:
-    """Generate every job of ``spec`` under ``out_root`` (skipping complete ones) and write
-    dataset.json. Returns the dataset.json dict; its ``status`` is ``complete`` only if
-    every job succeeded."""
-    from tqdm import tqdm
+             progress: bool = True, max_jobs: int | None = MAX_JOBS) -> dict:
+    """Generate every job of ``spec`` under ``out_root`` (skipping complete ones, redoing
+    damaged ones) and write dataset.json. Returns the dataset.json dict; its ``status`` is
+    ``complete`` only if every job succeeded. One run per root at a time
+    (:class:`DatasetLock`)."""
     out_root = check_writable(Path(out_root))
-    jobs = expand_jobs(spec, out_root)
+    with DatasetLock(out_root):
+        return _generate(spec, out_root, workers, dask, command, progress, max_jobs)
+
+
+def _generate(spec, out_root, workers, dask, command, progress, max_jobs) -> dict:
+    from tqdm import tqdm
+    jobs = expand_jobs(spec, out_root, max_jobs=max_jobs)
     names = [j["name"] for j in jobs]
     if len(set(names)) != len(names):
         raise SpecError("two jobs of the spec would write the same folder; make the axes distinct")
     _clean_stale(out_root, jobs)
-    todo = [j for j in jobs if not is_complete(out_root, j)]
+    states = {j["name"]: job_state(out_root, j) for j in jobs}
+    todo = [j for j in jobs if states[j["name"]] != "complete"]
+    damaged = {n: st[len("damaged: "):] for n, st in states.items() if st.startswith("damaged")}
+    for n, why in damaged.items():
+        tqdm.write(f"redoing {n}: {why}")
     base = {"format": "flexstudio-dataset", "format_version": DATASET_FORMAT, "name": spec["name"], "spec": spec,
             "command": command, "versions": _versions(any(j["engine"] != "labels" for j in jobs)),
             "n_sequences": len(jobs), "jobs": [{"name": j["name"], "command": j["command"]} for j in jobs]}
@@ -332,6 +447,10 @@ def generate(spec: dict, out_root, workers: int = 1, dask: str | None = None, co
                 done(run_job(j))
         else:
             _run_local(todo, workers, done)
+    except Exception as e:  # the run itself failed (e.g. no Dask scheduler): say so in dataset.json
+        _write_json_atomic(out_root / DATASET_FILE, {**base, "status": "failed", "error": f"{type(e).__name__}: {e}",
+                                                     "sequences": summarize(out_root, jobs)[0]})
+        raise
     finally:
         bar.close()
     wall = time.perf_counter() - t0
@@ -340,6 +459,7 @@ def generate(spec: dict, out_root, workers: int = 1, dask: str | None = None, co
     ok = all(r["complete"] for r in recs) and not failed
     ds = {**base, "status": "complete" if ok else "incomplete",
           "this_run": {"generated": sum(r["ok"] for r in results), "skipped_complete": len(jobs) - len(todo),
+                       "redone_damaged": damaged,
                        "failed": failed, "wall_s": round(wall, 2), "workers": workers, "dask": dask,
                        "sequences_per_min": round(60 * len(results) / wall, 2) if results and wall > 0 else None},
           "summary_by_occlusion": summary, "sequences": recs}
@@ -353,7 +473,8 @@ def _run_local(todo, workers, done):
     renders = any(j["engine"] != "labels" for j in todo)
     # rendered jobs: a fresh process each (bpy keeps process-global state); labels only: reuse
     kw = {"max_tasks_per_child": 1} if renders else {}
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), **kw) as ex:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                             initargs=(os.getpid(),), **kw) as ex:
         futs = [ex.submit(run_job, j) for j in todo]
         try:
             for f in as_completed(futs):
@@ -406,6 +527,7 @@ def main(argv=None) -> int:
     p.add_argument("--dask", default=None, metavar="local|tcp://HOST:PORT",
                    help="run the jobs on a Dask distributed cluster (local = a LocalCluster on this machine)")
     p.add_argument("--dry-run", action="store_true", help="list the jobs and which are already complete; generate nothing")
+    p.add_argument("--yes", action="store_true", help=f"allow a spec of more than {MAX_JOBS:,} sequences")
     try:
         a = p.parse_args(argv)
         if a.workers < 1:
@@ -413,14 +535,16 @@ def main(argv=None) -> int:
         if a.dask is not None and a.dask != "local" and not a.dask.startswith(("tcp://", "tls://")):
             raise SpecError(f"--dask must be local or a scheduler address tcp://HOST:PORT, got {a.dask!r}")
         spec = load_spec(a.spec)
+        max_jobs = None if a.yes else MAX_JOBS
         if a.dry_run:
-            jobs = expand_jobs(spec, a.out)
+            jobs = expand_jobs(spec, a.out, max_jobs=max_jobs)
             for j in jobs:
-                print(("done  " if is_complete(Path(a.out), j) else "todo  ") + j["command"])
+                st = job_state(Path(a.out), j)
+                print(("done  " if st == "complete" else "redo  " if st.startswith("damaged") else "todo  ") + j["command"])
             print(f"{len(jobs)} sequences")
             return 0
         command = "python -m synth.dataset " + " ".join(shlex.quote(x) for x in argv)
-        ds = generate(spec, a.out, workers=a.workers, dask=a.dask, command=command)
+        ds = generate(spec, a.out, workers=a.workers, dask=a.dask, command=command, max_jobs=max_jobs)
     except KeyboardInterrupt:
         print(f"error: interrupted; finished sequences are kept, {DATASET_FILE} says status running; rerun to resume",
               file=sys.stderr)

@@ -146,11 +146,13 @@ def write_sequence(seq, out_root: Path, command: str = "", extra_files=None, ove
         cam = seq.cameras
         np.savez_compressed(tmp / "cameras.npz", K=cam.K, R=cam.R, t=cam.t, dist=cam.dist,
                             image_size=np.asarray(cam.image_size, dtype=np.int64))
-        write_coco(seq, tmp)
         if extra_files is not None:
             extra_files(tmp)
+        write_coco(seq, tmp)  # after the views: its file_name names what was written
+        meta = sequence_meta(seq, command)
+        meta["files"] = file_manifest(tmp)
         with open(tmp / COMPLETE_MARKER, "w") as f:
-            json.dump(sequence_meta(seq, command), f, indent=1)
+            json.dump(meta, f, indent=1)
         if final.exists():
             check_replaceable(final, overwrite, rendering=extra_files is not None)  # still ours after the work
             old = Path(tempfile.mkdtemp(prefix=f".{seq.name}.old-", dir=out_root))
@@ -163,6 +165,59 @@ def write_sequence(seq, out_root: Path, command: str = "", extra_files=None, ove
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return final
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def file_manifest(folder: Path) -> dict:
+    """{relative path: {"bytes": size, "sha256": hex}} of every file under ``folder``
+    except meta.json (which records it), sorted by path."""
+    folder = Path(folder)
+    out = {}
+    for p in sorted(q for q in folder.rglob("*") if q.is_file()):
+        rel = p.relative_to(folder).as_posix()
+        if rel != COMPLETE_MARKER:
+            out[rel] = {"bytes": p.stat().st_size, "sha256": _sha256(p)}
+    return out
+
+
+def verify_sequence(path) -> str | None:
+    """None if the sequence folder is whole, else why not (one line): meta.json missing or
+    unreadable, or a file its ``files`` manifest lists missing, of another size or another
+    checksum. A folder from before the manifest existed passes when gt.npz and
+    cameras.npz open."""
+    path = Path(path)
+    try:
+        meta = json.loads((path / COMPLETE_MARKER).read_text())
+    except FileNotFoundError:
+        return f"no {COMPLETE_MARKER}"
+    except (OSError, ValueError) as e:
+        return f"{COMPLETE_MARKER} unreadable ({e})"
+    files = meta.get("files") if isinstance(meta, dict) else None
+    if not isinstance(files, dict):
+        for name in ("gt.npz", "cameras.npz"):
+            try:
+                with np.load(path / name) as z:
+                    z.files  # noqa: B018 (opens the zip directory)
+            except (OSError, ValueError, EOFError) as e:
+                return f"{name} unreadable ({type(e).__name__})"
+        return None
+    for rel, rec in files.items():
+        p = path / rel
+        if not p.is_file():
+            return f"{rel} is missing"
+        if p.stat().st_size != rec.get("bytes"):
+            return f"{rel} has {p.stat().st_size} bytes, meta.json says {rec.get('bytes')}"
+        if _sha256(p) != rec.get("sha256"):
+            return f"{rel} does not match its checksum in meta.json"
+    return None
 
 
 @dataclass

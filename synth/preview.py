@@ -20,6 +20,10 @@ from .io import read_sequence
 _NAMES = {0: "visible", 1: "self-occluded", 2: "other person"}
 
 
+#: a contact sheet has at most this many columns (frames per camera row)
+MAX_SHEET_FRAMES = 24
+
+
 def contact_sheet(seq_dir: Path, n_frames: int = 5, out: Path | None = None) -> Path:
     import matplotlib
     matplotlib.use("Agg")
@@ -29,7 +33,9 @@ def contact_sheet(seq_dir: Path, n_frames: int = 5, out: Path | None = None) -> 
     j2, vis, box = d.gt["joints2d"], d.gt["visibility"], d.gt["bbox"]
     S, C, T = vis.shape[:3]
     w, h = d.meta["image_size"]
-    frames = np.linspace(0, T - 1, n_frames).round().astype(int)
+    n_frames = max(1, min(int(n_frames), T, MAX_SHEET_FRAMES))  # never more columns than frames
+    frames = np.unique(np.linspace(0, T - 1, n_frames).round().astype(int))
+    n_frames = len(frames)
     cols = [np.clip(np.array(s["shirt_rgb"]) * 0.9, 0, 1) for s in d.meta["subjects"]]
     fig, axes = plt.subplots(C, n_frames, figsize=(2.6 * n_frames, 2.0 * C + 0.4), squeeze=False)
     for c in range(C):
@@ -73,8 +79,13 @@ def contact_sheet(seq_dir: Path, n_frames: int = 5, out: Path | None = None) -> 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m synth.preview", description=__doc__.split("\n")[0])
     p.add_argument("seq_dir", help="a sequence folder written by synth.render")
-    p.add_argument("--frames", type=int, default=5, help="frames per camera row (default 5)")
+    p.add_argument("--frames", type=int, default=5,
+                   help=f"frames per camera row (default 5; 1..{MAX_SHEET_FRAMES}, at most the sequence's length)")
     a = p.parse_args(argv)
+    if not 1 <= a.frames <= MAX_SHEET_FRAMES:
+        print(f"error: --frames must be in 1..{MAX_SHEET_FRAMES} (a wider sheet is unreadable), got {a.frames}",
+              file=sys.stderr)
+        return 2
     try:
         out = contact_sheet(Path(a.seq_dir), a.frames)
     except (OSError, ValueError) as e:

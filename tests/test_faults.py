@@ -1,6 +1,7 @@
 """Bad files and damaged inputs: one clear line, the right exit code, nothing run or lost.
 
-(Issue 15, first part: unsafe and damaged weights files.)"""
+(Issue 15: unsafe and damaged weights files, damaged sequences in eval, overwrite
+protection, datasets that verify what they resume, one run per root, bounds on typos.)"""
 from __future__ import annotations
 
 import pickle
@@ -273,3 +274,191 @@ def test_dataset_one_liners(tmp_path, capsys, make, extra, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not (tmp_path / "ds").exists()
+
+
+# --------------------------------------------------------------------------------------
+# Datasets: verified resume, one run per root, workers that die with their parent
+# --------------------------------------------------------------------------------------
+DS_SPEC = {"name": "f", "scenes": ["boxing", "crossing"], "seeds": [0], "cams": 2, "engine": "labels", "frames": 12}
+
+
+@pytest.fixture()
+def small_dataset(tmp_path):
+    from synth.dataset import generate, resolve_spec
+    spec = resolve_spec(DS_SPEC)
+    ds = generate(spec, tmp_path / "ds", workers=1, progress=False)
+    assert ds["status"] == "complete"
+    return spec, tmp_path / "ds"
+
+
+def test_meta_records_every_file_and_verify_finds_damage(small_dataset):
+    """meta.json lists size and sha256 of every other file (gt.npz, cameras.npz and the
+    two COCO files of a 2-camera labels-only sequence); verify_sequence passes it, and
+    names a truncated gt.npz and a deleted cameras.npz."""
+    import json as _json
+
+    from synth.io import verify_sequence
+    _, root = small_dataset
+    seq = root / "boxing_s0_c2"
+    files = _json.loads((seq / "meta.json").read_text())["files"]
+    assert sorted(files) == ["cameras.npz", "coco/cam0.json", "coco/cam1.json", "gt.npz"]
+    assert files["gt.npz"]["bytes"] == (seq / "gt.npz").stat().st_size and len(files["gt.npz"]["sha256"]) == 64
+    assert verify_sequence(seq) is None
+    data = (seq / "gt.npz").read_bytes()
+    (seq / "gt.npz").write_bytes(data[: len(data) // 2])
+    assert "gt.npz has" in verify_sequence(seq) and "meta.json says" in verify_sequence(seq)
+    (seq / "gt.npz").write_bytes(data[:-1] + bytes([data[-1] ^ 1]))   # same size, one bit off
+    assert verify_sequence(seq) == "gt.npz does not match its checksum in meta.json"
+    (seq / "gt.npz").write_bytes(data)
+    (seq / "cameras.npz").unlink()
+    assert verify_sequence(seq) == "cameras.npz is missing"
+
+
+def test_rerun_redoes_a_damaged_sequence(small_dataset):
+    """A truncated gt.npz in one sequence and a deleted cameras.npz in the other: the rerun
+    says so, regenerates exactly those two (byte-identical to before) and ends complete;
+    --dry-run lists them as 'redo' first."""
+    from synth.dataset import generate
+    spec, root = small_dataset
+    before = {n: (root / n / "gt.npz").read_bytes() for n in ("boxing_s0_c2", "crossing_s0_c2")}
+    g = root / "boxing_s0_c2" / "gt.npz"
+    g.write_bytes(g.read_bytes()[:100])
+    (root / "crossing_s0_c2" / "cameras.npz").unlink()
+    ds = generate(spec, root, workers=1, progress=False)
+    assert ds["status"] == "complete" and ds["this_run"]["generated"] == 2
+    assert set(ds["this_run"]["redone_damaged"]) == {"boxing_s0_c2", "crossing_s0_c2"}
+    assert "cameras.npz is missing" in ds["this_run"]["redone_damaged"]["crossing_s0_c2"]
+    assert {n: (root / n / "gt.npz").read_bytes() for n in before} == before
+    again = generate(spec, root, workers=1, progress=False)
+    assert again["this_run"]["generated"] == 0 and again["this_run"]["redone_damaged"] == {}
+
+
+def test_second_run_on_a_root_is_refused(small_dataset, tmp_path, capsys):
+    """While a live process holds the root's lock a second run is one line, exit 2, and
+    touches nothing; a lock left by a dead process is taken over."""
+    import json as _json
+    import socket
+    import subprocess
+    import sys
+
+    from synth.dataset import DatasetLock, SpecError, generate, main
+    spec, root = small_dataset
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        (root / DatasetLock.NAME).write_text(_json.dumps({"pid": sleeper.pid, "host": socket.gethostname()}))
+        spec_file = tmp_path / "s.yaml"
+        spec_file.write_text("name: f\nscenes: [boxing, crossing]\nseeds: [0]\ncams: 2\nengine: labels\nframes: 12\n")
+        before = (root / "dataset.json").read_bytes()
+        assert main([str(spec_file), "--out", str(root), "--workers", "1"]) == 2
+        err = capsys.readouterr().err
+        assert f"another synth.dataset run (pid {sleeper.pid}" in err and err.count("\n") == 1
+        assert (root / "dataset.json").read_bytes() == before
+        with pytest.raises(SpecError, match="another synth.dataset run"):
+            generate(spec, root, workers=1, progress=False)
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    # the holder is dead now: its lock is stale and is taken over; the run removes it after
+    assert generate(spec, root, workers=1, progress=False)["status"] == "complete"
+    assert not (root / DatasetLock.NAME).exists()
+
+
+def test_workers_exit_when_the_main_process_is_killed(tmp_path):
+    """synth.dataset with 2 local workers on a 6-sequence spec, SIGKILLed while its workers
+    run: within 5 s no worker process is left (they watch their parent)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    spec_file = tmp_path / "s.yaml"
+    spec_file.write_text("name: k\nscenes: [boxing, crossing, dance]\nseeds: [0, 1]\ncams: 4\nengine: labels\n"
+                         "frames: 400\nocclusion: [hard]\n")
+    main_p = subprocess.Popen([sys.executable, "-m", "synth.dataset", str(spec_file), "--out", str(tmp_path / "ds"),
+                               "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def children(pid):
+        out = []
+        for d in os.listdir("/proc"):
+            if d.isdigit():
+                try:
+                    with open(f"/proc/{d}/stat") as f:
+                        if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                            out.append(int(d))
+                except (OSError, ValueError, IndexError):
+                    pass
+        return out
+
+    kids = []
+    for _ in range(200):                    # wait (up to 40 s) for the pool's workers to start
+        time.sleep(0.2)
+        kids = children(main_p.pid)
+        if len(kids) >= 2 or main_p.poll() is not None:
+            break
+    assert main_p.poll() is None and len(kids) >= 2, "the workers did not start"
+    main_p.send_signal(signal.SIGKILL)
+    main_p.wait()
+    deadline = time.time() + 5
+    alive = kids
+    while time.time() < deadline and alive:
+        time.sleep(0.2)
+        alive = [k for k in kids if os.path.exists(f"/proc/{k}") and open(f"/proc/{k}/stat").read().split()[2] != "Z"]
+    assert not alive, f"workers {alive} outlived their killed parent"
+
+
+def test_spec_size_bound_and_dask_failure(tmp_path, capsys):
+    """A spec of 2 x 20,000 sequences is one line naming its axes unless --yes (dry run
+    then lists them); an unreachable Dask scheduler leaves dataset.json 'failed' with the
+    error, not 'running'."""
+    import json as _json
+
+    from synth.dataset import main
+    big = tmp_path / "big.yaml"
+    big.write_text("name: b\nscenes: [boxing, dance]\nseeds: {start: 0, count: 20000}\nengine: labels\n")
+    assert main([str(big), "--out", str(tmp_path / "b"), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert "asks for 40,000 sequences (more than 10,000; 2 scenes x 20000 seeds x 1 cams" in err and "--yes" in err
+    small = tmp_path / "s.yaml"
+    small.write_text("name: s\nscenes: [boxing]\nseeds: [0]\nengine: labels\nframes: 10\n")
+    assert main([str(small), "--out", str(tmp_path / "d"), "--dask", "tcp://127.0.0.1:1"]) == 2
+    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+    ds = _json.loads((tmp_path / "d" / "dataset.json").read_text())
+    assert ds["status"] == "failed" and "cannot reach the Dask scheduler" in ds["error"]
+
+
+def test_coco_file_name_names_what_exists(small_dataset, tmp_path):
+    """Labels only: file_name and video are null (there is no image); a folder with the
+    camera's video: the .mp4 (frame in frame_index); with PNG frames: the PNG."""
+    import json as _json
+
+    from synth.coco import write_coco
+    from synth.io import read_sequence
+    from synth.motion.library import make_scene
+    from synth.sequence import build_sequence
+    _, root = small_dataset
+    im = _json.loads((root / "boxing_s0_c2" / "coco" / "cam0.json").read_text())["images"]
+    assert im[3]["file_name"] is None and im[3]["video"] is None and im[3]["frame_index"] == 3
+    seq = build_sequence(make_scene("boxing", 0, 12, 25.0, body="capsule"), 2)
+    folder = tmp_path / "f"
+    (folder / "views" / "cam1").mkdir(parents=True)
+    (folder / "views" / "cam0.mp4").write_bytes(b"")
+    (folder / "views" / "cam1" / "000000.png").write_bytes(b"")
+    write_coco(seq, folder)
+    c0 = _json.loads((folder / "coco" / "cam0.json").read_text())["images"][5]
+    c1 = _json.loads((folder / "coco" / "cam1.json").read_text())["images"][5]
+    assert (c0["file_name"], c0["frame_index"]) == ("views/cam0.mp4", 5)
+    assert c1["file_name"] == "views/cam1/000005.png"
+    assert read_sequence(root / "boxing_s0_c2").meta["n_frames"] == 12
+
+
+def test_preview_frames_are_bounded(small_dataset, capsys):
+    """preview --frames 5000 is one line (1..24 accepted); --frames 24 on a 12-frame
+    sequence draws 12 columns, not 24 (no frame twice)."""
+    from synth.preview import contact_sheet, main
+    _, root = small_dataset
+    assert main([str(root / "boxing_s0_c2"), "--frames", "5000"]) == 2
+    assert "--frames must be in 1..24" in capsys.readouterr().err
+    import matplotlib.image as mpimg
+    wide = mpimg.imread(contact_sheet(root / "boxing_s0_c2", 24))
+    assert wide.shape[1] < 2.6 * 13 * 120   # 12 columns of 2.6 in at 120 dpi (about 3,744 px), not 24
