@@ -18,6 +18,9 @@ DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "flex_default
 #: of kernel 5); shorter inputs give the network no temporal context and are refused
 RECEPTIVE_FIELD = 13
 MAX_VIEWS = 8
+#: a view-frame whose usable joints all lie within this many pixels of each other (all on
+#: one point) holds no pose and is treated as missing
+MIN_SPREAD_PX = 2.0
 
 
 @dataclass
@@ -39,6 +42,10 @@ class FlexOutput:
     contacts: (T, 2) probability that [right, left] foot is planted.
     root_px: (K, T, 2) the root (pelvis) pixel position each view's 2D put it at.
     refined: whether the multi-view 2D fit (:mod:`flex.fit`) refined the network's output.
+    view_mask: (K, T) bool, the view-frames whose 2D the network could use (>= 4 joints,
+        spread over more than ``MIN_SPREAD_PX``); elsewhere the output is the network's
+        guess from the other views and frames, with no evidence of that view-frame behind
+        it (a view with no True is only a guess of its root orientation).
     """
 
     joints3d: np.ndarray
@@ -49,6 +56,7 @@ class FlexOutput:
     contacts: np.ndarray
     root_px: np.ndarray
     refined: bool = False
+    view_mask: np.ndarray | None = None
 
     def to_camera_frame(self, K_intrinsics) -> np.ndarray:
         """joints3d in each view's camera frame (K, T, 17, 3), root-relative, metres, given
@@ -89,7 +97,9 @@ class FlexReconstructor:
 
     def reconstruct(self, kp2d, refine: bool = False, fit: FitConfig | None = None) -> FlexOutput:
         """kp2d: (K, T, 17, 3) pixel x, pixel y, confidence (H36M-17 order). NaN joints
-        and confidence 0 are missing; a view may be missing in some frames.
+        and confidence 0 are missing; a view may be missing in some frames (or all:
+        :attr:`FlexOutput.view_mask` says which view-frames had usable 2D). A view-frame
+        whose joints all lie on one point (spread < ``MIN_SPREAD_PX``) is missing too.
 
         refine: after the network, fit its output to the 2D of every view (:mod:`flex.fit`;
         no camera parameters; about 0.9 s per 100 frames and view on one CPU core).
@@ -108,8 +118,16 @@ class FlexReconstructor:
         a[..., 2] = np.clip(a[..., 2], 0.0, 1.0)
         if not (a[..., 2] > 0).any():
             raise ValueError("kp2d has no joint with confidence > 0")
+        used = a[..., 2] > 0
+        lo = np.where(used[..., None], a[..., :2], np.inf).min(axis=2)
+        hi = np.where(used[..., None], a[..., :2], -np.inf).max(axis=2)
+        point = used.any(-1) & ((hi - lo).max(-1) < MIN_SPREAD_PX)  # (K, T): all joints on one point
+        a[point] = 0.0
         kp = torch.from_numpy(a)[None]
         nv = normalize_views(kp)
+        if not bool(nv["view_mask"].any()):
+            raise ValueError("kp2d has no view-frame with >= 4 usable joints spread over more than "
+                             f"{MIN_SPREAD_PX:g} px; nothing to reconstruct from")
         with torch.no_grad():
             out = self.model(nv["x"], nv["log_size"], nv["view_mask"])
         if refine:
@@ -124,7 +142,8 @@ class FlexReconstructor:
                           root_rotations=root_q,
                           root_depth_over_focal=np.exp(log_zf.numpy()).astype(np.float64),
                           contacts=torch.sigmoid(out.contact_logits[0]).numpy().astype(np.float64),
-                          root_px=nv["centre"][0].numpy().astype(np.float64), refined=bool(refine))
+                          root_px=nv["centre"][0].numpy().astype(np.float64), refined=bool(refine),
+                          view_mask=nv["view_mask"][0].numpy().copy())
 
 
 def load(path=None) -> FlexReconstructor:

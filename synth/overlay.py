@@ -8,7 +8,10 @@ Joint markers: filled dot visible, ring self-occluded, cross occluded by the oth
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +41,6 @@ def _draw(img, j2, vis, colour):
 
 
 def overlay_sequence(seq_dir: Path) -> Path:
-    import cv2
     d = read_sequence(seq_dir)
     seq_dir = Path(seq_dir)
     j2, vis = d.gt["joints2d"], d.gt["visibility"]
@@ -46,8 +48,22 @@ def overlay_sequence(seq_dir: Path) -> Path:
     W, H = d.meta["image_size"]
     if not (seq_dir / "views" / "cam0.mp4").is_file():
         raise FileNotFoundError(f"{seq_dir} has no rendered views (views/cam0.mp4); render without --labels-only")
-    out = seq_dir / "overlay"
-    out.mkdir(exist_ok=True)
+    final = seq_dir / "overlay"
+    out = Path(tempfile.mkdtemp(prefix=".overlay.partial-", dir=seq_dir))  # renamed into place when whole
+    try:
+        _write_overlays(d, seq_dir, out, j2, vis, S, C, T, W, H)
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(out, final)
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    return final
+
+
+def _write_overlays(d, seq_dir, out, j2, vis, S, C, T, W, H) -> None:
+    """overlay/cam{c}.mp4 for every camera and check.png, into ``out``."""
+    import cv2
     # draw in a colour far from each subject's shirt: white/black by shirt brightness, tinted
     colours = []
     for s in d.meta["subjects"]:
@@ -80,7 +96,6 @@ def overlay_sequence(seq_dir: Path) -> Path:
     if scale < 1.0:
         grid = cv2.resize(grid, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
     cv2.imwrite(str(out / "check.png"), grid)
-    return out
 
 
 def main(argv=None) -> int:

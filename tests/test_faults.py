@@ -462,3 +462,60 @@ def test_preview_frames_are_bounded(small_dataset, capsys):
     import matplotlib.image as mpimg
     wide = mpimg.imread(contact_sheet(root / "boxing_s0_c2", 24))
     assert wide.shape[1] < 2.6 * 13 * 120   # 12 columns of 2.6 in at 120 dpi (about 3,744 px), not 24
+
+
+def test_degenerate_2d_is_not_a_pose():
+    """flex API: a view whose joints all sit on one pixel is missing (view_mask False
+    there), and the output for the other view is the same as with that view absent
+    (to 1e-5 m); one view all-NaN: view_mask says it had no 2D; nothing usable at all (all
+    views on one point) is one ValueError line."""
+    import numpy as np
+
+    from synth.motion.library import make_scene
+    from synth.sequence import build_sequence
+    seq = build_sequence(make_scene("boxing", 20_001, 30, 25.0, body="capsule"), 2)
+    kp = np.concatenate([seq.joints2d[0], np.ones(seq.joints2d[0].shape[:-1] + (1,))], axis=-1)  # (2, 30, 17, 3)
+    model = flex.load()
+    alone = model.reconstruct(kp[:1])
+    point = kp.copy()
+    point[1, ..., :2] = [320.0, 240.0]
+    out = model.reconstruct(point)
+    assert not out.view_mask[1].any() and out.view_mask[0].all()
+    nan = kp.copy()
+    nan[1] = np.nan
+    out_nan = model.reconstruct(nan)
+    assert not out_nan.view_mask[1].any()
+    np.testing.assert_allclose(out.joints3d[0], out_nan.joints3d[0], atol=1e-5)
+    assert np.abs(out_nan.joints3d[0] - alone.joints3d[0]).max() < 1e-4
+    both = kp.copy()
+    both[..., :2] = [320.0, 240.0]
+    with pytest.raises(ValueError, match="no view-frame with >= 4 usable joints spread over more than 2 px"):
+        model.reconstruct(both)
+
+
+def test_overlay_never_leaves_a_partial_folder(small_dataset, capsys):
+    """synth.overlay on a sequence whose cam1 video is 4 frames short: one line, exit 2,
+    and neither overlay/ nor a temporary folder is left (before: a partial
+    overlay/cam1.mp4); with whole videos overlay/ gets both videos and check.png."""
+    import cv2
+    import numpy as np
+
+    from synth.overlay import main
+    _, root = small_dataset
+    seq = root / "crossing_s0_c2"
+    (seq / "views").mkdir()
+    for c, n in ((0, 12), (1, 8)):
+        wr = cv2.VideoWriter(str(seq / "views" / f"cam{c}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, (640, 480))
+        for _ in range(n):
+            wr.write(np.full((480, 640, 3), 90, np.uint8))
+        wr.release()
+    assert main([str(seq)]) == 2
+    err = capsys.readouterr().err
+    assert "cam1.mp4 has fewer frames (8) than the labels (12)" in err and err.count("\n") == 1
+    assert not (seq / "overlay").exists() and not list(seq.glob(".overlay.partial-*"))
+    wr = cv2.VideoWriter(str(seq / "views" / "cam1.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, (640, 480))
+    for _ in range(12):
+        wr.write(np.full((480, 640, 3), 90, np.uint8))
+    wr.release()
+    assert main([str(seq)]) == 0
+    assert sorted(p.name for p in (seq / "overlay").iterdir()) == ["cam0.mp4", "cam1.mp4", "check.png"]
