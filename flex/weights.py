@@ -47,7 +47,11 @@ def read(path, kind: str = "weights") -> dict:
         st = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # pickle, zip, EOF and torch's own errors: all mean "not a usable file"
         first = first_line(e)
-        if "Weights only load failed" in first or "Unsupported global" in str(e):
+        import zipfile
+        if not zipfile.is_zipfile(path) and path.read_bytes()[:1] != b"\x80":
+            # torch files are zip archives (older ones a pickle, protocol 2+ starts 0x80)
+            first = "not a torch file (neither a zip archive nor a pickle: truncated or another format)"
+        elif "Weights only load failed" in first or "Unsupported global" in str(e):
             first = "it asks to run code or build objects, refused (only tensors, dicts, lists, strings and numbers load)"
         raise WeightsError(f"{path} is not a loadable FLEX file: {first}") from None
     if not isinstance(st, dict):
