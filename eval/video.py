@@ -1,0 +1,335 @@
+"""FLEX on your own videos: several uncalibrated videos of one or two people -> 3D motion.
+
+    python -m flex.video cam0.mp4 cam1.mp4 [...] --out motion/ [--people 2] [--offsets 0 12 ...]
+                         [--no-refine] [--weights W.pt] [--overwrite]
+
+The evaluator's real-detector path without any ground truth: BlazePose in tracked crops
+per video (:mod:`eval.mediapipe_detector`, tracks mode, with appearance), the robust
+per-view tracker (:func:`eval.tracking.track_view_robust`), the camera-free cross-view
+association (:func:`eval.tracking.associate_views` on FLEX consistency, motion and
+appearance, :func:`eval.pipeline.association_cues`), then FLEX per person (with the
+multi-view 2D fit unless ``--no-refine``).
+
+Videos: 1 to 8 (``flex.api.MAX_VIEWS``), any resolution each. Start times: ``--offsets``
+gives, per video, the frames to skip at its start so that frame 0 of every video is the
+same instant; the common length is the shortest remainder. All videos must have one frame
+rate (within 1%): resample the others first (e.g. ``ffmpeg -i in.mp4 -r 25 out.mp4``).
+
+Output (``--out``, written to a temporary folder and renamed into place when complete):
+``person{k}.bvh`` (our rig, Blender-importable, the motion in view 0's upright frame),
+``person{k}.npz`` (joints3d per view (K, T, 17, 3) m, rotations (T, 20, 4), bones (10,),
+contacts (T, 2), root_rotations, view_mask, the tracked 2D kp2d (K, T, 17, 3)),
+``overlay.mp4`` (the videos side by side, each person's tracked 2D in its own colour) and
+``summary.json`` (inputs, offsets, frames, people found per view, timings).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+MAX_PEOPLE = 2
+#: colours (BGR) of person 0 and 1 in the overlay
+COLOURS = ((0, 200, 255), (255, 80, 200))
+
+
+class VideoError(ValueError):
+    """A bad input video or option; the message names the file and the problem."""
+
+
+@dataclass
+class VideoInfo:
+    path: Path
+    n_frames: int
+    fps: float
+    width: int
+    height: int
+
+
+def probe(path) -> VideoInfo:
+    """Frames, frame rate and size of a video; VideoError when missing or unreadable."""
+    import cv2
+    p = Path(path)
+    if not p.is_file():
+        raise VideoError(f"{p}: no such video file")
+    cap = cv2.VideoCapture(str(p))
+    try:
+        if not cap.isOpened():
+            raise VideoError(f"{p}: not a readable video (OpenCV cannot open it)")
+        n = 0
+        while cap.grab():  # count decodable frames (the header's count can lie)
+            n += 1
+        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    finally:
+        cap.release()
+    if n < 2:
+        raise VideoError(f"{p}: {n} readable frame(s); at least 2 are needed")
+    if not fps > 0:
+        raise VideoError(f"{p}: the video does not say its frame rate")
+    return VideoInfo(p, n, fps, w, h)
+
+
+def detect_video(info: VideoInfo, n_people: int, offset: int, n_frames: int, margin: float = 0.25,
+                 progress=None) -> tuple[list, list, dict]:
+    """BlazePose in tracked crops on frames ``offset .. offset + n_frames - 1`` of one video.
+
+    Returns per frame the (N_t, 17, 3) detections (x px, y px, confidence; people with >= 4
+    joints), their (N_t, F) appearance descriptors, and timings."""
+    import cv2
+
+    from . import mediapipe_detector as MD
+    from .tracking import MIN_JOINTS
+    model = MD.BlazePose()
+    dets, feats = [], []
+    t0 = time.perf_counter()
+    cap = cv2.VideoCapture(str(info.path))
+    try:
+        for _ in range(offset):
+            cap.grab()
+        prev = [None] * n_people
+        for t in range(n_frames):
+            ok, img = cap.read()
+            if not ok:
+                raise VideoError(f"{info.path}: frame {offset + t} cannot be read")
+            H, W = img.shape[:2]
+            found = MD._track_frame(model, img, prev, margin)
+            prev = found
+            app = MD._appearance(img, found)
+            rows, frows = [], []
+            for k, lm in enumerate(found):
+                if lm is None:
+                    continue
+                kp = MD._to_h36m_image(lm, W, H)
+                if (kp[:, 2] > 0).sum() >= MIN_JOINTS:
+                    rows.append(kp)
+                    frows.append(app[k])
+            dets.append(np.array(rows, float).reshape(-1, 17, 3))
+            feats.append(np.array(frows, float).reshape(len(rows), -1))
+            if progress is not None:
+                progress(1)
+    finally:
+        cap.release()
+        model.close()
+    return dets, feats, {"seconds": time.perf_counter() - t0, "model_calls": model.n_calls}
+
+
+@dataclass
+class VideoResult:
+    infos: list
+    offsets: list
+    n_frames: int
+    fps: float
+    people: list = field(default_factory=list)        # per person: FlexOutput
+    kp: list = field(default_factory=list)            # per person: (K, T, 17, 3) tracked 2D
+    found_share: list = field(default_factory=list)   # per person: (K,) share of frames detected
+    timings: dict = field(default_factory=dict)
+
+
+def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = True, weights=None,
+                       progress: bool = True) -> VideoResult:
+    """Detect, track, associate and reconstruct (see the module docstring)."""
+    import flex
+    from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
+    from tqdm import tqdm
+
+    from .pipeline import association_cues
+    from .tracking import associate_views, track_features, track_view_robust
+    paths = [Path(p) for p in paths]
+    if not 1 <= len(paths) <= MAX_VIEWS:
+        raise VideoError(f"give 1 to {MAX_VIEWS} videos, got {len(paths)}")
+    if not 1 <= n_people <= MAX_PEOPLE:
+        raise VideoError(f"--people must be 1 or 2, got {n_people}")
+    offsets = [0] * len(paths) if offsets is None else [int(o) for o in offsets]
+    if len(offsets) != len(paths) or any(o < 0 for o in offsets):
+        raise VideoError(f"--offsets needs one frame count >= 0 per video ({len(paths)}), got {offsets}")
+    infos = [probe(p) for p in paths]
+    fps = infos[0].fps
+    for i in infos[1:]:
+        if abs(i.fps / fps - 1) > 0.01:
+            raise VideoError(f"{i.path}: {i.fps:g} fps, but {infos[0].path} is {fps:g} fps; give videos of one "
+                             f"frame rate (resample, e.g. ffmpeg -i in.mp4 -r {fps:g} out.mp4)")
+    T = min(i.n_frames - o for i, o in zip(infos, offsets))
+    if T < RECEPTIVE_FIELD:
+        raise VideoError(f"after the offsets the videos share {max(T, 0)} frames; FLEX needs at least {RECEPTIVE_FIELD}")
+    res = VideoResult(infos=infos, offsets=offsets, n_frames=T, fps=fps)
+    model = flex.load(weights)
+    t0 = time.perf_counter()
+    tracks, feats_t = [], []
+    bar = tqdm(total=T * len(paths), desc="detecting people", unit="frame", disable=not progress)
+    det_s = 0.0
+    try:
+        for info, off in zip(infos, offsets):
+            dets, feats, di = detect_video(info, n_people, off, T, progress=bar.update)
+            det_s += di["seconds"]
+            tr, asg = track_view_robust(dets, feats, n_tracks=n_people)
+            tracks.append(tr)
+            feats_t.append(track_features(asg, feats))
+    finally:
+        bar.close()
+    t1 = time.perf_counter()
+    if len(paths) > 1 and n_people > 1:
+        subjects = associate_views(tracks, lambda *hyp: association_cues(model, *hyp), features_per_view=feats_t)
+    else:
+        subjects = [np.stack([tracks[c][k] for c in range(len(paths))]) for k in range(n_people)]
+    t2 = time.perf_counter()
+    for k, kp in enumerate(subjects):
+        present = (np.nan_to_num(kp[..., 2]) > 0).sum(-1) >= 4  # (K, T)
+        if not present.any():
+            raise VideoError(f"person {k} was never found in any video (asked for --people {n_people}); "
+                             "try --people 1")
+        res.people.append(model.reconstruct(kp, refine=refine))
+        res.kp.append(kp)
+        res.found_share.append(present.mean(axis=1))
+    res.timings = {"detect_s": round(det_s, 2), "track_s": round(t1 - t0 - det_s, 2),
+                   "associate_s": round(t2 - t1, 2), "reconstruct_s": round(time.perf_counter() - t2, 2)}
+    return res
+
+
+def _overlay(res: VideoResult, path: Path, max_width: int = 1920) -> None:
+    """The videos side by side (each scaled to a common height), each person's 2D drawn."""
+    import cv2
+
+    from geometry.skeleton import H36M_PARENTS
+    K = len(res.infos)
+    h = min(i.height for i in res.infos)
+    widths = [int(round(i.width * h / i.height)) for i in res.infos]
+    scale = min(1.0, max_width / sum(widths))
+    hh, ws = int(h * scale) // 2 * 2, [int(w * scale) // 2 * 2 for w in widths]
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), res.fps, (sum(ws), hh))
+    caps = [cv2.VideoCapture(str(i.path)) for i in res.infos]
+    try:
+        for cap, off in zip(caps, res.offsets):
+            for _ in range(off):
+                cap.grab()
+        for t in range(res.n_frames):
+            tiles = []
+            for c in range(K):
+                ok, img = caps[c].read()
+                if not ok:
+                    img = np.zeros((res.infos[c].height, res.infos[c].width, 3), np.uint8)
+                sx, sy = ws[c] / img.shape[1], hh / img.shape[0]
+                img = cv2.resize(img, (ws[c], hh), interpolation=cv2.INTER_AREA)
+                for k, kp in enumerate(res.kp):
+                    p = kp[c, t]
+                    ok_j = np.nan_to_num(p[:, 2]) > 0
+                    xy = np.nan_to_num(p[:, :2]) * [sx, sy]
+                    for j, par in enumerate(H36M_PARENTS):
+                        if par >= 0 and ok_j[j] and ok_j[par]:
+                            cv2.line(img, tuple(int(v) for v in xy[j]), tuple(int(v) for v in xy[par]),
+                                     COLOURS[k % 2], 2, cv2.LINE_AA)
+                cv2.putText(img, f"view {c}  frame {t}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1,
+                            cv2.LINE_AA)
+                tiles.append(img)
+            wr.write(np.concatenate(tiles, axis=1))
+    finally:
+        for cap in caps:
+            cap.release()
+        wr.release()
+
+
+def write_outputs(res: VideoResult, out: Path, command: str = "") -> Path:
+    """person{k}.bvh / .npz, overlay.mp4, summary.json into ``out`` (atomically)."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    os.chmod(tmp, 0o755)  # mkdtemp makes it private; the result is an ordinary folder
+    try:
+        for k, o in enumerate(res.people):
+            o.to_bvh(tmp / f"person{k}.bvh", fps=res.fps)
+            np.savez_compressed(tmp / f"person{k}.npz", joints3d=o.joints3d, rotations=o.rotations, bones=o.bones,
+                                contacts=o.contacts, root_rotations=o.root_rotations, view_mask=o.view_mask,
+                                kp2d=res.kp[k], root_depth_over_focal=o.root_depth_over_focal, fps=res.fps)
+        _overlay(res, tmp / "overlay.mp4")
+        summary = {"command": command, "videos": [str(i.path) for i in res.infos], "offsets": res.offsets,
+                   "fps": res.fps, "n_frames": res.n_frames, "refined": bool(res.people[0].refined),
+                   "people": [{"found_share_per_view": [round(float(x), 3) for x in s]} for s in res.found_share],
+                   "timings_s": res.timings,
+                   "sizes": [[i.width, i.height] for i in res.infos]}
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=1))
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def score_against_sequence(out_dir, seq_dir) -> dict:
+    """Score ``flex.video`` output against a rendered sequence's ground truth (which the
+    video path never saw): each output person is matched to the true subject it fits best
+    (the lower-error one-to-one matching), MPJPE (mm, the paper's bone rescale) over the
+    view-frames the person was detected in, as :func:`eval.pipeline.evaluate_sequence`
+    scores FLEX. Needs the sequence's views in camera order and no offsets."""
+    from synth.io import read_sequence
+
+    from . import metrics as M
+    from .baselines import subject_frames, world_to_camera_root_relative
+    from geometry.camera import camera_to_subject
+    d = read_sequence(seq_dir)
+    X, cams = d.gt["joints3d_world"], d.cameras
+    S = X.shape[0]
+    people = [np.load(p) for p in sorted(Path(out_dir).glob("person*.npz"))]
+    T = people[0]["joints3d"].shape[1]
+    gts = []
+    for s in range(S):
+        R_subj = subject_frames(X[s, :T, 0], cams["R"][:, :T], cams["t"][:, :T])
+        gts.append(camera_to_subject(world_to_camera_root_relative(X[s, :T], cams["R"][:, :T], cams["t"][:, :T]), R_subj))
+    err = np.array([[M.mpjpe(p["joints3d"], g, valid=p["view_mask"]) for g in gts] for p in people])
+    import itertools
+    best = min(itertools.permutations(range(S), len(people)), key=lambda perm: sum(err[k, s] for k, s in enumerate(perm)))
+    return {"per_person_mpjpe_mm": [round(float(err[k, s]), 1) for k, s in enumerate(best)],
+            "true_subject": list(best), "mpjpe_mm": round(float(np.mean([err[k, s] for k, s in enumerate(best)])), 1)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m flex.video", description=__doc__.split("\n")[0])
+    p.add_argument("videos", nargs="+", help="1-8 videos of the same people at the same time, one per camera")
+    p.add_argument("--out", required=True, help="output folder (created; refused if it exists, unless --overwrite)")
+    p.add_argument("--people", type=int, default=2, help="people in the videos: 1 or 2 (default 2)")
+    p.add_argument("--offsets", type=int, nargs="+", default=None, metavar="N",
+                   help="per video, frames to skip at its start so that all start at the same instant (default 0)")
+    p.add_argument("--no-refine", action="store_true", help="the network alone (no multi-view 2D fit)")
+    p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled ones)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder written by flex.video")
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    try:
+        if not str(a.out).strip():
+            raise VideoError("--out is empty; name the output folder, e.g. --out motion")
+        if out.exists() and not (a.overwrite and (out / "summary.json").is_file()):
+            raise VideoError(f"{out} exists; choose another --out" + (
+                "" if not (out / "summary.json").is_file() else ", or pass --overwrite to replace it"))
+        import shlex
+        command = "python -m flex.video " + " ".join(shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:]))
+        t0 = time.perf_counter()
+        res = reconstruct_videos(a.videos, n_people=a.people, offsets=a.offsets, refine=not a.no_refine,
+                                 weights=a.weights)
+        res.timings["total_s"] = round(time.perf_counter() - t0, 2)
+        write_outputs(res, out, command)
+    except (VideoError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:  # weights, shapes: one line
+        print(f"error: {str(e).splitlines()[0]}", file=sys.stderr)
+        return 2
+    t = res.timings
+    print(f"wrote {out}/: {len(res.people)} person(s), {len(res.infos)} views x {res.n_frames} frames in "
+          f"{t['total_s']:.0f} s (detection {t['detect_s']:.0f} s, association {t['associate_s']:.0f} s, "
+          f"reconstruction {t['reconstruct_s']:.0f} s)")
+    for k, s in enumerate(res.found_share):
+        print(f"  person {k}: found in {', '.join(f'{100 * x:.0f}%' for x in s)} of the frames per view")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
