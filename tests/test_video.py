@@ -1,0 +1,117 @@
+"""python -m flex.video: uncalibrated videos -> 3D motion, checked against the evaluator's
+real-detector path on a rendered sequence, and its bad-input lines."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+cv2 = pytest.importorskip("cv2")
+
+from eval.video import VideoError, probe  # noqa: E402
+from flex.video import main  # noqa: E402
+
+
+def _video(path, n, fps=25.0, size=(160, 120), value=90):
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    for _ in range(n):
+        wr.write(np.full((size[1], size[0], 3), value, np.uint8))
+    wr.release()
+    return path
+
+
+@pytest.mark.parametrize("make,extra,message", [
+    (lambda d: [d / "nope.mp4"], [], "nope.mp4: no such video file"),
+    (lambda d: [_text(d / "text.mp4")], [], "text.mp4: not a readable video"),
+    (lambda d: [_video(d / "one.mp4", 1)], [], "one.mp4: 1 readable frame(s); at least 2 are needed"),
+    (lambda d: [_video(d / "a.mp4", 20), _video(d / "b.mp4", 20, fps=30.0)], [], "b.mp4: 30 fps, but"),
+    (lambda d: [_video(d / "a.mp4", 20), _video(d / "b.mp4", 20)], ["--offsets", "0"], "--offsets needs one frame count"),
+    (lambda d: [_video(d / "a.mp4", 20), _video(d / "b.mp4", 20)], ["--offsets", "0", "10"], "share 10 frames; FLEX needs at least 13"),
+    (lambda d: [_video(d / "a.mp4", 20)], ["--people", "3"], "--people must be 1 or 2"),
+])
+def test_bad_input_is_one_line(tmp_path, capsys, make, extra, message):
+    """Each bad input: exit 2, one line naming the file and the problem, no --out folder
+    and no temporary folder left."""
+    paths = make(tmp_path)
+    out = tmp_path / "motion"
+    assert main([str(p) for p in paths] + ["--out", str(out)] + extra) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+    assert not out.exists() and not list(tmp_path.glob(".motion.partial-*"))
+
+
+def _text(p):
+    p.write_text("not a video")
+    return p
+
+
+def test_existing_out_is_refused(tmp_path, capsys):
+    """--out that exists is refused (one line); a folder that flex.video did not write is
+    refused even with --overwrite."""
+    v = _video(tmp_path / "a.mp4", 20)
+    (tmp_path / "motion").mkdir()
+    assert main([str(v), "--out", str(tmp_path / "motion"), "--overwrite"]) == 2
+    assert "motion exists; choose another --out" in capsys.readouterr().err
+
+
+def test_probe_counts_decodable_frames(tmp_path):
+    info = probe(_video(tmp_path / "a.mp4", 17, fps=30.0, size=(200, 100)))
+    assert (info.n_frames, info.fps, info.width, info.height) == (17, 30.0, 200, 100)
+    with pytest.raises(VideoError, match="no such video"):
+        probe(tmp_path / "b.mp4")
+
+
+@pytest.mark.blender
+def test_videos_of_a_rendered_sequence_match_the_evaluator(tmp_path):
+    """A rendered boxing sequence (2 cameras x 20 frames, 320x240): flex.video on its two
+    videos alone writes person0/1 .bvh/.npz, overlay.mp4 and summary.json. Each person's
+    tracked 2D is exactly one subject's 2D in the evaluator's real-detector path on the
+    same sequence (the same detections, tracker and association; only the evaluator knows
+    who is who), so its FLEX + fit output is that subject's to 1e-6 m: scored with the
+    same person matching, the same MPJPE (the goal: within 5%; the 4 x 250-frame number is
+    benchmarks/video_vs_eval.py's). The evaluator itself scores a subject against the true
+    person most of its views' tracks belong to, which on this tiny sequence (one person
+    missed in view 0) can differ from score_against_sequence's best one-to-one matching.
+    The BVH reads back as our rig."""
+    pytest.importorskip("bpy")
+    pytest.importorskip("mediapipe")
+    import flex
+    from eval import metrics as M
+    from eval.pipeline import EvalConfig, evaluate_sequence
+    from eval.video import score_against_sequence
+    from synth.io import read_sequence
+    from synth.motion.bvh import read_rig_bvh
+    from synth.render import main as render
+    assert render(["--scene", "boxing", "--cams", "2", "--frames", "20", "--res", "320x240",
+                   "--out", str(tmp_path / "seqs")]) == 0
+    seq = tmp_path / "seqs" / "boxing_s0"
+    out = tmp_path / "motion"
+    assert main([str(seq / "views" / "cam0.mp4"), str(seq / "views" / "cam1.mp4"), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["overlay.mp4", "person0.bvh", "person0.npz", "person1.bvh",
+                                                     "person1.npz", "summary.json"]
+    people = [np.load(out / f"person{k}.npz") for k in range(2)]
+    z = people[0]
+    assert z["joints3d"].shape == (2, 20, 17, 3) and z["rotations"].shape == (20, 20, 4) and z["kp2d"].shape == (2, 20, 17, 3)
+    clip = read_rig_bvh(out / "person0.bvh")
+    assert clip.n_frames == 20 and np.allclose(clip.bone_lengths, z["bones"], atol=1e-5)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_frames"] == 20 and summary["refined"] and summary["fps"] == 25.0
+    d = read_sequence(seq)
+    res = evaluate_sequence(d, flex.load(), EvalConfig(detector="mediapipe", views_ablation=False))
+    for p in people:
+        same = [sr for sr in res.subjects if np.array_equal(np.nan_to_num(sr.kp), np.nan_to_num(p["kp2d"]))]
+        assert len(same) == 1
+        np.testing.assert_allclose(p["joints3d"], same[0].preds["flex_fit"], atol=1e-6)
+    v = score_against_sequence(out, seq)
+    assert sorted(v["true_subject"]) == [0, 1] and np.isfinite(v["mpjpe_mm"])
+
+
+def test_nobody_in_the_videos_is_one_line(tmp_path, capsys):
+    """Two grey videos (nobody in them): 'person 0 was never found', exit 2, no --out."""
+    pytest.importorskip("mediapipe")
+    a, b = _video(tmp_path / "a.mp4", 16), _video(tmp_path / "b.mp4", 16)
+    assert main([str(a), str(b), "--people", "1", "--out", str(tmp_path / "motion")]) == 2
+    err = capsys.readouterr().err
+    assert "person 0 was never found in any video" in err and err.count("\n") == 1
+    assert not (tmp_path / "motion").exists()
