@@ -87,6 +87,7 @@ def detect_video(info: VideoInfo, n_people: int, offset: int, n_frames: int, mar
     import cv2
 
     from . import mediapipe_detector as MD
+    from .appearance import N_FEATURES
     from .tracking import MIN_JOINTS
     model = MD.BlazePose()
     dets, feats = [], []
@@ -113,7 +114,7 @@ def detect_video(info: VideoInfo, n_people: int, offset: int, n_frames: int, mar
                     rows.append(kp)
                     frows.append(app[k])
             dets.append(np.array(rows, float).reshape(-1, 17, 3))
-            feats.append(np.array(frows, float).reshape(len(rows), -1))
+            feats.append(np.array(frows, float).reshape(len(rows), N_FEATURES))
             if progress is not None:
                 progress(1)
     finally:

@@ -77,7 +77,6 @@ def test_videos_of_a_rendered_sequence_match_the_evaluator(tmp_path):
     pytest.importorskip("bpy")
     pytest.importorskip("mediapipe")
     import flex
-    from eval import metrics as M
     from eval.pipeline import EvalConfig, evaluate_sequence
     from eval.video import score_against_sequence
     from synth.io import read_sequence
@@ -112,6 +111,6 @@ def test_nobody_in_the_videos_is_one_line(tmp_path, capsys):
     pytest.importorskip("mediapipe")
     a, b = _video(tmp_path / "a.mp4", 16), _video(tmp_path / "b.mp4", 16)
     assert main([str(a), str(b), "--people", "1", "--out", str(tmp_path / "motion")]) == 2
-    err = capsys.readouterr().err
-    assert "person 0 was never found in any video" in err and err.count("\n") == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bar
+    assert err.startswith("error: person 0 was never found in any video")
     assert not (tmp_path / "motion").exists()
