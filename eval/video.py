@@ -12,7 +12,12 @@ multi-view 2D fit unless ``--no-refine``).
 
 Videos: 1 to 8 (``flex.api.MAX_VIEWS``), any resolution each. Start times: ``--offsets``
 gives, per video, the frames to skip at its start so that frame 0 of every video is the
-same instant; the common length is the shortest remainder. All videos must have one frame
+same instant; the common length is the shortest remainder. ``--offsets auto`` finds them
+from the 2D motion (:func:`align_offsets`: the lag, up to 3 s, that best correlates each
+view's pose speed with view 0's) and reports how sure it is; when it is not sure
+(:data:`MIN_ALIGN_CONFIDENCE`) it refuses rather than reconstruct from misaligned views.
+Measured: exact 2D of every scene aligns; BlazePose 2D of a boxing test sequence did not
+(the refusal case), so give ``--offsets`` for real footage when you can. All videos must have one frame
 rate (within 1%): resample the others first (e.g. ``ffmpeg -i in.mp4 -r 25 out.mp4``).
 
 Output (``--out``, written to a temporary folder and renamed into place when complete):
@@ -123,6 +128,69 @@ def detect_video(info: VideoInfo, n_people: int, offset: int, n_frames: int, mar
     return dets, feats, {"seconds": time.perf_counter() - t0, "model_calls": model.n_calls}
 
 
+#: automatic alignment searches lags up to this many seconds (and a third of the shortest video)
+MAX_LAG_S = 3.0
+#: --offsets auto refuses (asks for --offsets) when a view's correlation margin is below
+#: this: on exact 2D of the three scenes the right lags came with margins 0.08-0.60; on
+#: BlazePose 2D of a rendered boxing test sequence, with 10 / 4 frames cut from two views,
+#: the lags found were wrong and their margins 0.01-0.05
+MIN_ALIGN_CONFIDENCE = 0.05
+
+
+def motion_signal(tracks: np.ndarray) -> np.ndarray:
+    """(T,) how fast the 2D poses of one view move: per frame, the mean over tracked people
+    and joints of the joint displacement to the next frame over that person's 2D body size
+    (root-relative, so camera pans do not count); 0 where nobody is seen in both frames.
+    tracks: (P, T, 17, 3) x px, y px, confidence (NaN / 0 missing)."""
+    xy = np.where((np.nan_to_num(tracks[..., 2]) > 0)[..., None], tracks[..., :2], np.nan)
+    rel = xy - xy[:, :, :1]
+    size = np.nanmedian(np.linalg.norm(rel, axis=-1), axis=(1, 2))            # (P,)
+    d = np.linalg.norm(np.diff(rel, axis=1), axis=-1) / np.maximum(size, 1e-6)[:, None, None]
+    with np.errstate(all="ignore"):
+        sig = np.nanmean(d, axis=(0, 2))                                          # (T-1,)
+    sig = np.nan_to_num(np.append(sig, sig[-1:] if len(sig) else 0.0))
+    return sig
+
+
+def align_offsets(signals: list, max_lag: int) -> tuple[list, list]:
+    """Frame offsets that start every view at the same instant, from their motion signals.
+
+    For view c > 0 the lag l (|l| <= max_lag) maximising the normalised correlation of
+    view 0's signal at t with view c's at t + l; offsets = lags shifted to be >= 0.
+    Returns (offsets, confidence per view): view 0's confidence is 1; view c's is the
+    margin of its best correlation over the best one more than 3 frames from it (0: no
+    clear peak)."""
+    def z(x):
+        return (x - x.mean()) / max(x.std(), 1e-9)
+    ref = z(np.asarray(signals[0], float))
+    lags, conf = [0], [1.0]
+    for sig in signals[1:]:
+        s = z(np.asarray(sig, float))
+        cand = range(-max_lag, max_lag + 1)
+        corr = []
+        for lag in cand:
+            a, b = (ref[:len(ref) - lag], s[lag:]) if lag >= 0 else (ref[-lag:], s[:len(s) + lag])
+            n = min(len(a), len(b))
+            corr.append(float(np.mean(z(a[:n]) * z(b[:n]))) if n >= 8 else -np.inf)
+        corr = np.array(corr)
+        k = int(np.argmax(corr))
+        far = np.abs(np.arange(len(corr)) - k) > 3
+        second = corr[far].max() if far.any() else -np.inf
+        lags.append(list(cand)[k])
+        conf.append(round(float(corr[k] - second), 3) if np.isfinite(second) else 0.0)
+    m = min(lags)
+    return [lag - m for lag in lags], conf
+
+
+def check_alignment(offsets, conf, paths) -> None:
+    """VideoError unless every view's alignment margin reaches MIN_ALIGN_CONFIDENCE."""
+    weak = [f"{Path(p).name} (offset {o}, margin {c:.3f})" for p, o, c in zip(paths, offsets, conf)
+            if c < MIN_ALIGN_CONFIDENCE]
+    if weak:
+        raise VideoError(f"--offsets auto is not sure of {', '.join(weak)}: the 2D motion does not fix the lag "
+                         f"(margin < {MIN_ALIGN_CONFIDENCE}); give the offsets with --offsets N N ...")
+
+
 @dataclass
 class VideoResult:
     infos: list
@@ -133,6 +201,7 @@ class VideoResult:
     kp: list = field(default_factory=list)            # per person: (K, T, 17, 3) tracked 2D
     found_share: list = field(default_factory=list)   # per person: (K,) share of frames detected
     timings: dict = field(default_factory=dict)
+    alignment: dict | None = None                     # --offsets auto: offsets found, confidence
 
 
 def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = True, weights=None,
@@ -149,7 +218,14 @@ def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = Tr
         raise VideoError(f"give 1 to {MAX_VIEWS} videos, got {len(paths)}")
     if not 1 <= n_people <= MAX_PEOPLE:
         raise VideoError(f"--people must be 1 or 2, got {n_people}")
-    offsets = [0] * len(paths) if offsets is None else [int(o) for o in offsets]
+    auto = offsets == "auto" or offsets == ["auto"]
+    if auto:
+        offsets = [0] * len(paths)
+    else:
+        try:
+            offsets = [0] * len(paths) if offsets is None else [int(o) for o in offsets]
+        except (TypeError, ValueError):
+            raise VideoError(f"--offsets takes 'auto' or one frame count per video, got {offsets}") from None
     if len(offsets) != len(paths) or any(o < 0 for o in offsets):
         raise VideoError(f"--offsets needs one frame count >= 0 per video ({len(paths)}), got {offsets}")
     infos = [probe(p) for p in paths]
@@ -161,21 +237,34 @@ def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = Tr
     T = min(i.n_frames - o for i, o in zip(infos, offsets))
     if T < RECEPTIVE_FIELD:
         raise VideoError(f"after the offsets the videos share {max(T, 0)} frames; FLEX needs at least {RECEPTIVE_FIELD}")
-    res = VideoResult(infos=infos, offsets=offsets, n_frames=T, fps=fps)
     model = flex.load(weights)
     t0 = time.perf_counter()
     tracks, feats_t = [], []
-    bar = tqdm(total=T * len(paths), desc="detecting people", unit="frame", disable=not progress)
+    lengths = [i.n_frames for i in infos] if auto else [T] * len(infos)
+    bar = tqdm(total=sum(lengths), desc="detecting people", unit="frame", disable=not progress)
     det_s = 0.0
     try:
-        for info, off in zip(infos, offsets):
-            dets, feats, di = detect_video(info, n_people, off, T, progress=bar.update)
+        for info, off, n in zip(infos, offsets, lengths):
+            dets, feats, di = detect_video(info, n_people, off, n, progress=bar.update)
             det_s += di["seconds"]
             tr, asg = track_view_robust(dets, feats, n_tracks=n_people)
             tracks.append(tr)
             feats_t.append(track_features(asg, feats))
     finally:
         bar.close()
+    align = None
+    if auto:
+        max_lag = int(min(MAX_LAG_S * fps, min(lengths) // 3))
+        offsets, conf = align_offsets([motion_signal(tr) for tr in tracks], max_lag)
+        check_alignment(offsets, conf, paths)
+        T = min(n - o for n, o in zip(lengths, offsets))
+        if T < RECEPTIVE_FIELD:
+            raise VideoError(f"the offsets found ({offsets}) leave {T} common frames; FLEX needs {RECEPTIVE_FIELD}")
+        tracks = [tr[:, o:o + T] for tr, o in zip(tracks, offsets)]
+        feats_t = [f[:, o:o + T] for f, o in zip(feats_t, offsets)]
+        align = {"offsets": offsets, "confidence": conf, "max_lag_frames": max_lag}
+    res = VideoResult(infos=infos, offsets=offsets, n_frames=T, fps=fps)
+    res.alignment = align
     t1 = time.perf_counter()
     if len(paths) > 1 and n_people > 1:
         subjects = associate_views(tracks, lambda *hyp: association_cues(model, *hyp), features_per_view=feats_t)
@@ -251,6 +340,7 @@ def write_outputs(res: VideoResult, out: Path, command: str = "") -> Path:
                                 kp2d=res.kp[k], root_depth_over_focal=o.root_depth_over_focal, fps=res.fps)
         _overlay(res, tmp / "overlay.mp4")
         summary = {"command": command, "videos": [str(i.path) for i in res.infos], "offsets": res.offsets,
+                   "alignment": res.alignment,
                    "fps": res.fps, "n_frames": res.n_frames, "refined": bool(res.people[0].refined),
                    "people": [{"found_share_per_view": [round(float(x), 3) for x in s]} for s in res.found_share],
                    "timings_s": res.timings,
@@ -297,8 +387,9 @@ def main(argv=None) -> int:
     p.add_argument("videos", nargs="+", help="1-8 videos of the same people at the same time, one per camera")
     p.add_argument("--out", required=True, help="output folder (created; refused if it exists, unless --overwrite)")
     p.add_argument("--people", type=int, default=2, help="people in the videos: 1 or 2 (default 2)")
-    p.add_argument("--offsets", type=int, nargs="+", default=None, metavar="N",
-                   help="per video, frames to skip at its start so that all start at the same instant (default 0)")
+    p.add_argument("--offsets", nargs="+", default=None, metavar="N|auto",
+                   help="per video, frames to skip at its start so that all start at the same instant (default 0), "
+                        "or 'auto': found from the 2D motion (the offsets and how sure are reported)")
     p.add_argument("--no-refine", action="store_true", help="the network alone (no multi-view 2D fit)")
     p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled ones)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder written by flex.video")
@@ -327,6 +418,9 @@ def main(argv=None) -> int:
     print(f"wrote {out}/: {len(res.people)} person(s), {len(res.infos)} views x {res.n_frames} frames in "
           f"{t['total_s']:.0f} s (detection {t['detect_s']:.0f} s, association {t['associate_s']:.0f} s, "
           f"reconstruction {t['reconstruct_s']:.0f} s)")
+    if res.alignment is not None:
+        print(f"  offsets found: {res.alignment['offsets']} frames (confidence per view, correlation margin: "
+              f"{res.alignment['confidence']})")
     for k, s in enumerate(res.found_share):
         print(f"  person {k}: found in {', '.join(f'{100 * x:.0f}%' for x in s)} of the frames per view")
     return 0

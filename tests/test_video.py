@@ -114,3 +114,26 @@ def test_nobody_in_the_videos_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress bar
     assert err.startswith("error: person 0 was never found in any video")
     assert not (tmp_path / "motion").exists()
+
+
+@pytest.mark.parametrize("scene", ["boxing", "dance"])
+def test_alignment_from_2d_motion(scene):
+    """Exact 2D of a 3-camera labels-only sequence, 7 frames cut from the start of view 1
+    and 3 from view 2: align_offsets finds offsets [7, 0, 4] (skip 7 frames of view 0 and 4
+    of view 2 to start with view 1), each view's margin above MIN_ALIGN_CONFIDENCE
+    (measured 0.25-0.60). Signals of noise have no clear peak: check_alignment refuses them."""
+    from eval.video import MIN_ALIGN_CONFIDENCE, align_offsets, check_alignment, motion_signal
+    from synth.motion.library import make_scene
+    from synth.sequence import build_sequence
+    seq = build_sequence(make_scene(scene, 20_001, 150, 25.0, body="capsule"), 3)
+    kp = np.concatenate([seq.joints2d, np.ones(seq.joints2d.shape[:-1] + (1,))], axis=-1)
+    kp[..., 2] = np.where(seq.visibility < 3, 1.0, 0.0)   # in the image
+    cut = [0, 7, 3]
+    offsets, conf = align_offsets([motion_signal(kp[:, c, cut[c]:]) for c in range(3)], max_lag=50)
+    assert offsets == [7, 0, 4] and min(conf) >= MIN_ALIGN_CONFIDENCE, conf
+    check_alignment(offsets, conf, ["a.mp4", "b.mp4", "c.mp4"])
+    rng = np.random.default_rng(0)
+    noise = [rng.normal(size=150) for _ in range(3)]
+    offsets, conf = align_offsets(noise, max_lag=50)
+    with pytest.raises(VideoError, match="--offsets auto is not sure of"):
+        check_alignment(offsets, conf, ["a.mp4", "b.mp4", "c.mp4"])
