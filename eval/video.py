@@ -12,13 +12,15 @@ multi-view 2D fit unless ``--no-refine``).
 
 Videos: 1 to 8 (``flex.api.MAX_VIEWS``), any resolution each. Start times: ``--offsets``
 gives, per video, the frames to skip at its start so that frame 0 of every video is the
-same instant; the common length is the shortest remainder. ``--offsets auto`` finds them
+same instant (in that video's own frames); the common length is the shortest remainder.
+Frame rates may differ: each video is detected and tracked at its own rate and its 2D is
+resampled to the output rate (``--fps``, default the first video's, :func:`resample_tracks`).
+``--offsets auto`` (videos of one rate) finds the offsets
 from the 2D motion (:func:`align_offsets`: the lag, up to 3 s, that best correlates each
 view's pose speed with view 0's) and reports how sure it is; when it is not sure
 (:data:`MIN_ALIGN_CONFIDENCE`) it refuses rather than reconstruct from misaligned views.
 Measured: exact 2D of every scene aligns; BlazePose 2D of a boxing test sequence did not
-(the refusal case), so give ``--offsets`` for real footage when you can. All videos must have one frame
-rate (within 1%): resample the others first (e.g. ``ffmpeg -i in.mp4 -r 25 out.mp4``).
+(the refusal case), so give ``--offsets`` for real footage when you can.
 
 Output (``--out``, written to a temporary folder and renamed into place when complete):
 ``person{k}.bvh`` (our rig, Blender-importable, the motion in view 0's upright frame),
@@ -182,6 +184,33 @@ def align_offsets(signals: list, max_lag: int) -> tuple[list, list]:
     return [lag - m for lag in lags], conf
 
 
+def resample_tracks(tracks: np.ndarray, feats: np.ndarray, src_fps: float, fps: float, n_out: int):
+    """Tracks (P, N, 17, 3) and their features (P, N, F) at ``src_fps`` -> ``n_out`` frames
+    at ``fps``: output frame k is source time k * src_fps / fps; x, y linear between the
+    two source frames when both have the joint (confidence: the smaller), else the nearer
+    one within half a source frame, else missing; features from the nearer frame."""
+    x = np.arange(n_out) * (src_fps / fps)
+    N = tracks.shape[1]
+    i0 = np.clip(np.floor(x + 1e-9).astype(int), 0, N - 1)
+    i1 = np.minimum(i0 + 1, N - 1)
+    w = np.clip(x - i0, 0.0, 1.0)
+    a, b = tracks[:, i0], tracks[:, i1]
+    ok_a, ok_b = np.nan_to_num(a[..., 2]) > 0, np.nan_to_num(b[..., 2]) > 0
+    ww = w[None, :, None, None]
+    both = (1 - ww) * a[..., :2] + ww * b[..., :2]
+    near_b = (w >= 0.5)[None, :, None]
+    nearest = np.where(near_b[..., None], b, a)
+    ok_near = np.where(near_b, ok_b, ok_a)
+    out = np.full(tracks.shape[:1] + (n_out, 17, 3), np.nan)
+    out[..., 2] = 0.0
+    lin = ok_a & ok_b
+    out[lin] = np.concatenate([both, np.minimum(a[..., 2:], b[..., 2:])], axis=-1)[lin]
+    only = ~lin & ok_near
+    out[only] = nearest[only]
+    f_near = np.where((w >= 0.5)[None, :, None], feats[:, i1], feats[:, i0])
+    return out, f_near
+
+
 def check_alignment(offsets, conf, paths) -> None:
     """VideoError unless every view's alignment margin reaches MIN_ALIGN_CONFIDENCE."""
     weak = [f"{Path(p).name} (offset {o}, margin {c:.3f})" for p, o, c in zip(paths, offsets, conf)
@@ -205,7 +234,7 @@ class VideoResult:
 
 
 def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = True, weights=None,
-                       progress: bool = True) -> VideoResult:
+                       progress: bool = True, out_fps: float | None = None) -> VideoResult:
     """Detect, track, associate and reconstruct (see the module docstring)."""
     import flex
     from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
@@ -229,27 +258,37 @@ def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = Tr
     if len(offsets) != len(paths) or any(o < 0 for o in offsets):
         raise VideoError(f"--offsets needs one frame count >= 0 per video ({len(paths)}), got {offsets}")
     infos = [probe(p) for p in paths]
-    fps = infos[0].fps
-    for i in infos[1:]:
-        if abs(i.fps / fps - 1) > 0.01:
-            raise VideoError(f"{i.path}: {i.fps:g} fps, but {infos[0].path} is {fps:g} fps; give videos of one "
-                             f"frame rate (resample, e.g. ffmpeg -i in.mp4 -r {fps:g} out.mp4)")
-    T = min(i.n_frames - o for i, o in zip(infos, offsets))
+    fps = infos[0].fps if out_fps is None else float(out_fps)
+    if not 1.0 <= fps <= 240.0:
+        raise VideoError(f"--fps must be in 1..240, got {fps:g}")
+    same_rate = all(abs(i.fps / fps - 1) <= 0.001 for i in infos)
+    if auto and not same_rate:
+        raise VideoError("--offsets auto needs videos of one frame rate (and --fps equal to it); got "
+                         + ", ".join(f"{i.path.name} {i.fps:g}" for i in infos) + "; give --offsets per video")
+    # the common time span at the output rate; each video is read at its own rate over it
+    span_s = min((i.n_frames - o) / i.fps for i, o in zip(infos, offsets))
+    T = int(np.floor(span_s * fps + 1e-6)) if not same_rate else min(i.n_frames - o for i, o in zip(infos, offsets))
     if T < RECEPTIVE_FIELD:
         raise VideoError(f"after the offsets the videos share {max(T, 0)} frames; FLEX needs at least {RECEPTIVE_FIELD}")
     model = flex.load(weights)
     t0 = time.perf_counter()
     tracks, feats_t = [], []
-    lengths = [i.n_frames for i in infos] if auto else [T] * len(infos)
+    if auto:
+        lengths = [i.n_frames for i in infos]
+    else:  # native frames of each video covering the T output frames
+        lengths = [min(i.n_frames - o, int(np.ceil((T - 1) * i.fps / fps - 1e-9)) + 1) for i, o in zip(infos, offsets)]
     bar = tqdm(total=sum(lengths), desc="detecting people", unit="frame", disable=not progress)
     det_s = 0.0
     try:
         for info, off, n in zip(infos, offsets, lengths):
             dets, feats, di = detect_video(info, n_people, off, n, progress=bar.update)
             det_s += di["seconds"]
-            tr, asg = track_view_robust(dets, feats, n_tracks=n_people)
+            tr, asg = track_view_robust(dets, feats, n_tracks=n_people)  # at the video's own rate
+            ft = track_features(asg, feats)
+            if not same_rate:
+                tr, ft = resample_tracks(tr, ft, info.fps, fps, T)
             tracks.append(tr)
-            feats_t.append(track_features(asg, feats))
+            feats_t.append(ft)
     finally:
         bar.close()
     align = None
@@ -300,12 +339,19 @@ def _overlay(res: VideoResult, path: Path, max_width: int = 1920) -> None:
         for cap, off in zip(caps, res.offsets):
             for _ in range(off):
                 cap.grab()
+        last = [None] * K
+        pos = [-1] * K  # native frame index last read, per view
         for t in range(res.n_frames):
             tiles = []
             for c in range(K):
-                ok, img = caps[c].read()
-                if not ok:
-                    img = np.zeros((res.infos[c].height, res.infos[c].width, 3), np.uint8)
+                want = int(round(t * res.infos[c].fps / res.fps))  # the view's own frame at this instant
+                while pos[c] < want:
+                    ok, frame = caps[c].read()
+                    pos[c] += 1
+                    if not ok:
+                        break
+                    last[c] = frame
+                img = last[c].copy() if last[c] is not None else np.zeros((res.infos[c].height, res.infos[c].width, 3), np.uint8)
                 sx, sy = ws[c] / img.shape[1], hh / img.shape[0]
                 img = cv2.resize(img, (ws[c], hh), interpolation=cv2.INTER_AREA)
                 for k, kp in enumerate(res.kp):
@@ -390,6 +436,8 @@ def main(argv=None) -> int:
     p.add_argument("--offsets", nargs="+", default=None, metavar="N|auto",
                    help="per video, frames to skip at its start so that all start at the same instant (default 0), "
                         "or 'auto': found from the 2D motion (the offsets and how sure are reported)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="output frame rate (default: the first video's); videos at other rates are resampled")
     p.add_argument("--no-refine", action="store_true", help="the network alone (no multi-view 2D fit)")
     p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled ones)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder written by flex.video")
@@ -405,7 +453,7 @@ def main(argv=None) -> int:
         command = "python -m flex.video " + " ".join(shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:]))
         t0 = time.perf_counter()
         res = reconstruct_videos(a.videos, n_people=a.people, offsets=a.offsets, refine=not a.no_refine,
-                                 weights=a.weights)
+                                 weights=a.weights, out_fps=a.fps)
         res.timings["total_s"] = round(time.perf_counter() - t0, 2)
         write_outputs(res, out, command)
     except (VideoError, OSError) as e:

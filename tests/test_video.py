@@ -25,7 +25,9 @@ def _video(path, n, fps=25.0, size=(160, 120), value=90):
     (lambda d: [d / "nope.mp4"], [], "nope.mp4: no such video file"),
     (lambda d: [_text(d / "text.mp4")], [], "text.mp4: not a readable video"),
     (lambda d: [_video(d / "one.mp4", 1)], [], "one.mp4: 1 readable frame(s); at least 2 are needed"),
-    (lambda d: [_video(d / "a.mp4", 20), _video(d / "b.mp4", 20, fps=30.0)], [], "b.mp4: 30 fps, but"),
+    (lambda d: [_video(d / "a.mp4", 20), _video(d / "b.mp4", 20, fps=30.0)], ["--offsets", "auto"],
+     "--offsets auto needs videos of one frame rate"),
+    (lambda d: [_video(d / "a.mp4", 20)], ["--fps", "0"], "--fps must be in 1..240, got 0"),
     (lambda d: [_video(d / "a.mp4", 20), _video(d / "b.mp4", 20)], ["--offsets", "0"], "--offsets needs one frame count"),
     (lambda d: [_video(d / "a.mp4", 20), _video(d / "b.mp4", 20)], ["--offsets", "0", "10"], "share 10 frames; FLEX needs at least 13"),
     (lambda d: [_video(d / "a.mp4", 20)], ["--people", "3"], "--people must be 1 or 2"),
@@ -137,3 +139,26 @@ def test_alignment_from_2d_motion(scene):
     offsets, conf = align_offsets(noise, max_lag=50)
     with pytest.raises(VideoError, match="--offsets auto is not sure of"):
         check_alignment(offsets, conf, ["a.mp4", "b.mp4", "c.mp4"])
+
+
+def test_resample_tracks():
+    """A joint moving 1 px per source frame at 50 fps, resampled to 25 fps: every other
+    frame exactly; 30 -> 25 fps: linear between source frames (x = 1.2 k); a joint missing
+    in one of the two source frames takes the nearer one when that is within half a frame,
+    else it is missing; appearance from the nearer frame."""
+    from eval.video import resample_tracks
+    N = 40
+    tr = np.zeros((1, N, 17, 3))
+    tr[..., 0] = np.arange(N)[None, :, None]
+    tr[..., 2] = 1.0
+    f = np.arange(N, dtype=float)[None, :, None]
+    out, fo = resample_tracks(tr, f, 50.0, 25.0, 20)
+    np.testing.assert_allclose(out[0, :, 0, 0], np.arange(20) * 2.0)
+    out, fo = resample_tracks(tr, f, 30.0, 25.0, 30)
+    np.testing.assert_allclose(out[0, :, 3, 0], np.arange(30) * 1.2, atol=1e-9)
+    assert fo[0, 1, 0] == 1.0 and fo[0, 2, 0] == 2.0      # 1.2 -> frame 1, 2.4 -> frame 2
+    tr[0, 4, 5] = [np.nan, np.nan, 0.0]                     # joint 5 missing at source frame 4
+    out, _ = resample_tracks(tr, f, 30.0, 25.0, 30)
+    assert out[0, 3, 5, 2] == 0.0 and np.isnan(out[0, 3, 5, 0])   # x = 3.6: the nearer frame 4 lacks it
+    assert out[0, 4, 5, 0] == 5.0 and out[0, 4, 5, 2] == 1.0      # x = 4.8: frame 5 is nearer and has it
+    assert out[0, 2, 5, 0] == 2.4                                 # x = 2.4: frames 2 and 3 both have it
