@@ -255,8 +255,8 @@ def main(argv=None) -> int:
         if step % args.val_every == 0 or step == args.steps:
             v = validate(model, val, dev)
             n_t = max(timing["steps"], 1)
-            rec = {"step": step, "wall_s": round(time.time() - t0, 1), "loss": {k: round(float(x), 4) for k, x in terms.items()},
-                   "loss_D": round(float(loss_d), 4), "val_mpjpe_mm": {k: round(x, 1) for k, x in v.items()},
+            rec = {"step": step, "wall_s": round(time.time() - t0, 1), "loss": {k: round(float(x.detach()), 4) for k, x in terms.items()},
+                   "loss_D": round(float(loss_d.detach()), 4), "val_mpjpe_mm": {k: round(x, 1) for k, x in v.items()},
                    "step_time_s": {k: round(timing[k] / n_t, 4) for k in ("data", "model", "refresh")},
                    "device": str(dev)}
             timing = {"data": 0.0, "model": 0.0, "refresh": 0.0, "steps": 0}
