@@ -25,6 +25,7 @@ demo: $(STAMP)
 	$(BIN)/python -m eval.run synth_out/
 
 test: $(STAMP)
+	$(BIN)/python -m ruff check .
 	$(BIN)/python -m pytest -q
 
 clean:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from geometry.rotations import axis_angle_to_quat, quat_mul, quat_normalize
+from geometry.rotations import axis_angle_to_quat, quat_mul
 from geometry.skeleton import H36M_JOINTS, N_RIG, RIG_INDEX, bone_lengths_from_joints
 from synth.body import bones_for_height, sample_body
 from synth.motion.bvh import (BvhError, bvh_global, bvh_to_h36m, detect_foot_contact, detect_joint_map,

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from geometry.rotations import quat_angle
-from geometry.skeleton import BONE_INDEX, H36M_JOINTS, RIG_INDEX, bone_lengths_from_joints
+from geometry.skeleton import H36M_JOINTS, RIG_INDEX, bone_lengths_from_joints
 from synth.body import SEGMENT_NAMES, body_capsules, capsule_clearance
 from synth.motion.ik import hinge_angle_deg
 from synth.motion.library import SCENES, SceneError, make_scene

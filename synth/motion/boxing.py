@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from geometry.skeleton import BONE_INDEX, H36M_JOINTS, RIG_INDEX, rig_to_h36m
+from geometry.skeleton import H36M_JOINTS, rig_to_h36m
 
 from ..body import SEGMENT_NAMES, BodySpec, body_capsules, segment_distance
 from .compose import BodyControls, compose, standing_pelvis_height, torso_joints

@@ -107,7 +107,6 @@ def compose(body: BodySpec, c: BodyControls, fps: float, name: str = "") -> Moti
     spine = np.clip(c.spine, -SPINE_LIMITS, SPINE_LIMITS)
     z_pelvis = standing_pelvis_height(body) - c.pelvis_drop
     # lower the pelvis where a planted foot would be out of reach (never stretch the leg)
-    half_hip = b[BONE_INDEX["pelvis_hip"]]
     for _ in range(2):
         rig = torso_joints(body, c.root_xy, c.yaw, z_pelvis, spine, c.shrug, np.zeros((T, 2)), c.hip_sway)
         hips = rig[:, [RIG_INDEX["r_hip"], RIG_INDEX["l_hip"]]]
