@@ -20,7 +20,7 @@ __all__ = [
     "quat_identity", "quat_mul", "quat_conj", "quat_normalize", "quat_rotate",
     "quat_to_matrix", "matrix_to_quat", "axis_angle_to_quat", "quat_to_axis_angle",
     "euler_to_quat", "quat_to_euler", "rot6d_to_matrix", "matrix_to_rot6d",
-    "quat_slerp", "quat_canonical", "quat_angle", "rotation_between",
+    "quat_slerp", "quat_canonical", "quat_continuous", "quat_angle", "rotation_between",
 ]
 
 
@@ -105,6 +105,20 @@ def quat_canonical(q):
     """Sign-canonical quaternion (w >= 0); q and -q are the same rotation. numpy."""
     q = np.asarray(q, dtype=float)
     return np.where(q[..., :1] < 0, -q, q)
+
+
+def quat_continuous(q, axis: int = 0) -> np.ndarray:
+    """Quaternions (..., 4) with signs chosen so that consecutive entries along ``axis``
+    (time) have a non-negative dot product: the same rotations, no sign jumps, so
+    interpolating keys never takes the long way round. Cumulative: each sign is relative to
+    the previous *corrected* entry (``[a, -a, -a, -a]`` becomes ``[a, a, a, a]``). numpy."""
+    q = np.moveaxis(np.asarray(q, dtype=float), axis, 0)
+    if q.shape[0] < 2:
+        return np.moveaxis(q.copy(), 0, axis)
+    flip = np.sum(q[1:] * q[:-1], axis=-1, keepdims=True) < 0
+    sign = np.concatenate([np.ones_like(flip[:1], dtype=float),
+                           np.cumprod(np.where(flip, -1.0, 1.0), axis=0)], axis=0)
+    return np.moveaxis(q * sign, 0, axis)
 
 
 def matrix_to_quat(R) -> np.ndarray:

@@ -88,3 +88,19 @@ def test_axis_angle_round_trip():
     rv = np.array([[0.3, -0.2, 0.9], [1.5, 0.0, 0.0]])
     q = rot.axis_angle_to_quat(rv, np.linalg.norm(rv, axis=-1))
     np.testing.assert_allclose(rot.quat_to_axis_angle(q), rv, atol=1e-12)
+
+
+def test_quat_continuous_is_cumulative():
+    """[a, -a, -a, -a] is one rotation held: all four become a (a pairwise-only fix gives
+    [a, a, -a, -a]); a smooth path with random sign flips gets a positive dot product
+    between every pair of neighbours and the same rotations back; axis= picks the time axis."""
+    from geometry.rotations import quat_continuous
+    a = np.array([0.5, 0.5, -0.5, 0.5])
+    np.testing.assert_allclose(quat_continuous(np.stack([a, -a, -a, -a])), np.stack([a] * 4))
+    rng = np.random.default_rng(0)
+    smooth = rot.quat_normalize(np.cumsum(rng.normal(0, 0.05, size=(60, 4)), axis=0) + [1, 0, 0, 0])
+    flipped = smooth * np.where(rng.random((60, 1)) < 0.5, -1.0, 1.0)
+    out = quat_continuous(flipped)
+    assert np.all(np.sum(out[1:] * out[:-1], -1) > 0)
+    np.testing.assert_allclose(np.abs(np.sum(out * smooth, -1)), 1.0, atol=1e-12)   # same rotations
+    np.testing.assert_allclose(quat_continuous(flipped[None], axis=1)[0], out)

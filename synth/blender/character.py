@@ -273,14 +273,10 @@ def solve_pose(bone_names, parents, ML, A, mapped: dict, J17, G, rest_rig):
 
 def _basis_channels(basis):
     """(T, 4, 4) basis = T @ R @ S (S diagonal) -> location (T, 3), quaternion (T, 4), scale (T, 3)."""
-    from geometry.rotations import matrix_to_quat
+    from geometry.rotations import matrix_to_quat, quat_continuous
     s = np.linalg.norm(basis[:, :3, :3], axis=-2)  # column norms
     R = basis[:, :3, :3] / s[:, None, :]
-    q = matrix_to_quat(R)
-    for t in range(1, len(q)):
-        if np.dot(q[t], q[t - 1]) < 0:
-            q[t] = -q[t]
-    return basis[:, :3, 3], q, s
+    return basis[:, :3, 3], quat_continuous(matrix_to_quat(R)), s
 
 
 # ----------------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ import numpy as np
 import bpy  # noqa: E402  (this package is the only place that imports bpy)
 
 from geometry.kinematics import forward_kinematics, forward_kinematics_global, rigid_matrix
-from geometry.rotations import matrix_to_quat, quat_identity
+from geometry.rotations import matrix_to_quat, quat_continuous, quat_identity
 from geometry.skeleton import N_RIG, RIG_JOINTS, RIG_PARENTS
 
 from ..body import SEGMENT_GARMENT, SEGMENT_NAMES, SEGMENT_RIG_BONE, body_capsules
@@ -155,8 +155,7 @@ def _build_armature(k: int, bone_lengths, clip, collection, bind_transforms=None
     for j, name in enumerate(RIG_JOINTS):
         pb = arm.pose.bones[name]
         pb.rotation_mode = "QUATERNION"
-        q = matrix_to_quat(basis[:, j, :3, :3])
-        q[1:] = np.where(np.sum(q[1:] * q[:-1], -1, keepdims=True) < 0, -q[1:], q[1:])  # no sign flips
+        q = quat_continuous(matrix_to_quat(basis[:, j, :3, :3]))  # no sign flips
         _key(cb, f'pose.bones["{name}"].location', basis[:, j, :3, 3], group=name)
         _key(cb, f'pose.bones["{name}"].rotation_quaternion', q, group=name)
     return arm
@@ -254,8 +253,7 @@ def _build_cameras(rig, collection):
         ob.rotation_mode = "QUATERNION"
         R_world_cam = np.swapaxes(rig.R[c], -1, -2) @ _CV_TO_BLENDER_CAM  # (T, 3, 3)
         centre = rig.centres()[c]
-        q = matrix_to_quat(R_world_cam)
-        q[1:] = np.where(np.sum(q[1:] * q[:-1], -1, keepdims=True) < 0, -q[1:], q[1:])
+        q = quat_continuous(matrix_to_quat(R_world_cam))
         cb = _new_action(ob, f"cam{c}_motion", "OBJECT")
         _key(cb, "location", centre)
         _key(cb, "rotation_quaternion", q)
