@@ -22,11 +22,6 @@ from geometry.camera import subject_frame_rotation, world_to_cam
 from geometry.rotations import quat_normalize, quat_to_matrix
 
 
-def flex_joints(model, kp):
-    """kp (C, T, 17, 3) -> (C, T, 17, 3) and the FlexOutput."""
-    out = model.reconstruct(kp)
-    return out.joints3d, out
-
 
 def averaged_monocular(model, kp):
     """K single-view FLEX runs fused late: sign-aligned mean of the shared local rotations,

@@ -155,10 +155,6 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
     raise ValueError(f"unknown detector {cfg.detector!r}; choose one of: {', '.join(DETECTORS)}")
 
 
-def detect(d: SequenceData, cfg: EvalConfig) -> np.ndarray:
-    """2D detections (S, C, T, 17, 3) with the true identities still attached."""
-    return run_detector(d, cfg)[0]
-
 
 def consistency_score(model, kp):
     """How well one FLEX reconstruction explains every view it was built from: each view's

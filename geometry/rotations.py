@@ -20,7 +20,7 @@ __all__ = [
     "quat_identity", "quat_mul", "quat_conj", "quat_normalize", "quat_rotate",
     "quat_to_matrix", "matrix_to_quat", "axis_angle_to_quat", "quat_to_axis_angle",
     "euler_to_quat", "quat_to_euler", "rot6d_to_matrix", "matrix_to_rot6d",
-    "quat_slerp", "quat_canonical", "quat_continuous", "quat_angle", "rotation_between",
+    "quat_slerp", "quat_canonical", "quat_continuous", "quat_angle", "rotation_between", "unit",
 ]
 
 
@@ -105,6 +105,12 @@ def quat_canonical(q):
     """Sign-canonical quaternion (w >= 0); q and -q are the same rotation. numpy."""
     q = np.asarray(q, dtype=float)
     return np.where(q[..., :1] < 0, -q, q)
+
+
+def unit(v, eps: float = 1e-12) -> np.ndarray:
+    """Vectors (..., n) scaled to length 1 (a zero vector stays ~0: divided by ``eps``). numpy."""
+    v = np.asarray(v, dtype=float)
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
 
 
 def quat_continuous(q, axis: int = 0) -> np.ndarray:

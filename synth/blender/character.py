@@ -28,6 +28,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from geometry.kinematics import rigid_matrix  # module level: used by solve_pose, which needs no bpy
+from geometry.rotations import unit as _unit
 from geometry.skeleton import H36M_JOINTS, N_RIG, RIG_INDEX, RIG_JOINTS, RIG_TO_H36M
 
 from ..motion import bvh as _bvh
@@ -162,10 +163,6 @@ def resolve_bones(bone_names, table: dict, where: str = "") -> dict:
 
 # ----------------------------------------------------------------------------------------
 # numpy posing
-
-def _unit(v, eps=1e-12):
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
-
 
 def _swing(a, b):
     """Minimal rotation matrices (..., 3, 3) taking unit vectors a onto b (...,3)."""

@@ -36,6 +36,7 @@ import numpy as np
 
 from geometry.kinematics import forward_kinematics
 from geometry.rotations import euler_to_quat, quat_conj, quat_mul, quat_normalize, quat_to_matrix
+from geometry.rotations import unit as _unit
 from geometry.bvh_writer import _Q_B2W, BVH_TO_WORLD, write_rig_bvh
 from geometry.skeleton import (H36M_JOINTS, N_BONES, N_RIG, RIG_BONE, RIG_INDEX, RIG_JOINTS, RIG_PARENTS,
                                rig_rest_offsets)
@@ -564,10 +565,6 @@ def resolve_joint_map(bvh: BvhData, joint_map=None):
 # --------------------------------------------------------------------------------------
 # Retargeting
 # --------------------------------------------------------------------------------------
-def _unit(v, eps=1e-12):
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
-
-
 @dataclass
 class SourceJoints:
     """A BVH clip mapped to H36M joints in world metres (Z up), resampled to ``fps``.

@@ -17,15 +17,11 @@ from __future__ import annotations
 import numpy as np
 
 from geometry.rotations import matrix_to_quat
+from geometry.rotations import unit as _unit
 from geometry.skeleton import H36M_JOINTS, N_RIG, RIG_INDEX, RIG_PARENTS, leg_reach  # noqa: F401 (re-exported)
 
 H = {n: i for i, n in enumerate(H36M_JOINTS)}
 _UP = np.array([0.0, 0.0, 1.0])
-
-
-def _unit(v, eps=1e-12):
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(n, eps)
 
 
 def _perp(v, axis):
