@@ -55,7 +55,6 @@ a cache whose parameters match is reused (re-scoring never re-runs the detector)
 from __future__ import annotations
 
 import json
-import os
 import tempfile
 import time
 from pathlib import Path
@@ -559,18 +558,11 @@ def _load(path: Path, params: dict):
 
 
 def _save(path: Path, kp, info, params):
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from geometry.files import atomic_file
     meta = {k: v for k, v in info.items() if k not in ("landmarks", "appearance")}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".npz")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, kp=kp, landmarks=info["landmarks"], appearance=info["appearance"],
-                                params=json.dumps(params, sort_keys=True),
-                                info=json.dumps(meta))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as f:
+        np.savez_compressed(f, kp=kp, landmarks=info["landmarks"], appearance=info["appearance"],
+                            params=json.dumps(params, sort_keys=True), info=json.dumps(meta))
 
 
 def detect_sequence(seq_dir, S: int, C: int, T: int, boxes: str = "tracks", cache_dir=None,

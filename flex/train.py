@@ -97,23 +97,24 @@ def validate(model, val_items, device="cpu") -> dict:
 
 
 def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history, args, sched_start=0):
-    tmp = Path(str(path) + ".tmp")
+    from geometry.files import atomic_file
+
     from .weights import plain
-    torch.save({"model": model.state_dict(), "disc": disc.state_dict(), "opt_g": opt_g.state_dict(),
-                "opt_d": opt_d.state_dict(), "step": step, "config": plain(cfg.to_dict()), "weights": plain(weights.to_dict()),
-                "history": plain(history), "args": plain(vars(args)), "sched_start": sched_start}, tmp)
-    tmp.replace(path)
+    with atomic_file(path) as f:
+        torch.save({"model": model.state_dict(), "disc": disc.state_dict(), "opt_g": opt_g.state_dict(),
+                    "opt_d": opt_d.state_dict(), "step": step, "config": plain(cfg.to_dict()),
+                    "weights": plain(weights.to_dict()), "history": plain(history), "args": plain(vars(args)),
+                    "sched_start": sched_start}, f)
 
 
 def export_weights(path, model, cfg, facts):
     """The shipped file: generator weights (fp16 to stay small), config and training facts."""
     state = {k: (v.half() if v.is_floating_point() else v).cpu() for k, v in model.state_dict().items()}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(str(path) + ".tmp")
+    from geometry.files import atomic_file
+
     from .weights import EXPORT_FORMAT, plain
-    torch.save({"format": EXPORT_FORMAT, "config": plain(cfg.to_dict()), "state_dict": state, "facts": plain(facts)}, tmp)
-    tmp.replace(path)
+    with atomic_file(path) as f:
+        torch.save({"format": EXPORT_FORMAT, "config": plain(cfg.to_dict()), "state_dict": state, "facts": plain(facts)}, f)
 
 
 def main(argv=None) -> int:

@@ -3,9 +3,7 @@ and the FLEX model exports its reconstructions with it). Reading, retargeting an
 joint-name tables live in synth/motion/bvh.py."""
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
+from .files import atomic_file
 
 import numpy as np
 
@@ -109,23 +107,7 @@ def write_rig_bvh(path, rotations, root_pos, bone_lengths, fps: float) -> None:
     text = "\n".join(out) + "\n"
     assert "nan" not in text.lower() and "inf" not in text.lower()
 
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_file(path, "w", encoding="utf-8", newline="\n") as f:
+        f.write(text)
 
 

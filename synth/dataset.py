@@ -52,11 +52,12 @@ import os
 import shlex
 import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from geometry.files import atomic_file
 
 from .io import COMPLETE_MARKER, check_writable, verify_sequence
 from .motion.library import BODIES, SCENES
@@ -354,10 +355,8 @@ def _clean_stale(out_root: Path, jobs: list[dict]) -> int:
 
 
 def _write_json_atomic(path: Path, obj) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
+    with atomic_file(path, "w") as f:
         json.dump(obj, f, indent=1)
-    os.replace(tmp, path)
 
 
 def _versions(needs_bpy: bool) -> dict:

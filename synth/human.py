@@ -427,10 +427,9 @@ _SCALARS = ("height_m", "ankle_height_m", "foot_length_m")
 
 
 def _save(mesh: HumanMesh, path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
-    np.savez(tmp, **{k: getattr(mesh, k) for k in _FIELDS}, **{k: getattr(mesh, k) for k in _SCALARS})
-    os.replace(tmp, path)
+    from geometry.files import atomic_file
+    with atomic_file(path) as f:
+        np.savez(f, **{k: getattr(mesh, k) for k in _FIELDS}, **{k: getattr(mesh, k) for k in _SCALARS})
 
 
 def _load(path: Path, ph: Phenotype) -> HumanMesh:

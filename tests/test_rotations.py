@@ -104,3 +104,25 @@ def test_quat_continuous_is_cumulative():
     assert np.all(np.sum(out[1:] * out[:-1], -1) > 0)
     np.testing.assert_allclose(np.abs(np.sum(out * smooth, -1)), 1.0, atol=1e-12)   # same rotations
     np.testing.assert_allclose(quat_continuous(flipped[None], axis=1)[0], out)
+
+
+def test_atomic_file(tmp_path):
+    """geometry.files.atomic_file: the target appears only when the block ends; an error
+    inside leaves the old file as it was and no temporary file; the mode is the usual one
+    (0666 minus the umask), not mkstemp's 0600."""
+    import os
+
+    from geometry.files import atomic_file
+    p = tmp_path / "sub" / "x.txt"
+    with atomic_file(p, "w") as f:
+        f.write("one")
+        assert not p.exists()
+    assert p.read_text() == "one"
+    with pytest.raises(RuntimeError):
+        with atomic_file(p, "w") as f:
+            f.write("two")
+            raise RuntimeError("boom")
+    assert p.read_text() == "one" and [q.name for q in p.parent.iterdir()] == ["x.txt"]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert p.stat().st_mode & 0o777 == 0o666 & ~umask

@@ -1,0 +1,38 @@
+"""Atomic file writes: a file appears complete or not at all (numpy and the standard library only)."""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["atomic_file"]
+
+
+@contextlib.contextmanager
+def atomic_file(path, mode: str = "wb", encoding: str | None = None, newline: str | None = None):
+    """Open a temporary file beside ``path`` (same folder, so the rename is atomic), yield it,
+    and rename it to ``path`` when the block ends without an exception; on an exception the
+    temporary file is removed and ``path`` is untouched. The parent folder is created. The
+    file gets the usual mode (0666 minus the umask), not mkstemp's private 0600; it is
+    flushed to disk before the rename.
+
+        with atomic_file("out.json", "w") as f:
+            json.dump(obj, f)
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
+    try:
+        with os.fdopen(fd, mode, encoding=encoding, newline=newline) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, p)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
