@@ -32,8 +32,8 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-N_JOINTS = 17
-PELVIS = 0
+from geometry.skeleton import N_JOINTS, PELVIS
+
 #: a person is kept as a detection only with at least this many confident joints
 MIN_JOINTS = 4
 

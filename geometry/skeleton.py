@@ -22,6 +22,7 @@ H36M_JOINTS: tuple[str, ...] = (
 )
 H36M_PARENTS: tuple[int, ...] = (-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 9, 8, 11, 12, 8, 14, 15)
 N_JOINTS = 17
+PELVIS = H36M_JOINTS.index("pelvis")  #: the root joint's index (0)
 
 # --- The 10 symmetric bone lengths (metres) ---------------------------------------------
 BONE_NAMES: tuple[str, ...] = (

@@ -34,11 +34,10 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d, minimum_filter1d
 from scipy.spatial.transform import Rotation
 
 from geometry.camera import camera_centre, intrinsics, look_at, project_points
+from geometry.skeleton import N_JOINTS, PELVIS
 
 TRAJECTORY_KINDS = ("orbit", "dolly", "handheld", "ptz", "cable")
 MAX_CAMS = 16
-N_JOINTS = 17
-PELVIS = 0
 AIM_HEIGHT_M = 1.0          # height of the aim point
 MIN_CENTRE_DIST_M = 2.6     # camera <-> pair centre (spec: > 2.5 m)
 MIN_JOINT_DIST_M = 1.0      # camera <-> any joint

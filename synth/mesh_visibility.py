@@ -29,16 +29,16 @@ suite checks the kernel against embree ray casts on meshes rebuilt for each fram
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from numba import njit, prange
 
-import warnings
-
 from geometry.camera import camera_centre, project_points
+from geometry.skeleton import N_JOINTS
 from .body import SEGMENT_JOINTS
 from .visibility import OUT_OF_FRAME, _in_frame
 
-N_JOINTS = 17
 #: skin depth of a joint = this x the largest fitted capsule radius of the body parts it is in
 DEPTH_FACTOR = 1.25
 _GRID = 32          # cells per side of the culling grid over the joints' projections

@@ -25,11 +25,11 @@ from __future__ import annotations
 import numpy as np
 
 from geometry.camera import camera_centre, project_points
+from geometry.skeleton import N_JOINTS
 from synth.body import SEGMENT_JOINTS
 
 VISIBLE, SELF_OCCLUDED, OTHER_OCCLUDED, OUT_OF_FRAME = 0, 1, 2, 3
 
-N_JOINTS = 17
 #: a hit must lie this far (metres) in front of the joint to block it
 DEFAULT_MARGIN_M = 0.01
 #: float64 elements per (camera, frame, ray, capsule) work array in one chunk
