@@ -28,7 +28,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from geometry.kinematics import rigid_matrix  # module level: used by solve_pose, which needs no bpy
-from geometry.rotations import unit as _unit
+from geometry.rotations import rotation_between, unit as _unit
 from geometry.skeleton import H36M_JOINTS, N_RIG, RIG_INDEX, RIG_JOINTS, RIG_TO_H36M
 
 from ..motion import bvh as _bvh
@@ -164,25 +164,6 @@ def resolve_bones(bone_names, table: dict, where: str = "") -> dict:
 # ----------------------------------------------------------------------------------------
 # numpy posing
 
-def _swing(a, b):
-    """Minimal rotation matrices (..., 3, 3) taking unit vectors a onto b (...,3)."""
-    a, b = np.broadcast_arrays(_unit(np.asarray(a, float)), _unit(np.asarray(b, float)))
-    v = np.cross(a, b)
-    c = np.sum(a * b, -1)[..., None, None]
-    s2 = np.sum(v * v, -1)[..., None, None]
-    K = np.zeros(a.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
-    R = np.eye(3) + K + K @ K * np.where(s2 > 1e-18, (1 - c) / np.maximum(s2, 1e-18), 0.5)
-    # antiparallel: 180 degrees about any axis orthogonal to a
-    anti = (c[..., 0, 0] < -1 + 1e-9)
-    if np.any(anti):
-        aa = a[anti]
-        ax = _unit(np.cross(aa, np.where(np.abs(aa[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
-        R[anti] = 2 * ax[:, :, None] * ax[:, None, :] - np.eye(3)
-    return R
-
-
 def solve_pose(bone_names, parents, ML, A, mapped: dict, J17, G, rest_rig):
     """Targets and pose-bone basis for one character over T frames.
 
@@ -224,10 +205,10 @@ def solve_pose(bone_names, parents, ML, A, mapped: dict, J17, G, rest_rig):
         if child is not None:
             seg = hw[child] - hw[h]
             d_c = _unit(seg)
-            Q = _swing(C @ d_c, _unit(rest17[H[child]] - rest17[H[h]]))
+            Q = rotation_between(C @ d_c, _unit(rest17[H[child]] - rest17[H[h]]))
             R0 = G[:, g] @ (Q @ C @ Rn)
             gt = J17[:, H[child]] - J17[:, H[h]]
-            R = _swing(np.einsum("tij,j->ti", G[:, g] @ Q @ C, d_c), gt) @ R0
+            R = rotation_between(np.einsum("tij,j->ti", G[:, g] @ Q @ C, d_c), gt) @ R0
             y_dot = abs(float(np.dot(Rn[:, 1], d_c)))
             k = float(np.median(np.linalg.norm(gt, axis=-1))) / float(np.linalg.norm(seg))
             k = float(np.clip(k, *SCALE_RANGE)) if (y_dot > 0.9 and h != "pelvis") else 1.0
