@@ -55,13 +55,13 @@ a cache whose parameters match is reused (re-scoring never re-runs the detector)
 from __future__ import annotations
 
 import json
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from geometry.skeleton import H36M_JOINTS
+from synth.io import is_writable
 
 from . import appearance as A
 
@@ -534,16 +534,6 @@ def _params(seq_dir: Path, S, C, T, boxes, margin) -> dict:
             "video_bytes": [v.stat().st_size if v.is_file() else -1 for v in vids]}
 
 
-def _writable(folder: Path) -> bool:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
-            pass
-        return True
-    except OSError:
-        return False
-
-
 def _load(path: Path, params: dict):
     try:
         with np.load(path) as z:
@@ -584,7 +574,7 @@ def detect_sequence(seq_dir, S: int, C: int, T: int, boxes: str = "tracks", cach
                 kp, info = hit
                 return kp, info | {"cache": str(p), "cached": True}
     kp, info = run_sequence(seq_dir, S, C, T, boxes=boxes, margin=margin, progress=progress)
-    target = places[0] if _writable(seq_dir) else (places[1] if len(places) > 1 else None)
+    target = places[0] if is_writable(seq_dir) else (places[1] if len(places) > 1 else None)
     if target is not None:
         _save(target, kp, info, params)
     return kp, info | {"cache": None if target is None else str(target), "cached": False}

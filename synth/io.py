@@ -23,13 +23,27 @@ class OutputError(OSError):
     """The output location cannot be written."""
 
 
+def _probe(folder: Path) -> None:
+    """Create ``folder`` if needed and write (and remove) a probe file there; OSError if not."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+        pass
+
+
+def is_writable(folder) -> bool:
+    """Whether files can be written in ``folder`` (created if needed)."""
+    try:
+        _probe(Path(folder))
+        return True
+    except OSError:
+        return False
+
+
 def check_writable(out_root: Path) -> Path:
     """Create ``out_root`` if needed and prove it is writable; OutputError otherwise."""
     out_root = Path(out_root)
     try:
-        out_root.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=out_root, prefix=".probe-"):
-            pass
+        _probe(out_root)
     except OSError as e:
         raise OutputError(f"cannot write to output folder {str(out_root)!r}: {e.strerror or e}; "
                           "pass a writable directory with --out") from None
