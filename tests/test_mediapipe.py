@@ -99,7 +99,7 @@ def test_cache_written_and_reused(seq, tmp_path, monkeypatch):
     # read-only folder -> cache_dir (tracks mode, not cached beside the sequence yet)
     monkeypatch.undo()
     (path / "detections_mediapipe_tracks.npz").unlink(missing_ok=True)
-    monkeypatch.setattr(MD, "_writable", lambda folder: False)
+    monkeypatch.setattr(MD, "is_writable", lambda folder: False)
     _, info = MD.detect_sequence(path, S, C, T, boxes="tracks", cache_dir=tmp_path)
     assert info["cache"] == str(tmp_path / "boxing_s0" / "detections_mediapipe_tracks.npz") and not info["cached"]
     assert not (path / "detections_mediapipe_tracks.npz").exists()
