@@ -33,10 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -374,11 +371,9 @@ def _overlay(res: VideoResult, path: Path, max_width: int = 1920) -> None:
 
 def write_outputs(res: VideoResult, out: Path, command: str = "") -> Path:
     """person{k}.bvh / .npz, overlay.mp4, summary.json into ``out`` (atomically)."""
+    from geometry.files import atomic_folder
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    os.chmod(tmp, 0o755)  # mkdtemp makes it private; the result is an ordinary folder
-    try:
+    with atomic_folder(out) as tmp:
         for k, o in enumerate(res.people):
             o.to_bvh(tmp / f"person{k}.bvh", fps=res.fps)
             np.savez_compressed(tmp / f"person{k}.npz", joints3d=o.joints3d, rotations=o.rotations, bones=o.bones,
@@ -392,12 +387,6 @@ def write_outputs(res: VideoResult, out: Path, command: str = "") -> Path:
                    "timings_s": res.timings,
                    "sizes": [[i.width, i.height] for i in res.infos]}
         (tmp / "summary.json").write_text(json.dumps(summary, indent=1))
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_file"]
+__all__ = ["atomic_file", "atomic_folder"]
 
 
 @contextlib.contextmanager
@@ -35,4 +36,24 @@ def atomic_file(path, mode: str = "wb", encoding: str | None = None, newline: st
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_folder(path):
+    """Yield a temporary folder beside ``path`` (mode 0755) to fill; when the block ends
+    without an exception it replaces ``path`` (an existing folder there is removed first),
+    otherwise it is removed and ``path`` is untouched. The caller decides whether an
+    existing ``path`` may be replaced."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.partial-", dir=str(p.parent)))
+    os.chmod(tmp, 0o755)  # mkdtemp makes it private; the result is an ordinary folder
+    try:
+        yield tmp
+        if p.exists():
+            shutil.rmtree(p)
+        os.replace(tmp, p)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
         raise

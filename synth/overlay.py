@@ -8,14 +8,12 @@ Joint markers: filled dot visible, ring self-occluded, cross occluded by the oth
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from geometry.files import atomic_folder
 from geometry.skeleton import H36M_PARENTS
 
 from .io import read_sequence
@@ -49,15 +47,8 @@ def overlay_sequence(seq_dir: Path) -> Path:
     if not (seq_dir / "views" / "cam0.mp4").is_file():
         raise FileNotFoundError(f"{seq_dir} has no rendered views (views/cam0.mp4); render without --labels-only")
     final = seq_dir / "overlay"
-    out = Path(tempfile.mkdtemp(prefix=".overlay.partial-", dir=seq_dir))  # renamed into place when whole
-    try:
+    with atomic_folder(final) as out:  # renamed into place when whole
         _write_overlays(d, seq_dir, out, j2, vis, S, C, T, W, H)
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(out, final)
-    except BaseException:
-        shutil.rmtree(out, ignore_errors=True)
-        raise
     return final
 
 

@@ -178,18 +178,15 @@ def auto_joint_map(names, parents) -> dict[str, int]:
                 problems.append(why)
             else:
                 found.update({f"{side}_{r}": j for r, j in zip(roles, chain)})
-    if "l_hip" in found and "r_hip" in found:
-        pelvis = _lca(parents, found["l_hip"], found["r_hip"])
-        if pelvis >= 0 and pelvis not in (found["l_hip"], found["r_hip"]):
-            found["pelvis"] = pelvis
+    for centre_joint, limb, plural in (("pelvis", "hip", "hips"), ("thorax", "shoulder", "shoulders")):
+        left, right = found.get(f"l_{limb}"), found.get(f"r_{limb}")
+        if left is None or right is None:
+            continue
+        j = _lca(parents, left, right)  # the deepest common parent of the two sides
+        if j >= 0 and j not in (left, right):
+            found[centre_joint] = j
         else:
-            problems.append("pelvis: the two hips have no common parent joint")
-    if "l_shoulder" in found and "r_shoulder" in found:
-        thorax = _lca(parents, found["l_shoulder"], found["r_shoulder"])
-        if thorax >= 0 and thorax not in (found["l_shoulder"], found["r_shoulder"]):
-            found["thorax"] = thorax
-        else:
-            problems.append("thorax: the two shoulders have no common parent joint")
+            problems.append(f"{centre_joint}: the two {plural} have no common parent joint")
     if "thorax" in found:
         heads = sorted((r, _depth(parents, j), j) for r, _, j in centre["head"]
                        if found["thorax"] in _ancestors(parents, j))
