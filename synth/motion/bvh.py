@@ -729,7 +729,7 @@ def bvh_to_h36m(path_or_bvh, fps: float, joint_map=None, skip_frames: int | None
 
     # a sample of frames (at most ~200, over the whole clip) for axes, units and checks
     sample = np.unique(np.linspace(0, bvh.n_frames - 1, min(bvh.n_frames, 200)).round().astype(int))
-    pos_s, _ = bvh_global(replace(bvh, motion=bvh.motion[sample]))
+    pos_s, rot_s = bvh_global(replace(bvh, motion=bvh.motion[sample]))
     up = opts.get("up") or _detect_up(pos_s, idx)
     if up is None:
         raise BvhError(f"{where}: cannot tell the up axis (the head is not above the ankles along +Y "
@@ -760,7 +760,6 @@ def bvh_to_h36m(path_or_bvh, fps: float, joint_map=None, skip_frames: int | None
                 return None
         return np.stack(out, axis=1)
 
-    _, rot_s = bvh_global(replace(bvh, motion=bvh.motion[sample]))
     Rw_s = M @ rot_s @ M.T
     _check_geometry(j17_s, toe_vectors(P_s, Rw_s), where, map_name)
 
