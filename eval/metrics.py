@@ -9,11 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from geometry.skeleton import H36M_PARENTS
-
-_CHILD = np.array([j for j, p in enumerate(H36M_PARENTS) if p >= 0])
-_PARENT = np.array([H36M_PARENTS[j] for j in _CHILD])
-
+from geometry.skeleton import bone_rescale_factor, bone_vectors, frame_mask  # noqa: F401 (bone_rescale_factor re-exported)
 
 def _mask(err, valid):
     if valid is None:
@@ -29,22 +25,16 @@ def per_joint_error(pred, gt):
     return np.linalg.norm(np.asarray(pred, float) - np.asarray(gt, float), axis=-1)
 
 
-def mean_bone_length(j):
-    """Mean length over bones and frames (...,) metres of joints (..., T, 17, 3)."""
-    return np.linalg.norm(j[..., _CHILD, :] - j[..., _PARENT, :], axis=-1).mean(axis=(-1, -2))
-
-
-def scale_to_gt_bones(pred, gt):
-    """Rescale each sequence once so its mean bone length equals the ground truth's (the
-    paper's evaluation: absolute size is unobservable without intrinsics)."""
-    k = mean_bone_length(gt) / np.maximum(mean_bone_length(pred), 1e-9)
-    return pred * np.asarray(k)[..., None, None, None]
+def scale_to_gt_bones(pred, gt, valid=None):
+    """Rescale each sequence once so its mean bone length over the ``valid`` frames equals the
+    ground truth's (the paper's evaluation: absolute size is unobservable without intrinsics)."""
+    return np.asarray(pred, float) * bone_rescale_factor(pred, gt, valid)[..., None, None, None]
 
 
 def mpjpe(pred, gt, valid=None) -> float:
     """Protocol #1 MPJPE (mm), as the paper evaluated it (one rescale per sequence to the
     ground truth's mean bone length)."""
-    return 1000.0 * _mask(per_joint_error(scale_to_gt_bones(pred, gt), gt), valid)
+    return 1000.0 * _mask(per_joint_error(scale_to_gt_bones(pred, gt, valid), gt), valid)
 
 
 def mpjpe_metric(pred, gt, valid=None) -> float:
@@ -53,9 +43,12 @@ def mpjpe_metric(pred, gt, valid=None) -> float:
 
 
 def n_mpjpe(pred, gt, valid=None) -> float:
-    """N-MPJPE (mm): least-squares optimal scale per sequence."""
+    """N-MPJPE (mm): least-squares optimal scale per sequence, fitted on the valid frames."""
     p, g = np.asarray(pred, float), np.asarray(gt, float)
-    k = (p * g).sum(axis=(-1, -2, -3)) / np.maximum((p * p).sum(axis=(-1, -2, -3)), 1e-12)
+    v = frame_mask(valid, p.shape)
+    w = np.ones(p.shape[:-2]) if v is None else v.astype(float)
+    pw, gw = np.where(w[..., None, None] > 0, p, 0.0), np.where(w[..., None, None] > 0, g, 0.0)
+    k = (pw * gw).sum(axis=(-1, -2, -3)) / np.maximum((pw * pw).sum(axis=(-1, -2, -3)), 1e-12)
     return 1000.0 * _mask(per_joint_error(p * k[..., None, None, None], g), valid)
 
 
@@ -97,7 +90,7 @@ def accel_error(pred, gt, fps: float | None = None, valid=None):
 
 def bone_lengths(j):
     """Per-frame lengths (..., T, 16) metres of the 16 H36M bones."""
-    return np.linalg.norm(j[..., _CHILD, :] - j[..., _PARENT, :], axis=-1)
+    return np.linalg.norm(bone_vectors(np.asarray(j, float)), axis=-1)
 
 
 def bone_length_error(pred, gt, valid=None) -> float:
@@ -115,7 +108,7 @@ def bone_length_std(pred, valid=None) -> float:
 
 def pck3d(pred, gt, threshold_mm: float = 150.0, valid=None) -> float:
     """Share of joints within ``threshold_mm`` (after the paper's bone rescale)."""
-    e = 1000.0 * per_joint_error(scale_to_gt_bones(pred, gt), gt)
+    e = 1000.0 * per_joint_error(scale_to_gt_bones(pred, gt, valid), gt)
     return _mask((e <= threshold_mm).astype(float), valid)
 
 

@@ -295,7 +295,7 @@ def method_metrics(pred, gt, present, fps) -> dict:
     ok = present & np.isfinite(pred).all(axis=(-1, -2))
     if not ok.any():
         return {"coverage": 0.0}
-    p = np.where(ok[..., None, None], pred, gt)  # excluded frames are masked out below, never scored
+    p = np.where(ok[..., None, None], pred, gt)  # placeholders only: every metric below (scales included) uses ok frames
     a_f, a_s = M.accel_error(p, gt, fps=fps, valid=ok)
     return {
         "coverage": float(ok.mean()),

@@ -54,7 +54,7 @@ def aggregate(results, cfg_dict: dict) -> dict:
                 ok = sr.present & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
                 if not ok.any():
                     continue
-                e = 1000 * M.per_joint_error(M.scale_to_gt_bones(np.where(ok[..., None, None], sr.preds[m], sr.gt), sr.gt), sr.gt)
+                e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds[m], sr.gt, ok), sr.gt)
                 e = np.where(ok[..., None], e, np.nan)  # (C, T, 17)
                 per_joint[m][:, 0] += np.nansum(e, axis=(0, 1))
                 per_joint[m][:, 1] += np.sum(np.isfinite(e), axis=(0, 1))
@@ -289,7 +289,7 @@ def _overlay_videos(r, out: Path) -> list[Path]:
         wr = cv2.VideoWriter(str(f), cv2.VideoWriter_fourcc(*"mp4v"), r.fps, (W, H))
         proj = []
         for sr in r.subjects:
-            P = subject_to_camera(M.scale_to_gt_bones(sr.preds["flex"], sr.gt), sr.R_subj)[c]  # (T, 17, 3) camera frame, root-relative
+            P = subject_to_camera(M.scale_to_gt_bones(sr.preds["flex"], sr.gt, sr.present), sr.R_subj)[c]  # (T, 17, 3) camera frame, root-relative
             root = np.einsum("tij,tj->ti", cams["R"][c], sr.gt_root_world) + cams["t"][c]
             X = P + root[:, None]
             uv = np.einsum("tij,tnj->tni", cams["K"][c], X)
@@ -371,7 +371,7 @@ def _plots(rep, out_dir, results):
             files.append(f)
         fig, ax = plt.subplots(figsize=(9, 3.2))
         for sr in r.subjects:
-            e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds["flex"], sr.gt), sr.gt).mean(-1)  # (C, T)
+            e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds["flex"], sr.gt, sr.present), sr.gt).mean(-1)  # (C, T)
             e = np.where(sr.present, e, np.nan)
             with np.errstate(all="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # frames no view detected: NaN, a gap in the line

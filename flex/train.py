@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from geometry.skeleton import bone_rescale_factor
+
 from .losses import LossWeights, discriminator_loss, generator_losses
 from .model import Flex, FlexConfig, JointDiscriminators
 from .normalize import normalize_views
@@ -41,18 +43,16 @@ def forward_batch(model, batch):
 
 
 def mpjpe_scaled_mm(pred, gt, mask):
-    """Paper-style MPJPE (mm): prediction rescaled once per sequence (here: per batch
-    item) so its mean bone length equals the ground truth's. pred/gt (B, K, T, 17, 3)."""
-    from geometry.skeleton import H36M_PARENTS
-    child = [j for j, p in enumerate(H36M_PARENTS) if p >= 0]
-    par = [H36M_PARENTS[j] for j in child]
-    lp = torch.linalg.norm(pred[..., child, :] - pred[..., par, :], dim=-1).mean(dim=(1, 2, 3))
-    lg = torch.linalg.norm(gt[..., child, :] - gt[..., par, :], dim=-1).mean(dim=(1, 2, 3))
-    k = (lg / lp.clamp_min(1e-6))[:, None, None, None, None]
-    e = torch.linalg.norm(pred * k - gt, dim=-1).mean(-1)
-    e_raw = torch.linalg.norm(pred - gt, dim=-1).mean(-1)
-    m = mask.float()
-    return float(1000 * (e * m).sum() / m.sum()), float(1000 * (e_raw * m).sum() / m.sum())
+    """Paper-style MPJPE (mm) with the evaluator's rescale (``geometry.skeleton.
+    bone_rescale_factor``): one factor per batch item over its valid (view, frame) pairs.
+    pred/gt (B, K, T, 17, 3), mask (B, K, T). Returns (rescaled, metric) means over the mask."""
+    p, g = pred.detach().cpu().double().numpy(), gt.detach().cpu().double().numpy()
+    m = mask.detach().cpu().numpy().astype(bool)
+    B = p.shape[0]
+    k = bone_rescale_factor(p.reshape(B, -1, 17, 3), g.reshape(B, -1, 17, 3), m.reshape(B, -1))
+    e = np.linalg.norm(p * k[:, None, None, None, None] - g, axis=-1).mean(-1)
+    e_raw = np.linalg.norm(p - g, axis=-1).mean(-1)
+    return float(1000 * e[m].mean()), float(1000 * e_raw[m].mean())
 
 
 def build_val_set(window: int, bvh_held=(), n_views=(1, 4)):

@@ -135,3 +135,36 @@ def bone_lengths_from_joints(joints3d) -> np.ndarray:
         (("r_elbow", "r_wrist"), ("l_elbow", "l_wrist")),
     ]
     return np.stack([np.mean([d(*p) for p in group], axis=0) for group in pairs], axis=-1)
+
+
+def bone_vectors(joints3d):
+    """The 16 H36M bones (..., 16, 3), child minus parent, of joints (..., 17, 3)."""
+    child = [j for j, p in enumerate(H36M_PARENTS) if p >= 0]
+    return joints3d[..., child, :] - joints3d[..., [H36M_PARENTS[j] for j in child], :]
+
+
+def frame_mask(valid, pred_shape) -> np.ndarray | None:
+    """A frame mask (..., T) from a frame or joint mask (..., T) / (..., T, J) (a frame counts
+    when every joint of it does), broadcast to the prediction's leading axes; None = all."""
+    if valid is None:
+        return None
+    v = np.asarray(valid, dtype=bool)
+    if v.ndim == len(pred_shape) - 1:  # (..., T, J)
+        v = v.all(-1)
+    return np.broadcast_to(v, tuple(pred_shape[:-2]))
+
+
+def bone_rescale_factor(pred, gt, valid=None) -> np.ndarray:
+    """The paper's evaluation rescale, one factor per sequence (...,): the ground truth's mean
+    bone length over the prediction's, both over the ``valid`` frames only (so frames a method
+    did not produce cannot lean the scale towards the truth). pred/gt (..., T, 17, 3) metres,
+    valid (..., T) or (..., T, 17) or None. A sequence with no valid frame gets factor 1."""
+    p, g = np.asarray(pred, dtype=float), np.asarray(gt, dtype=float)
+    lp = np.linalg.norm(bone_vectors(p), axis=-1).mean(-1)  # (..., T)
+    lg = np.linalg.norm(bone_vectors(g), axis=-1).mean(-1)
+    v = frame_mask(valid, p.shape)
+    w = np.ones(lp.shape) if v is None else v.astype(float)
+    lp, lg = np.where(w > 0, lp, 0.0), np.where(w > 0, lg, 0.0)  # excluded frames may hold NaN
+    n = w.sum(-1)
+    mean_p, mean_g = (lp * w).sum(-1) / np.maximum(n, 1), (lg * w).sum(-1) / np.maximum(n, 1)
+    return np.where(n > 0, mean_g / np.maximum(mean_p, 1e-9), 1.0)

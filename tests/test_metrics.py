@@ -81,3 +81,39 @@ def test_bone_std_zero_for_rigid_skeleton_and_pck_threshold():
     assert M.bone_length_std(g) == pytest.approx(0.0, abs=1e-9)
     p = g + np.array([0.1, 0, 0])
     assert M.pck3d(p, g, 150) == 1.0 and M.pck3d(p, g, 50) == 0.0
+
+
+def test_excluded_frames_do_not_lean_the_rescale():
+    """A prediction 10% too large on every frame it produced scores 0 mm after the paper's
+    rescale; the 20% of frames it did not produce (here filled with the truth, as the
+    pipeline does, or with anything else) must not pull the scale: before the fix the
+    rescale was computed over all frames and the result was ~2% off scale, not 0."""
+    g = _pose(T=50)
+    p = 1.1 * g
+    valid = np.ones(len(g), bool)
+    valid[::5] = False
+    for fill in (g, 3.0 * g, np.full_like(g, np.nan)):
+        q = np.where(valid[:, None, None], p, fill)
+        for f in (M.mpjpe, M.n_mpjpe):
+            assert f(q, g, valid) == pytest.approx(0.0, abs=1e-9)
+        assert M.pck3d(q, g, 1.0, valid) == 1.0
+    # a joint mask (T, 17) counts a frame only when all its joints are valid
+    assert M.mpjpe(np.where(valid[:, None, None], p, g), g, np.repeat(valid[:, None], 17, 1)) == pytest.approx(0.0, abs=1e-9)
+    # the old behaviour for the record: the scale over all frames is off by the filled share
+    k_all = M.bone_rescale_factor(np.where(valid[:, None, None], p, g), g)
+    assert k_all == pytest.approx((1.0) / (0.8 * 1.1 + 0.2), rel=1e-9)
+
+
+def test_training_validation_metric_matches_the_evaluator():
+    """flex.train's validation MPJPE uses the evaluator's rescale (one factor per item over
+    its valid (view, frame) pairs): the same number as eval.metrics on the flattened item."""
+    import torch
+
+    from flex.train import mpjpe_scaled_mm
+    g = np.stack([_pose(T=12, seed=s) for s in range(3)])[None]  # (1, K=3, T, 17, 3)
+    p = 1.3 * g + 0.01 * np.random.default_rng(1).normal(size=g.shape)
+    mask = np.ones(g.shape[:3], bool)
+    mask[0, 1, :4] = False
+    s, _ = mpjpe_scaled_mm(torch.tensor(p), torch.tensor(g), torch.tensor(mask))
+    ref = M.mpjpe(p.reshape(1, -1, 17, 3), g.reshape(1, -1, 17, 3), mask.reshape(1, -1))
+    assert s == pytest.approx(ref, rel=1e-9)
