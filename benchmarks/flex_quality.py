@@ -36,7 +36,7 @@ COLS = ("MPJPE", "metric MPJPE", "PA-MPJPE", "accel mm/f^2", "bone err", "MPJPE 
 
 def held_out(frames: int, seeds=SEEDS):
     from synth.motion.library import SCENES
-    from synth.training import generate, sample_window
+    from flex.data import generate, sample_window
     for scene in sorted(SCENES):
         for seed in seeds:
             ps = generate(scene, seed, frames, 4)

@@ -3,7 +3,7 @@
     python benchmarks/real_motion.py [--split test|validation] [--weights W.pt] [--frames 250]
                                      [--all] [--no-fit] [--json out.json] [--mocap ../shared/mocap]
 
-Clips: ``synth.training.split_real_clips`` on ``--mocap`` (whole clips; captured pairs never
+Clips: ``flex.data.split_real_clips`` on ``--mocap`` (whole clips; captured pairs never
 straddle roles). Test (for reporting): CMU 94_04 and aclstm 14 (held out of every shipped
 model's training) and Bandai-Namco take 006; validation (for choosing settings): CMU
 run-5 held-out clips and Bandai-Namco take 005. By default one Bandai clip per action
@@ -53,7 +53,7 @@ def pick_clips(files, take_all: bool) -> list:
 
 def clip_window(path, seed: int, frames: int, det: str):
     from synth.detector_sim import detector_profile
-    from synth.training import generate, sample_window
+    from flex.data import generate, sample_window
     ps = generate("crossing", seed, frames, 4, fps=FPS, bvh=(str(path),), min_frames=32)
     T = ps.visibility.shape[2]
     rng = np.random.default_rng(seed)
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
         return 2
     import flex
     from tqdm import tqdm
-    from synth.training import split_real_clips
+    from flex.data import split_real_clips
     try:
         split = split_real_clips(a.mocap)
     except FileNotFoundError as e:

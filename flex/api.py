@@ -7,11 +7,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from geometry.rotations import matrix_to_quat
+from geometry.bvh_writer import write_rig_bvh
+from geometry.camera import subject_frame_rotation, subject_to_camera
+from geometry.rotations import matrix_to_quat, quat_to_matrix
 
 from .fit import FitConfig, fit_to_views
 from .model import Flex, FlexConfig
 from .normalize import normalize_views
+from .weights import WeightsError, first_line, read
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "flex_default.pt"
 #: frames the temporal convolutions see on each side add up to this window (F_S: 3 blocks
@@ -62,7 +65,6 @@ class FlexOutput:
         """joints3d in each view's camera frame (K, T, 17, 3), root-relative, metres, given
         the intrinsics: (3, 3) for all views or (K, 3, 3) / (K, T, 3, 3). Only the ray
         through the root pixel is used (nothing is re-estimated)."""
-        from geometry.camera import subject_frame_rotation, subject_to_camera
         Kin = np.asarray(K_intrinsics, dtype=float)
         n_views, n_frames = self.joints3d.shape[:2]
         try:
@@ -77,8 +79,6 @@ class FlexOutput:
     def to_bvh(self, path, fps: float = 25.0, view: int = 0):
         """Export the motion as BVH (our rig; root path at the origin, the root rotation of
         ``view`` turned from the view's (subject-centred, OpenCV) axes to an upright Z-up world)."""
-        from geometry.bvh_writer import write_rig_bvh
-        from geometry.rotations import quat_to_matrix
         q = self.rotations.copy()
         # camera frame (y down, z forward) -> an upright world (z up): x_w = x_c, y_w = z_c, z_w = -y_c
         cam_to_world = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
@@ -149,7 +149,6 @@ class FlexReconstructor:
 def load(path=None) -> FlexReconstructor:
     """Load FLEX weights: the bundled ``assets/flex_default.pt`` by default, else ``path``
     (an exported file or a training checkpoint ``last.pt``)."""
-    from .weights import WeightsError, first_line, read
     path = Path(path) if path is not None else DEFAULT_WEIGHTS
     st = read(path, "weights")  # weights_only: a crafted file cannot run code (flex/weights.py)
     if "state_dict" in st:  # exported file

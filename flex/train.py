@@ -21,12 +21,17 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
+from geometry.files import atomic_file
 from geometry.skeleton import bone_rescale_factor
+from synth.motion.library import SCENES
 
 from .losses import LossWeights, discriminator_loss, generator_losses
 from .model import Flex, FlexConfig, JointDiscriminators
 from .normalize import normalize_views
+from .data import Pool, generate, sample_window, split_real_clips
+from .weights import EXPORT_FORMAT, WeightsError, plain, read
 
 VAL_SEED0 = 10_000
 
@@ -58,8 +63,6 @@ def mpjpe_scaled_mm(pred, gt, mask):
 def build_val_set(window: int, bvh_held=(), n_views=(1, 4)):
     """Fixed held-out windows: every scene x 2 seeds >= VAL_SEED0 (+ held-out BVH clips),
     4 cameras, first window, views fixed, for exact and simulated-detector 2D."""
-    from synth.motion.library import SCENES
-    from synth.training import generate, sample_window
     items = []
     seqs = [generate(s, VAL_SEED0 + k, window, 4) for s in sorted(SCENES) for k in range(2)]
     seqs += [generate("crossing", VAL_SEED0 + 7 + k, window, 4, bvh=f) for k, f in enumerate(bvh_held)]
@@ -97,9 +100,7 @@ def validate(model, val_items, device="cpu") -> dict:
 
 
 def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history, args, sched_start=0):
-    from geometry.files import atomic_file
 
-    from .weights import plain
     with atomic_file(path) as f:
         torch.save({"model": model.state_dict(), "disc": disc.state_dict(), "opt_g": opt_g.state_dict(),
                     "opt_d": opt_d.state_dict(), "step": step, "config": plain(cfg.to_dict()),
@@ -110,9 +111,7 @@ def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history
 def export_weights(path, model, cfg, facts):
     """The shipped file: generator weights (fp16 to stay small), config and training facts."""
     state = {k: (v.half() if v.is_floating_point() else v).cpu() for k, v in model.state_dict().items()}
-    from geometry.files import atomic_file
 
-    from .weights import EXPORT_FORMAT, plain
     with atomic_file(path) as f:
         torch.save({"format": EXPORT_FORMAT, "config": plain(cfg.to_dict()), "state_dict": state, "facts": plain(facts)}, f)
 
@@ -129,7 +128,7 @@ def main(argv=None) -> int:
     p.add_argument("--refresh-every", type=int, default=10, help="replace one pool sequence every N steps")
     p.add_argument("--bvh-dir", default=None,
                    help="folder of BVH files mixed into the data (e.g. ../shared/mocap); split into train / "
-                        "validation / test clips by synth.training.split_real_clips")
+                        "validation / test clips by flex.data.split_real_clips")
     p.add_argument("--real-share", type=float, default=0.35,
                    help="share of pool sequences whose subject 0 performs a real clip (default 0.35)")
     p.add_argument("--second-clip", type=float, default=0.0,
@@ -168,8 +167,6 @@ def main(argv=None) -> int:
     if args.steps < 1 or args.batch < 1 or args.window < 16:
         print("error: --steps and --batch must be >= 1 and --window >= 16", file=sys.stderr)
         return 2
-    from tqdm import tqdm
-    from synth.training import Pool, split_real_clips
 
     torch.manual_seed(args.seed)
     if args.threads:
@@ -193,7 +190,6 @@ def main(argv=None) -> int:
     step, history, sched_start = 0, [], 0
     ckpt = out_dir / "last.pt"
     if args.resume and ckpt.is_file():
-        from .weights import WeightsError, read
         try:
             st = read(ckpt, "checkpoint")
         except WeightsError as e:

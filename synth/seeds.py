@@ -9,7 +9,7 @@ Three namespaces keep the roles apart:
   and tracking weights, the calibrated detector profile) is chosen on the **validation**
   range ``VALIDATION`` (20,000-29,999) only.
 * **training seeds** ``TRAIN_BASE + i`` (2**40 + i): the FLEX training pool
-  (:class:`synth.training.Pool`) draws here. No user seed can reach them: the command-line
+  (:class:`flex.data.Pool`) draws here. No user seed can reach them: the command-line
   tools refuse seeds of 2**31 and more (:func:`check_user_seed`).
 
 History (kept honest in the model card): the weights shipped up to this change were trained

@@ -62,7 +62,7 @@ def test_align_scale_offset_known_values():
 
 
 def _held_out(frames=48):
-    from synth.training import generate, sample_window
+    from flex.data import generate, sample_window
     ps = generate("boxing", 20001, frames, 4)
     return sample_window(ps, np.random.default_rng(0), frames, 4, detector="gt", subject=0, start=0, views=[0, 1, 2, 3])
 

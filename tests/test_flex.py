@@ -93,7 +93,7 @@ def test_gradients_reach_every_head_including_through_the_gan_term():
 def test_short_training_run_lowers_the_loss():
     """40 Adam steps on one fixed batch of real generator data: L_P (dm) must fall by >= 30%."""
     from flex.train import forward_batch, to_torch
-    from synth.training import generate, sample_window
+    from flex.data import generate, sample_window
     ps = generate("boxing", 3, 64, 3)
     rng = np.random.default_rng(0)
     batch = to_torch({k: np.stack([sample_window(ps, rng, 32, 3, detector="gt")[k] for _ in range(4)]) for k in
@@ -133,7 +133,7 @@ def test_bundled_weights_reconstruct_a_held_out_sequence():
     MPJPE (paper rescale, subject-centred frames) below BUNDLED_BOUND_MM, and below
     BUNDLED_FIT_BOUND_MM with the multi-view 2D fit; see the model card for how it was measured."""
     from eval import metrics as M
-    from synth.training import generate, sample_window
+    from flex.data import generate, sample_window
     model = load()
     ps = generate("dance", 20002, 64, 4)
     item = sample_window(ps, np.random.default_rng(0), 64, 4, detector="gt", subject=0, start=0, views=[0, 1, 2, 3])
@@ -150,7 +150,7 @@ def test_training_pool_rig_knobs():
     """--rig-knobs: about half the pool sequences (seeded by scene and seed) get a rig with
     occlusion knobs; the others, and every sequence without the flag, keep the plain rig
     byte for byte (the benchmark's held-out set is generated without knobs)."""
-    from synth.training import generate
+    from flex.data import generate
     changed = 0
     for seed in range(8):
         plain = generate("boxing", seed, 20, 3)

@@ -222,7 +222,7 @@ def test_training_pool_can_mix_realistic_bodies():
     proportions (anny's neck-to-head bone is 0.157-0.18 m on seeds 0-7; the mannequins'
     is <= 0.138 m on 200 seeds), and share 0 keeps the mannequins."""
     from geometry.skeleton import BONE_INDEX
-    from synth.training import Pool
+    from flex.data import Pool
     i = BONE_INDEX["neck_head"]
     human = Pool(2, 48, seed=0, n_cams=2, progress=False, human_share=1.0)
     capsule = Pool(2, 48, seed=0, n_cams=2, progress=False)

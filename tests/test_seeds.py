@@ -22,7 +22,7 @@ def test_user_seeds_are_checked():
 
 
 def test_training_pool_draws_from_the_training_namespace():
-    from synth.training import Pool
+    from flex.data import Pool
     pool = Pool(3, 48, seed=0, n_cams=2, progress=False)
     names = [ps.name.split("+")[0] for ps in pool.items]  # "<scene>_s<seed>"
     assert all(seeds.namespace(int(n.rsplit("_s", 1)[1])) == "train" for n in names), names

@@ -1,4 +1,4 @@
-"""FLEX's real-motion training data (synth.training): clip split, captured pairs, two
+"""FLEX's real-motion training data (flex.data): clip split, captured pairs, two
 clips in one scene, the source cache, and flex.train's device and data options."""
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from synth import training as T
-from synth.training import MIN_SEPARATION_M, Pool, generate, partner_of, split_real_clips
+from flex import data as T
+from flex.data import MIN_SEPARATION_M, Pool, generate, partner_of, split_real_clips
 
 from test_bvh import MOCAP, _mixamo_text
 
@@ -143,7 +143,7 @@ def test_roots_in_front_rejects_a_root_behind_a_camera(tmp_path):
     """roots_in_front: a generated boxing sequence has every root >= 0.5 m in front of
     every camera; moving subject 0 to camera 0's position in one frame (depth 0) fails it.
     The pool redraws such sequences (a long real walk can leave the camera rig)."""
-    from synth.training import roots_in_front
+    from flex.data import roots_in_front
     ps = generate("boxing", T.train_seed(5), 30, 3)
     assert roots_in_front(ps)
     cam0 = -np.einsum("ji,j->i", ps.R[0, 10], ps.t[0, 10])   # camera centre, world
