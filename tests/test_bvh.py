@@ -1,8 +1,6 @@
 """Tests of synth.motion.bvh: parsing, FK, rig BVH round trip, retargeting CMU mocap."""
 from __future__ import annotations
 
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,23 +14,6 @@ from synth.motion.clip import MotionClip
 
 H = {n: i for i, n in enumerate(H36M_JOINTS)}
 ANKLES = [RIG_INDEX["r_ankle"], RIG_INDEX["l_ankle"]]
-
-
-def _mocap_dir() -> Path:
-    env = os.environ.get("FLEX_MOCAP_DIR")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "mocap"
-
-
-MOCAP = _mocap_dir()
-needs_mocap = pytest.mark.skipif(
-    not (MOCAP / "cmu").is_dir(),
-    reason=f"CMU mocap not found at {MOCAP} (set FLEX_MOCAP_DIR to the folder holding cmu/)")
-
-
-def _write(tmp_path, name, text) -> Path:
-    p = tmp_path / name
-    p.write_text(text)
-    return p
 
 
 def _quat_err(a, b):
@@ -172,7 +153,7 @@ def _ry(v):  # 90 deg about y: z -> x, x -> -z
     return np.array([v[2], v[1], -v[0]])
 
 
-def test_euler_channel_orders_hand_computed(tmp_path):
+def test_euler_channel_orders_hand_computed(tmp_path, write_file):
     """Rotation channels compose in their listed order (R = R1 R2 R3, intrinsic).
     Frame 0: root Zrot 90 (ZXY), b Xrot 90 (XYZ):
       a = (1,2,3); b = a + Rz(0,10,0) = (-9,2,3); c = b + Rz Rx (0,0,5) = (-4,2,3).
@@ -180,7 +161,7 @@ def test_euler_channel_orders_hand_computed(tmp_path):
       b = a + Rz Rx (0,10,0) = (1,2,13); c = b + Rz Rx Rx Ry (0,0,5) = (1,7,13).
       Reading either order backwards gives b = (-9,2,3) or c = (1,2,8) instead.
     c's own rotation (Z=90, X=90, ZXY) only shows in its global matrix."""
-    bvh = read_bvh(_write(tmp_path, "euler.bvh", EULER_BVH))
+    bvh = read_bvh(write_file("euler.bvh", EULER_BVH))
     assert bvh.names == ["a", "b", "c"] and bvh.parents == [-1, 0, 1]
     assert bvh.channels[1] == ["Xrotation", "Yrotation", "Zrotation"]
     np.testing.assert_allclose(bvh.end_sites[2], [0, 0, 2])
@@ -220,13 +201,13 @@ Frame Time: 0.0083333
 """
 
 
-def test_position_channels_replace_offset(tmp_path):
+def test_position_channels_replace_offset(tmp_path, write_file):
     """Position channels on a non-root joint replace its OFFSET (axes without a channel
     keep the OFFSET's value). Root at (10,0,0), Zrot 90. p's channels say (3,4,5):
     p = r + Rz (3,4,5) = (6,3,5) (adding the OFFSET would give (-4,3,5)). p turns Zrot 90
     too; q has only Yposition = 7, so its translation is (0,7,0) instead of (0,4,0):
     q = p + Rz Rz (0,7,0) = (6,-4,5)."""
-    bvh = read_bvh(_write(tmp_path, "posch.bvh", POSCH_BVH))
+    bvh = read_bvh(write_file("posch.bvh", POSCH_BVH))
     assert bvh.fps == 120.0  # 1/0.0083333 snapped
     pos, _ = bvh_global(bvh)
     np.testing.assert_allclose(pos[0], [[10, 0, 0], [6, 3, 5], [6, -4, 5]], atol=1e-12)
@@ -235,55 +216,13 @@ def test_position_channels_replace_offset(tmp_path):
 # --------------------------------------------------------------------------------------
 # Joint maps
 # --------------------------------------------------------------------------------------
-def _mixamo_text(prefix="mixamorig:", spine2=True, frames=3) -> str:
-    """A small Mixamo-named T-pose figure (cm, Y up, facing +Z, left = +X)."""
-    sp = [("Spine", "Hips", (0, 10, 0)), ("Spine1", "Spine", (0, 12, 0))]
-    top = "Spine1"
-    if spine2:
-        sp.append(("Spine2", "Spine1", (0, 12, 0)))
-        top = "Spine2"
-    joints = [("Hips", None, (0, 95, 0))] + sp + [("Neck", top, (0, 15, 0)), ("Head", "Neck", (0, 10, 0))]
-    for side, s in (("Left", 1), ("Right", -1)):
-        joints += [(f"{side}Shoulder", top, (s * 5, 10, 0)), (f"{side}Arm", f"{side}Shoulder", (s * 12, 0, 0)),
-                   (f"{side}ForeArm", f"{side}Arm", (s * 28, 0, 0)), (f"{side}Hand", f"{side}ForeArm", (s * 25, 0, 0)),
-                   (f"{side}UpLeg", "Hips", (s * 9, -5, 0)), (f"{side}Leg", f"{side}UpLeg", (0, -42, 0)),
-                   (f"{side}Foot", f"{side}Leg", (0, -42, 0)), (f"{side}ToeBase", f"{side}Foot", (0, -5, 12))]
-    kids = {}
-    for n, p, _ in joints:
-        kids.setdefault(p, []).append(n)
-    off = {n: o for n, _, o in joints}
-    out = ["HIERARCHY"]
-
-    def emit(n, d):
-        i = "  " * d
-        out.append(f"{i}{'ROOT' if d == 0 else 'JOINT'} {prefix}{n}")
-        out.append(i + "{")
-        out.append(f"{i}  OFFSET {off[n][0]} {off[n][1]} {off[n][2]}")
-        out.append(f"{i}  CHANNELS " + ("6 Xposition Yposition Zposition " if d == 0 else "3 ")
-                   + "Zrotation Xrotation Yrotation")
-        for c in kids.get(n, []):
-            emit(c, d + 1)
-        if n not in kids:
-            out.extend([f"{i}  End Site", f"{i}  {{", f"{i}    OFFSET 0 2 0", f"{i}  }}"])
-        out.append(i + "}")
-
-    emit("Hips", 0)
-    n_ch = 6 + 3 * (len(joints) - 1)
-    out += ["MOTION", f"Frames: {frames}", "Frame Time: 0.0333333"]
-    for f in range(frames):
-        row = np.zeros(n_ch)
-        row[:3] = (0, 95, 3.0 * f)  # walks slowly along +Z
-        out.append(" ".join(f"{v:g}" for v in row))
-    return "\n".join(out) + "\n"
-
-
 @pytest.mark.parametrize("prefix,spine2", [("mixamorig:", True), ("", True), ("mixamorig:", False)])
-def test_mixamo_names_detected_and_retargeted(tmp_path, prefix, spine2):
+def test_mixamo_names_detected_and_retargeted(tmp_path, prefix, spine2, write_file, mixamo_text):
     """Mixamo names with and without the 'mixamorig:' prefix, thorax = Spine2 or (when
     absent) Spine1, are detected as 'mixamo'; a T-pose figure retargets (frame 0 is a
     T-pose, so it is skipped: 6 frames at 30 fps -> 5 output frames) with the lowest
     ankle at ankle_height."""
-    bvh = read_bvh(_write(tmp_path, "mixamo.bvh", _mixamo_text(prefix, spine2, frames=6)))
+    bvh = read_bvh(write_file("mixamo.bvh", mixamo_text(prefix, spine2, frames=6)))
     assert detect_joint_map(bvh) == "mixamo"
     clip = retarget(bvh, bones_for_height(1.7), fps=30.0, ankle_height=0.07)
     assert clip.n_frames == 5 and clip.meta["joint_map"] == "mixamo"
@@ -300,33 +239,33 @@ def test_missing_file(tmp_path):
         read_bvh(tmp_path / "nope.bvh")
 
 
-def test_empty_file(tmp_path):
+def test_empty_file(tmp_path, write_file):
     with pytest.raises(BvhError, match=r"empty\.bvh.*empty"):
-        read_bvh(_write(tmp_path, "empty.bvh", "  \n"))
+        read_bvh(write_file("empty.bvh", "  \n"))
 
 
-def test_truncated_motion_block(tmp_path):
+def test_truncated_motion_block(tmp_path, write_file):
     """The last frame (line 25) lacks 3 of its 12 numbers -> error naming file and line."""
     text = EULER_BVH.rstrip("\n").rsplit(" ", 3)[0] + "\n"
     with pytest.raises(BvhError, match=r"trunc\.bvh: line 25: frame 1 has 9 numbers, expected 12"):
-        read_bvh(_write(tmp_path, "trunc.bvh", text))
+        read_bvh(write_file("trunc.bvh", text))
     # header promises 3 frames, only 2 lines present
     with pytest.raises(BvhError, match=r"short\.bvh.*truncated MOTION block"):
-        read_bvh(_write(tmp_path, "short.bvh", EULER_BVH.replace("Frames: 2", "Frames: 3")))
+        read_bvh(write_file("short.bvh", EULER_BVH.replace("Frames: 2", "Frames: 3")))
 
 
-def test_syntax_error_has_line_number(tmp_path):
+def test_syntax_error_has_line_number(tmp_path, write_file):
     """OFFSET of joint b misspelt on line 8; a non-number in frame 1 on line 25."""
     with pytest.raises(BvhError, match=r"syntax\.bvh: line 8: expected 'OFFSET'"):
-        read_bvh(_write(tmp_path, "syntax.bvh", EULER_BVH.replace("OFFSET 0 10 0", "OFSET 0 10 0")))
+        read_bvh(write_file("syntax.bvh", EULER_BVH.replace("OFFSET 0 10 0", "OFSET 0 10 0")))
     bad = EULER_BVH.replace("1 2 3 90 90 0 90 90 0 90 90 0", "1 2 3 90 90 0 90 x 0 90 90 0")
     with pytest.raises(BvhError, match=r"nonnum\.bvh: line 25: not a number: 'x'"):
-        read_bvh(_write(tmp_path, "nonnum.bvh", bad))
+        read_bvh(write_file("nonnum.bvh", bad))
 
 
-def test_unknown_joint_names(tmp_path):
+def test_unknown_joint_names(tmp_path, write_file):
     """Joints a, b, c fit no map: the error names the file and the missing joints."""
-    path = _write(tmp_path, "alien.bvh", EULER_BVH)
+    path = write_file("alien.bvh", EULER_BVH)
     with pytest.raises(BvhError, match=r"alien\.bvh.*cmu: missing pelvis=hip.*mixamo: missing"):
         detect_joint_map(read_bvh(path))
     with pytest.raises(BvhError, match=r"alien\.bvh"):
@@ -340,9 +279,8 @@ LIMBS = [("r_hip", "r_knee"), ("r_knee", "r_ankle"), ("l_hip", "l_knee"), ("l_kn
          ("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist"), ("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist")]
 
 
-@pytest.mark.mocap
-@needs_mocap
-def test_cmu_walk_retarget(tmp_path):
+@pytest.mark.mocap("cmu")
+def test_cmu_walk_retarget(tmp_path, mocap_dir):
     """CMU 02_01 (walk, 344 frames at 120 fps, 43 joints per the README) onto a 1.75 m
     body at 25 fps.
     * frames: the T-pose frame 0 and 3 blend-in frames are skipped, so
@@ -357,7 +295,7 @@ def test_cmu_walk_retarget(tmp_path):
     * lowest ankle height = ankle_height (0.08 m) to 1 mm.
     * limb directions equal the source's (mean cosine > 0.99; IK keeps them: ~1.0).
     * write_bvh/read_rig_bvh of the result gives back the same foot contact labels."""
-    path = MOCAP / "cmu" / "everyday" / "02_01.bvh"
+    path = mocap_dir / "cmu" / "everyday" / "02_01.bvh"
     bvh = read_bvh(path)
     assert len(bvh.names) == 43 and bvh.n_frames == 344 and bvh.fps == 120.0
     assert detect_joint_map(bvh) == "cmu"
@@ -404,13 +342,12 @@ def test_cmu_walk_retarget(tmp_path):
     assert np.abs(back.joints_rig() - clip.joints_rig()).max() < 1e-6
 
 
-@pytest.mark.mocap
-@needs_mocap
+@pytest.mark.mocap("cmu")
 @pytest.mark.parametrize("rel,src_fps", [("salsa_pairs/60_01.bvh", 60.0), ("fight_karate/135_04.bvh", 120.0)])
-def test_cmu_other_clips_retarget(rel, src_fps):
+def test_cmu_other_clips_retarget(rel, src_fps, mocap_dir):
     """A salsa clip (60 fps per its corrected Frame Time) and a karate clip retarget
     without error; the first 150 output frames at 30 fps (5 s) keep the test fast."""
-    clip = retarget(MOCAP / "cmu" / rel, bones_for_height(1.62), fps=30.0, max_frames=150)
+    clip = retarget(mocap_dir / "cmu" / rel, bones_for_height(1.62), fps=30.0, max_frames=150)
     assert clip.n_frames == 150 and clip.meta["source_fps"] == src_fps
     assert clip.meta["frames_used"][1] - clip.meta["frames_used"][0] == int(round(149 * src_fps / 30)) + 1
     assert np.all(np.isfinite(clip.rotations)) and np.all(np.isfinite(clip.root_pos))

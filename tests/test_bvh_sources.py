@@ -18,12 +18,6 @@ from synth.motion.bvh import (BvhError, _local_transforms, bvh_to_h36m, detect_j
                               read_bvh, retarget, units_to_m)
 from synth.motion.joint_names import JointMapError, auto_joint_map, split_name
 
-from test_bvh import MOCAP, _mixamo_text, _write
-
-needs_bandai = pytest.mark.skipif(not (MOCAP / "bandai").is_dir(),
-                                  reason=f"Bandai-Namco mocap not found at {MOCAP}/bandai (set FLEX_MOCAP_DIR)")
-needs_cmu = pytest.mark.skipif(not (MOCAP / "cmu").is_dir(),
-                               reason=f"CMU mocap not found at {MOCAP}/cmu (set FLEX_MOCAP_DIR)")
 LEGS = [RIG_INDEX[n] for n in ("r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle")]
 ANKLES = [RIG_INDEX["r_ankle"], RIG_INDEX["l_ankle"]]
 
@@ -131,7 +125,8 @@ INCH = 1.0 / 2.54    # cm -> inches
 
 
 def _retarget_same(tmp_path, bvh, names, fps=30.0, max_frames=60):
-    odd = read_bvh(_write(tmp_path, "odd.bvh", _bvh_text(bvh, names, Z_UP, INCH)))
+    (tmp_path / "odd.bvh").write_text(_bvh_text(bvh, names, Z_UP, INCH))
+    odd = read_bvh(tmp_path / "odd.bvh")
     a = retarget(bvh, bones_for_height(1.7), fps=fps, max_frames=max_frames)
     b = retarget(odd, bones_for_height(1.7), fps=fps, max_frames=max_frames)
     return odd, a, b
@@ -141,12 +136,12 @@ def _rename(names, table):
     return [table.get(n, "rig:" + n) for n in names]
 
 
-def test_odd_skeleton_same_motion_synthetic(tmp_path):
+def test_odd_skeleton_same_motion_synthetic(tmp_path, write_file, mixamo_text):
     """A Mixamo figure with random joint rotations, rewritten with Unreal-style names
     under a namespace, Z up, in inches, XYZ order, positions on every joint, retargets to
     the same joints (to 1e-6 m) and rotations; the map is found automatically, the axes
     'z' and units 'inch'. Its frame 0 is a T-pose in both (skipped in both)."""
-    bvh = read_bvh(_write(tmp_path, "mixamo.bvh", _mixamo_text("", True, frames=20)))
+    bvh = read_bvh(write_file("mixamo.bvh", mixamo_text("", True, frames=20)))
     rng = np.random.default_rng(3)
     motion = bvh.motion.copy()
     motion[1:, 3:] += rng.normal(0, 12.0, size=motion[1:, 3:].shape)   # degrees, frames 1..
@@ -167,13 +162,12 @@ def test_odd_skeleton_same_motion_synthetic(tmp_path):
     assert np.degrees(2 * np.arccos(np.clip(np.abs(dq[..., 0]), 0, 1))).max() < 1e-3
 
 
-@pytest.mark.mocap
-@needs_cmu
-def test_odd_skeleton_same_motion_cmu(tmp_path):
+@pytest.mark.mocap("cmu")
+def test_odd_skeleton_same_motion_cmu(tmp_path, mocap_dir):
     """CMU 02_01 rewritten (Unreal-style names: thigh_l, calf_l, ...; Z up; inches; XYZ)
     retargets to the same 60 frames as the original (1e-6 m): the up axis, units, the
     T-pose frame 0 and its blend-in frames are found the same way."""
-    bvh = read_bvh(MOCAP / "cmu" / "everyday" / "02_01.bvh")
+    bvh = read_bvh(mocap_dir / "cmu" / "everyday" / "02_01.bvh")
     table = {"hip": "pelvis", "abdomen": "spine_01", "chest": "spine_02", "neck": "neck_01", "head": "head"}
     for s in ("l", "r"):
         table.update({f"{s}Collar": f"clavicle_{s}", f"{s}Shldr": f"upperarm_{s}", f"{s}ForeArm": f"lowerarm_{s}",
@@ -184,11 +178,11 @@ def test_odd_skeleton_same_motion_cmu(tmp_path):
     np.testing.assert_allclose(b.joints_rig(), a.joints_rig(), atol=1e-6)
 
 
-def test_a_pose_first_frame_skipped(tmp_path):
+def test_a_pose_first_frame_skipped(tmp_path, write_file, mixamo_text):
     """Frame 0 with both arms straight 40 deg below horizontal (an A-pose) is a
     calibration pose and is skipped; a first frame with the arms hanging (80 deg) is not."""
     def text(arm_deg):
-        bvh = read_bvh(_write(tmp_path, "m.bvh", _mixamo_text("", True, frames=6)))
+        bvh = read_bvh(write_file("m.bvh", mixamo_text("", True, frames=6)))
         motion = bvh.motion.copy()
         col = {n: 3 + 3 * (j - 1) for j, n in enumerate(bvh.names) if j > 0}  # first (Z) rotation column
         motion[0, col["LeftArm"]], motion[0, col["RightArm"]] = -arm_deg, arm_deg   # arms along +-X, turned down
@@ -198,10 +192,10 @@ def test_a_pose_first_frame_skipped(tmp_path):
     assert retarget(text(80.0), bones_for_height(1.7), fps=30.0).meta["skipped_frames"] == 0
 
 
-def test_bvh_map_file(tmp_path):
+def test_bvh_map_file(tmp_path, write_file, mixamo_text):
     """--bvh-map: a partial map (one joint named, the rest automatic) plus units; unknown
     keys, bad values and a missing file are one-line BvhErrors."""
-    bvh = read_bvh(_write(tmp_path, "mixamo.bvh", _mixamo_text("", True, frames=4)))
+    bvh = read_bvh(write_file("mixamo.bvh", mixamo_text("", True, frames=4)))
     mp = tmp_path / "map.json"
     mp.write_text(json.dumps({"thorax": "Spine1", "units": "mm"}))
     table = load_bvh_map(mp)
@@ -219,11 +213,11 @@ def test_bvh_map_file(tmp_path):
         bvh_to_h36m(bvh, 30.0, joint_map={"thorax": "Chest9"})
 
 
-def test_mirrored_names_are_refused(tmp_path):
+def test_mirrored_names_are_refused(tmp_path, write_file, mixamo_text):
     """Left and right swapped in the names (every Left* renamed Right* and back): the toes
     point backward relative to the hips, so the map is refused with one line."""
-    text = _mixamo_text("", True, frames=4).replace("Left", "TMP").replace("Right", "Left").replace("TMP", "Right")
-    bvh = read_bvh(_write(tmp_path, "mirror.bvh", text))
+    text = mixamo_text("", True, frames=4).replace("Left", "TMP").replace("Right", "Left").replace("TMP", "Right")
+    bvh = read_bvh(write_file("mirror.bvh", text))
     with pytest.raises(BvhError, match=r"both feet point backward .* left and right are swapped"):
         retarget(bvh, bones_for_height(1.7), fps=30.0)
 
@@ -236,11 +230,10 @@ def _max_step_deg(q):
     return np.degrees(2 * np.arccos(np.clip(np.abs(dq[..., 0]), 0, 1)))
 
 
-@pytest.mark.mocap
-@needs_bandai
+@pytest.mark.mocap("bandai")
 @pytest.mark.parametrize("rel", ["walk/dataset-2_walk_normal_001.bvh", "run/dataset-2_run_active_005.bvh",
                                  "wave-right-hand/dataset-2_wave-right-hand_youthful_002.bvh"])
-def test_bandai_retarget(rel):
+def test_bandai_retarget(rel, mocap_dir):
     """Bandai-Namco dataset-2 (joint_Root > Hips ..., 6 channels per joint whose position
     channels carry the offsets, Y up, cm, 30 fps): mapped automatically to the README's
     joints; cm, Y up; nothing skipped (no calibration pose); onto a 1.7 m body at 30 fps:
@@ -251,7 +244,7 @@ def test_bandai_retarget(rel):
       22 deg at the 95th percentile over all 420; before the foot heading was taken from
       the foot's rotation, feet kicked up in a run flipped ~170 deg);
     * the head faces where the hips face (median cosine > 0.9, measured > 0.96)."""
-    path = MOCAP / "bandai" / "dataset-2" / rel
+    path = mocap_dir / "bandai" / "dataset-2" / rel
     bvh = read_bvh(path)
     assert detect_joint_map(bvh) == "auto"
     clip = retarget(bvh, bones_for_height(1.7), fps=30.0)
@@ -280,11 +273,10 @@ def test_bandai_retarget(rel):
     assert np.median(np.sum(src.head_forward * fwd, axis=-1)) > 0.9
 
 
-@pytest.mark.mocap
-@needs_cmu
-def test_cmu_run_feet_do_not_flip():
+@pytest.mark.mocap("cmu")
+def test_cmu_run_feet_do_not_flip(mocap_dir):
     """CMU 09_01 (run): before the foot heading came from the foot's own rotation, a foot
     kicked up behind flipped its ankle ~176 deg in one frame; now no leg joint turns more
     than 60 deg between frames at 30 fps (measured 23 deg)."""
-    clip = retarget(MOCAP / "cmu" / "everyday" / "09_01.bvh", bones_for_height(1.7), fps=30.0)
+    clip = retarget(mocap_dir / "cmu" / "everyday" / "09_01.bvh", bones_for_height(1.7), fps=30.0)
     assert _max_step_deg(clip.rotations)[:, LEGS].max() < 60.0

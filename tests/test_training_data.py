@@ -11,29 +11,28 @@ import torch
 from flex import data as T
 from flex.data import MIN_SEPARATION_M, Pool, generate, partner_of, split_real_clips
 
-from test_bvh import MOCAP, _mixamo_text
 
-needs_mocap = pytest.mark.skipif(not (MOCAP / "cmu").is_dir() or not (MOCAP / "bandai").is_dir(),
-                                 reason=f"CMU + Bandai-Namco mocap not found at {MOCAP} (set FLEX_MOCAP_DIR)")
+@pytest.fixture
+def walker(tmp_path, mixamo_text):
+    """``walker(name, frames=60)``: a Mixamo-named T-pose figure gliding along +Z (Y up, cm,
+    30 fps) written at ``tmp_path / name``."""
+    def make(name, frames=60):
+        p = tmp_path / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(mixamo_text("", True, frames=frames))
+        return p
+    return make
 
 
-def _walker(tmp_path, name, frames=60):
-    """A Mixamo-named T-pose figure gliding along +Z (Y up, cm, 30 fps)."""
-    p = tmp_path / name
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(_mixamo_text("", True, frames=frames))
-    return p
-
-
-def test_split_of_a_generic_folder_keeps_pairs(tmp_path):
+def test_split_of_a_generic_folder_keeps_pairs(tmp_path, walker):
     """Files of no known source: every 6th by rank validation, every 6th from the 4th
     test, the rest train; in a '*pair*' folder a partner (same name after the first '_')
     follows its pair's first file, so a captured couple never straddles roles."""
     for k in range(12):
-        _walker(tmp_path, f"misc/clip{k:02d}.bvh", frames=3)
+        walker(f"misc/clip{k:02d}.bvh", frames=3)
     for nn in ("01", "02", "03"):
-        _walker(tmp_path, f"couples_pairs/70_{nn}.bvh", frames=3)
-        _walker(tmp_path, f"couples_pairs/71_{nn}.bvh", frames=3)
+        walker(f"couples_pairs/70_{nn}.bvh", frames=3)
+        walker(f"couples_pairs/71_{nn}.bvh", frames=3)
     s = split_real_clips(tmp_path)
     role = {f.relative_to(tmp_path).as_posix(): r for r in ("train", "validation", "test") for f in getattr(s, r)}
     assert len(role) == 18
@@ -48,14 +47,13 @@ def test_split_of_a_generic_folder_keeps_pairs(tmp_path):
         split_real_clips(tmp_path / "misc" / "nothing")
 
 
-@pytest.mark.mocap
-@needs_mocap
-def test_split_of_shared_mocap():
+@pytest.mark.mocap("cmu", "bandai")
+def test_split_of_shared_mocap(mocap_dir):
     """../shared/mocap (470 clips): test = CMU 94_04, aclstm 14 + the 70 Bandai-Namco take
     006 clips; validation = the 6 CMU run-5 held-out clips (salsa pair 07 whole) + the 70
     take 005; train = the other 322. The two CMU test clips were never trained on by the
     shipped weights (their facts list them as held out)."""
-    s = split_real_clips(MOCAP)
+    s = split_real_clips(mocap_dir)
     assert (len(s.train), len(s.validation), len(s.test)) == (322, 76, 72)
     names = {r: {f.stem for f in getattr(s, r)} for r in ("train", "validation", "test")}
     assert {"94_04", "14"} <= names["test"] and {"60_07", "61_07"} <= names["validation"]
@@ -67,14 +65,14 @@ def test_split_of_shared_mocap():
     assert not trained & {"94_04", "14"}
 
 
-def test_two_single_clips_kept_apart(tmp_path):
+def test_two_single_clips_kept_apart(tmp_path, walker):
     """Two clips that both walk from the same spot along +Z, composed without pair: the
     second is moved 1.5-3 m away, further until the pelvises stay >= 0.8 m apart in every
     frame; as a captured pair both keep their file positions (same start frame, the one
     common offset), so their pelvises nearly coincide (they are the same walk; each body's
     root path is scaled by its own leg-length ratio about the origin, which parts them by
     a few cm: measured 6 cm after 40 frames)."""
-    a, b = _walker(tmp_path, "a.bvh"), _walker(tmp_path, "b.bvh")
+    a, b = walker("a.bvh"), walker("b.bvh")
     apart = generate("crossing", T.train_seed(3), 40, 2, bvh=(a, b))
     gap = np.linalg.norm(apart.joints3d[0, :, 0, :2] - apart.joints3d[1, :, 0, :2], axis=-1)
     assert gap.min() >= MIN_SEPARATION_M and gap.min() <= 3.0 + 8 * 0.5
@@ -83,21 +81,21 @@ def test_two_single_clips_kept_apart(tmp_path):
     assert gap.max() < 0.1
 
 
-def test_short_clip_gives_a_short_sequence(tmp_path):
+def test_short_clip_gives_a_short_sequence(tmp_path, walker):
     """A 30-frame clip at 30 fps (29 frames after its T-pose, 24 at 25 fps): with
     min_frames=16 the sequence is the clip's length, not n_frames of a held last pose; with
     min_frames=None it is n_frames as before."""
-    a = _walker(tmp_path, "short.bvh", frames=30)
+    a = walker("short.bvh", frames=30)
     assert generate("boxing", T.train_seed(1), 100, 2, bvh=(a,), min_frames=16).joints3d.shape[1] == 24
     assert generate("boxing", T.train_seed(1), 100, 2, bvh=(a,)).joints3d.shape[1] == 100
 
 
-def test_pool_brings_partners_and_second_clips(tmp_path):
+def test_pool_brings_partners_and_second_clips(tmp_path, walker):
     """Pool with a captured pair and two singles, p_bvh 1: every sequence has real motion
     for subject 0; a pair member always brings its partner; with p_second 1 a single brings
     another clip (any, a pair member too); the source cache holds each (file, fps) once."""
-    files = [_walker(tmp_path, "duo_pairs/80_01.bvh"), _walker(tmp_path, "duo_pairs/81_01.bvh"),
-             _walker(tmp_path, "solo/x.bvh"), _walker(tmp_path, "solo/y.bvh")]
+    files = [walker("duo_pairs/80_01.bvh"), walker("duo_pairs/81_01.bvh"),
+             walker("solo/x.bvh"), walker("solo/y.bvh")]
     T._SOURCE_CACHE.clear()
     pool = Pool(8, 40, seed=0, bvh_files=files, p_bvh=1.0, p_second=1.0, n_cams=2, progress=False)
     assert pool.partners == {str(files[0]): str(files[1]), str(files[1]): str(files[0])}
@@ -124,14 +122,14 @@ def test_train_device_and_shares_checked(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_train_logs_step_time(tmp_path):
+def test_train_logs_step_time(tmp_path, walker):
     """A 4-step run on a 3-sequence pool with real clips logs where a step's time goes
     (data, model, refresh: seconds per step, each > 0 and model the largest on CPU? not
     asserted: it depends on the machine) and the device."""
     from flex.train import main
     d = tmp_path / "mocap" / "cmu" / "everyday"
     for k in range(3):
-        _walker(tmp_path, f"mocap/cmu/everyday/{k:02d}_01.bvh", frames=120)
+        walker(f"mocap/cmu/everyday/{k:02d}_01.bvh", frames=120)
     assert main(["--steps", "4", "--pool", "3", "--batch", "2", "--val-every", "4", "--refresh-every", "2",
                  "--bvh-dir", str(d.parent.parent), "--real-share", "1", "--out", str(tmp_path / "run")]) == 0
     rec = json.loads((tmp_path / "run" / "log.jsonl").read_text().splitlines()[-1])
