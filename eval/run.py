@@ -20,12 +20,12 @@ one 2D error table comparing them.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
 
+from geometry.cli import OneLineParser
 from synth.detector_sim import PROFILE_NAMES
 
 from .pipeline import DETECTORS, TRACKERS, EvalConfig
@@ -38,9 +38,8 @@ class EvalError(Exception):
     """Bad input; the message is the one line the user sees."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise EvalError(f"{message} (see --help)")
+class _Parser(OneLineParser):
+    error_class = EvalError
 
 
 def find_sequences(root: Path) -> list[Path]:

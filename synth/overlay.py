@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from geometry.cli import run_reporting
 from geometry.files import atomic_folder
 from geometry.skeleton import H36M_PARENTS
 
@@ -93,13 +94,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m synth.overlay", description=__doc__.split("\n")[0])
     p.add_argument("seq_dir", help="a rendered sequence folder")
     a = p.parse_args(argv)
-    try:
-        out = overlay_sequence(Path(a.seq_dir))
-    except (OSError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(f"wrote {out}/cam*.mp4 and {out}/check.png")
-    return 0
+    return run_reporting(lambda: overlay_sequence(Path(a.seq_dir)), lambda out: f"wrote {out}/cam*.mp4 and {out}/check.png")
 
 
 if __name__ == "__main__":

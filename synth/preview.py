@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from geometry.cli import run_reporting
 from geometry.skeleton import H36M_PARENTS
 
 from .io import read_sequence
@@ -86,13 +87,7 @@ def main(argv=None) -> int:
         print(f"error: --frames must be in 1..{MAX_SHEET_FRAMES} (a wider sheet is unreadable), got {a.frames}",
               file=sys.stderr)
         return 2
-    try:
-        out = contact_sheet(Path(a.seq_dir), a.frames)
-    except (OSError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(f"wrote {out}")
-    return 0
+    return run_reporting(lambda: contact_sheet(Path(a.seq_dir), a.frames), lambda out: f"wrote {out}")
 
 
 if __name__ == "__main__":
