@@ -180,7 +180,7 @@ def parse_config(argv) -> RenderConfig:
     if a.name and (a.name.startswith(".") or "/" in a.name or "\\" in a.name or a.name != a.name.strip()):
         raise CliError(f"--name must be a plain folder name (no '/', not starting with '.'), got {a.name!r}")
     if a.character:
-        from .blender.character import character_spec  # checks only; needs no Blender
+        from .blender.character_checks import character_spec  # checks only; needs no Blender
         try:
             character_spec(a.character, character_map)
         except ValueError as e:
@@ -203,7 +203,7 @@ def run(cfg: RenderConfig, command: str = "") -> Path:
     if cfg.character:
         if cfg.labels_only:
             raise CliError("--character needs rendered views; drop --labels-only")
-        from .blender.character import character_spec
+        from .blender.character_checks import character_spec
         character = character_spec(cfg.character, cfg.character_map)  # ValueError: one line
     check_writable(Path(cfg.out))  # fail before any work is done
     expected = cfg.name or f"{cfg.scene}_s{cfg.seed}" + (f"_{cfg.occlusion}" if cfg.occlusion else "")

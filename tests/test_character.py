@@ -19,7 +19,7 @@ from synth.render import main
 from synth.sequence import build_sequence
 
 bpy = pytest.importorskip("bpy")
-from synth.blender.character import character_spec  # noqa: E402
+from synth.blender.character_checks import character_spec  # noqa: E402
 from synth.blender.studio import Studio  # noqa: E402
 
 pytestmark = pytest.mark.blender

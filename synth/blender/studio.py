@@ -8,9 +8,7 @@ carry each capsule (or a user's rigged character fitted to the same joints, see
 """
 from __future__ import annotations
 
-import contextlib
 import os
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -26,6 +24,9 @@ from geometry.skeleton import N_RIG, RIG_JOINTS, RIG_PARENTS
 
 from ..body import SEGMENT_GARMENT, SEGMENT_NAMES, SEGMENT_RIG_BONE, body_capsules
 from ..outfit import face_garments, paint_texture
+from .bpy_util import key_values, new_action, quiet
+from .character import build_user_character
+from .character_checks import as_character_spec
 from .set_dressing import DEFAULT_CYCLES_SAMPLES, add_lights, build_set, configure_cycles_quality, textured_material
 
 ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES"}
@@ -49,34 +50,6 @@ class RenderStats:
     @property
     def overhead_share(self) -> float:
         return 1.0 - self.render_s / self.total_s if self.total_s > 0 else 0.0
-
-
-# ----------------------------------------------------------------------------------------
-# animation helpers (Blender 4.4+ slotted actions)
-
-def _new_action(id_block, name: str, id_type: str):
-    act = bpy.data.actions.new(name)
-    slot = act.slots.new(id_type=id_type, name=name)
-    strip = act.layers.new("layer").strips.new(type="KEYFRAME")
-    id_block.animation_data_create()
-    id_block.animation_data.action = act
-    id_block.animation_data.action_slot = slot
-    return strip.channelbag(slot, ensure=True)
-
-
-def _key(channelbag, data_path: str, values: np.ndarray, group: str = ""):
-    """Key ``values`` (T, D) on frames 0..T-1 with constant interpolation (exact at frames)."""
-    values = np.asarray(values, float)
-    if values.ndim == 1:
-        values = values[:, None]
-    T = values.shape[0]
-    frames = np.arange(T, dtype=float)
-    for i in range(values.shape[1]):
-        fc = channelbag.fcurves.new(data_path, index=i, group_name=group)
-        fc.keyframe_points.add(T)
-        fc.keyframe_points.foreach_set("co", np.stack([frames, values[:, i]], 1).ravel())
-        fc.keyframe_points.foreach_set("interpolation", np.zeros(T, dtype=np.int32))  # CONSTANT
-        fc.update()
 
 
 # ----------------------------------------------------------------------------------------
@@ -151,13 +124,13 @@ def _build_armature(k: int, bone_lengths, clip, collection, bind_transforms=None
             basis[:, j] = inv(ML[j]) @ M[:, j]
         else:
             basis[:, j] = inv(ML[j]) @ ML[p] @ inv(M[:, p]) @ M[:, j]
-    cb = _new_action(arm, f"subject_{k}_motion", "OBJECT")
+    cb = new_action(arm, f"subject_{k}_motion", "OBJECT")
     for j, name in enumerate(RIG_JOINTS):
         pb = arm.pose.bones[name]
         pb.rotation_mode = "QUATERNION"
         q = quat_continuous(matrix_to_quat(basis[:, j, :3, :3]))  # no sign flips
-        _key(cb, f'pose.bones["{name}"].location', basis[:, j, :3, 3], group=name)
-        _key(cb, f'pose.bones["{name}"].rotation_quaternion', q, group=name)
+        key_values(cb, f'pose.bones["{name}"].location', basis[:, j, :3, 3], group=name)
+        key_values(cb, f'pose.bones["{name}"].rotation_quaternion', q, group=name)
     return arm
 
 
@@ -254,17 +227,17 @@ def _build_cameras(rig, collection):
         R_world_cam = np.swapaxes(rig.R[c], -1, -2) @ _CV_TO_BLENDER_CAM  # (T, 3, 3)
         centre = rig.centres()[c]
         q = quat_continuous(matrix_to_quat(R_world_cam))
-        cb = _new_action(ob, f"cam{c}_motion", "OBJECT")
-        _key(cb, "location", centre)
-        _key(cb, "rotation_quaternion", q)
+        cb = new_action(ob, f"cam{c}_motion", "OBJECT")
+        key_values(cb, "location", centre)
+        key_values(cb, "rotation_quaternion", q)
         K = rig.K[c]
-        cbd = _new_action(data, f"cam{c}_lens", "CAMERA")
-        _key(cbd, "lens", K[:, 0, 0] * SENSOR_WIDTH_MM / W)
+        cbd = new_action(data, f"cam{c}_lens", "CAMERA")
+        key_values(cbd, "lens", K[:, 0, 0] * SENSOR_WIDTH_MM / W)
         # Blender puts the optical axis at the frame centre, which in OpenCV pixel-centre
         # coordinates is ((W - 1) / 2, (H - 1) / 2); shifts move it to (cx, cy)
         big = float(max(W, H))
-        _key(cbd, "shift_x", ((W - 1) / 2.0 - K[:, 0, 2]) / big)
-        _key(cbd, "shift_y", (K[:, 1, 2] - (H - 1) / 2.0) / big)
+        key_values(cbd, "shift_x", ((W - 1) / 2.0 - K[:, 0, 2]) / big)
+        key_values(cbd, "shift_y", (K[:, 1, 2] - (H - 1) / 2.0) / big)
         cams.append(ob)
     return cams
 
@@ -284,7 +257,6 @@ class Studio:
             raise ValueError("lens distortion cannot be rendered; drop --distortion or use --labels-only")
         spec = None
         if character is not None:
-            from .character import as_character_spec
             spec = as_character_spec(character)  # checks paths and map before any work
         t0 = time.perf_counter()
         self.tex_dir = tempfile.mkdtemp(prefix="studio-tex-")
@@ -316,7 +288,6 @@ class Studio:
                 arm, obj, fs = _build_character(k, body, clip, coll)
                 bones = list(RIG_JOINTS)
             else:
-                from .character import build_user_character
                 ch = build_user_character(k, spec, body, clip, coll)
                 arm, obj, fs, bones = ch.armature, ch.body, ch.face_segment, ch.rig_bones
                 self.characters.append(ch)
@@ -379,7 +350,7 @@ class Studio:
     def render_to(self, path: str) -> float:
         """Render the current frame/camera to a PNG file; returns seconds in the render call."""
         self.scene.render.filepath = path
-        with _quiet():
+        with quiet():
             t0 = time.perf_counter()
             bpy.ops.render.render(write_still=True)
             dt = time.perf_counter() - t0
@@ -461,27 +432,6 @@ class Studio:
                               for n in bones])
             out.append(heads @ mw[:3, :3].T + mw[:3, 3])
         return np.stack(out)
-
-
-@contextlib.contextmanager
-def _quiet():
-    """Silence Blender's per-render log lines ("Saved: ...", the software-GL start-up
-    notice) at the file-descriptor level so the progress bar stays readable; Python-level
-    errors from the render still propagate as exceptions."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = (os.dup(1), os.dup(2))
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 1)
-        os.dup2(null, 2)
-        yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        os.close(saved[0])
-        os.close(saved[1])
-        os.close(null)
 
 
 def _quat_to_look(d):
