@@ -36,8 +36,9 @@ from scipy.spatial.transform import Rotation
 from geometry.camera import camera_centre, intrinsics, look_at, project_points
 from geometry.skeleton import N_JOINTS, PELVIS
 
+from .limits import MAX_CAMS, MIN_CAMS
+
 TRAJECTORY_KINDS = ("orbit", "dolly", "handheld", "ptz", "cable")
-MAX_CAMS = 16
 AIM_HEIGHT_M = 1.0          # height of the aim point
 MIN_CENTRE_DIST_M = 2.6     # camera <-> pair centre (spec: > 2.5 m)
 MIN_JOINT_DIST_M = 1.0      # camera <-> any joint
@@ -190,17 +191,27 @@ def _horiz(az):
     return np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], -1)
 
 
-def _traj_orbit(rng, ts, anchor, az0):
-    r0, h0 = rng.uniform(3.8, 6.5), rng.uniform(1.2, 3.2)
-    w = np.deg2rad(rng.uniform(6, 15)) * rng.choice([-1.0, 1.0])
-    ar, ah = rng.uniform(0.1, 0.4), rng.uniform(0.05, 0.25)
-    pr, ph = rng.uniform(6, 15, size=2)
+def _circling(rng, ts, anchor, az0, radius, height, turn_deg, wobble_r, wobble_h, period, r_clip, h_clip):
+    """Centres circling ``anchor`` at a steady angular speed (``turn_deg`` per second, either
+    way round), radius and height wobbling sinusoidally; the draws are ranges (lo, hi),
+    ``r_clip`` / ``h_clip`` bound the result (r_clip None: radius unbounded)."""
+    r0, h0 = rng.uniform(*radius), rng.uniform(*height)
+    w = np.deg2rad(rng.uniform(*turn_deg)) * rng.choice([-1.0, 1.0])
+    ar, ah = rng.uniform(*wobble_r), rng.uniform(*wobble_h)
+    pr, ph = rng.uniform(*period, size=2)
     fr, fh = rng.uniform(0, 2 * np.pi, size=2)
-    r = np.clip(r0 + ar * np.sin(2 * np.pi * ts / pr + fr), 3.5, 7.0)
-    h = np.clip(h0 + ah * np.sin(2 * np.pi * ts / ph + fh), 1.0, 3.5)
+    r = r0 + ar * np.sin(2 * np.pi * ts / pr + fr)
+    if r_clip is not None:
+        r = np.clip(r, *r_clip)
+    h = np.clip(h0 + ah * np.sin(2 * np.pi * ts / ph + fh), *h_clip)
     c = anchor + r[:, None] * _horiz(az0 + w * ts)
     c[:, 2] = h
     return c
+
+
+def _traj_orbit(rng, ts, anchor, az0):
+    return _circling(rng, ts, anchor, az0, radius=(3.8, 6.5), height=(1.2, 3.2), turn_deg=(6, 15),
+                     wobble_r=(0.1, 0.4), wobble_h=(0.05, 0.25), period=(6, 15), r_clip=(3.5, 7.0), h_clip=(1.0, 3.5))
 
 
 def _traj_dolly(rng, ts, anchor_mean, az0):
@@ -233,16 +244,8 @@ def _traj_ptz(rng, ts, anchor_mean, az0):
 
 
 def _traj_cable(rng, ts, anchor, az0):
-    r0, h0 = rng.uniform(2.0, 3.0), rng.uniform(4.4, 5.6)
-    w = np.deg2rad(rng.uniform(8, 15)) * rng.choice([-1.0, 1.0])
-    ar, ah = rng.uniform(0.3, 0.6), rng.uniform(0.1, 0.4)
-    pr, ph = rng.uniform(5, 12, size=2)
-    fr, fh = rng.uniform(0, 2 * np.pi, size=2)
-    r = r0 + ar * np.sin(2 * np.pi * ts / pr + fr)
-    h = np.clip(h0 + ah * np.sin(2 * np.pi * ts / ph + fh), 4.0, 6.0)
-    c = anchor + r[:, None] * _horiz(az0 + w * ts)
-    c[:, 2] = h
-    return c
+    return _circling(rng, ts, anchor, az0, radius=(2.0, 3.0), height=(4.4, 5.6), turn_deg=(8, 15),
+                     wobble_r=(0.3, 0.6), wobble_h=(0.1, 0.4), period=(5, 12), r_clip=None, h_clip=(4.0, 6.0))
 
 
 def _pull_azimuths(az, pelvis, pull):
@@ -337,8 +340,34 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
     4-6 m). All centres stay >= 2.6 m from the pair centre, >= 1 m from every joint and
     above z = 0.3 m.
     """
-    if not isinstance(n_cams, (int, np.integer)) or isinstance(n_cams, bool) or not 1 <= n_cams <= MAX_CAMS:
-        raise ValueError(f"n_cams must be an int in 1..{MAX_CAMS}, got {n_cams!r}")
+    J, fps, (W, H), difficulty, axis_pull = _check_rig_args(n_cams, subjects_joints3d, fps, image_size, rng, kinds,
+                                                           difficulty, axis_pull)
+    S, T = J.shape[:2]
+    pair_centre = J[:, :, PELVIS].mean(0)                                # (T, 3) raw
+    aim = _gaussian_smooth(pair_centre, 0.25 * fps)
+    aim[:, 2] = AIM_HEIGHT_M
+    anchor = _gaussian_smooth(pair_centre, 1.5 * fps)                    # slow follow
+    anchor[:, 2] = 0.0
+    shot = _Shot(ts=np.arange(T) / fps, fps=fps, image_wh=(W, H), pair_centre=pair_centre, aim=aim, anchor=anchor,
+                 anchor_mean=anchor.mean(0), joints=J.transpose(1, 0, 2, 3).reshape(T, S * N_JOINTS, 3),
+                 focal_range=tuple(v * W / 640.0 for v in FOCAL_RANGE_640), difficulty=difficulty)
+
+    # kinds and azimuth slots, then each camera (fixed draw order -> deterministic)
+    kinds = _draw_kinds(rng, n_cams, kinds, along_pair_axis, difficulty)
+    az = _draw_azimuths(rng, n_cams, J, along_pair_axis, axis_pull)
+    Ks, Rs, tt, dists = zip(*(_draw_camera(rng, shot, kind, az[c], distortion) for c, kind in enumerate(kinds)))
+
+    rig = CameraRig(np.stack(Ks), np.stack(Rs), np.stack(tt), np.stack(dists), (W, H), list(kinds))
+    cen = rig.centres()
+    if np.any(cen[..., 2] <= MIN_CAM_HEIGHT_M) or np.any(np.linalg.norm(cen - pair_centre, axis=-1) <= 2.5):
+        raise RuntimeError("make_rig: internal error, a camera is below 0.3 m or within 2.5 m of the pair")
+    return rig
+
+
+def _check_rig_args(n_cams, subjects_joints3d, fps, image_size, rng, kinds, difficulty, axis_pull):
+    """make_rig's argument checks; returns J (S, T, 17, 3), fps, (W, H), difficulty, axis_pull."""
+    if not isinstance(n_cams, (int, np.integer)) or isinstance(n_cams, bool) or not MIN_CAMS <= n_cams <= MAX_CAMS:
+        raise ValueError(f"n_cams must be an int in {MIN_CAMS}..{MAX_CAMS}, got {n_cams!r}")
     J = np.asarray(subjects_joints3d, dtype=float)
     if J.ndim != 4 or J.shape[2:] != (N_JOINTS, 3) or J.shape[0] < 1 or J.shape[1] < 1:
         raise ValueError(f"subjects_joints3d must be (S, T, {N_JOINTS}, 3) world metres, got {J.shape}")
@@ -350,47 +379,67 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
         raise ValueError(f"fps must be a positive number, got {fps!r}") from None
     if not np.isfinite(fps) or fps <= 0:
         raise ValueError(f"fps must be a positive number, got {fps!r}")
-    W, H = _check_image_size(image_size)
+    image_wh = _check_image_size(image_size)
     if not isinstance(rng, np.random.Generator):
         raise ValueError("rng must be a np.random.Generator (np.random.default_rng(seed)), "
                          f"got {type(rng).__name__}")
-    user_kinds = kinds
     if kinds is not None:
         kinds = [kinds] if isinstance(kinds, str) else list(kinds)
         bad = [k for k in kinds if k not in TRAJECTORY_KINDS]
         if len(kinds) != n_cams or bad:
             raise ValueError(f"kinds must be {n_cams} entries of {TRAJECTORY_KINDS}, got {kinds!r}")
+    difficulty = float(difficulty)
+    if not -1.0 <= difficulty <= 1.0:
+        raise ValueError(f"difficulty must be in [-1, 1], got {difficulty!r}")
+    axis_pull = float(axis_pull)
+    if not -1.0 <= axis_pull <= 1.0:
+        raise ValueError(f"axis_pull must be in [-1, 1], got {axis_pull!r}")
+    return J, fps, image_wh, difficulty, axis_pull
 
-    S, T = J.shape[:2]
-    ts = np.arange(T) / fps
-    joints = J.transpose(1, 0, 2, 3).reshape(T, S * N_JOINTS, 3)
-    pair_centre = J[:, :, PELVIS].mean(0)                                # (T, 3) raw
-    aim = _gaussian_smooth(pair_centre, 0.25 * fps)
-    aim[:, 2] = AIM_HEIGHT_M
-    anchor = _gaussian_smooth(pair_centre, 1.5 * fps)                    # slow follow
-    anchor[:, 2] = 0.0
-    anchor_mean = anchor.mean(0)
-    f_lo, f_hi = (v * W / 640.0 for v in FOCAL_RANGE_640)
 
-    # kinds and azimuth slots (fixed draw order -> deterministic)
+@dataclass(frozen=True)
+class _Shot:
+    """What every camera of one make_rig call frames (T frames)."""
+
+    ts: np.ndarray           # (T,) seconds
+    fps: float
+    image_wh: tuple
+    pair_centre: np.ndarray  # (T, 3) the subjects' mean pelvis
+    aim: np.ndarray          # (T, 3) smoothed pair centre at AIM_HEIGHT_M
+    anchor: np.ndarray       # (T, 3) slowly following pair centre on the floor
+    anchor_mean: np.ndarray  # (3,)
+    joints: np.ndarray       # (T, S * 17, 3) every subject's joints
+    focal_range: tuple       # (f_lo, f_hi) px
+    difficulty: float
+
+
+def _draw_kinds(rng, n_cams, user_kinds, along_pair_axis, difficulty) -> list:
+    """The C trajectory kinds: ``user_kinds`` (a kind or C of them), else the kinds cycled
+    from a random start, shuffled over the slots, adjusted for the pair axis and difficulty
+    (see make_rig). Always draws the same numbers from ``rng``."""
     start = int(rng.integers(len(TRAJECTORY_KINDS)))
     perm = rng.permutation(n_cams)
-    if kinds is None:
-        cyc = [TRAJECTORY_KINDS[(start + i) % len(TRAJECTORY_KINDS)] for i in range(n_cams)]
-        kinds = [cyc[p] for p in perm]
-    if along_pair_axis and user_kinds is None:
+    if user_kinds is not None:
+        return [user_kinds] if isinstance(user_kinds, str) else list(user_kinds)
+    cyc = [TRAJECTORY_KINDS[(start + i) % len(TRAJECTORY_KINDS)] for i in range(n_cams)]
+    kinds = [cyc[p] for p in perm]
+    if along_pair_axis:
         # over-the-shoulder operators on the pair axis: a handheld camera in slot 0 and, for
         # even C, a PTZ in slot C/2; both stay at their slot and near eye level, so they
         # keep looking past one person at the other. The other slots keep their mix.
         kinds[0] = "handheld"
         if n_cams % 2 == 0 and n_cams >= 4:  # with 2 cameras facing each other DLT would be degenerate
             kinds[n_cams // 2] = "ptz"
-    difficulty = float(difficulty)
-    if not -1.0 <= difficulty <= 1.0:
-        raise ValueError(f"difficulty must be in [-1, 1], got {difficulty!r}")
-    if difficulty > 0 and user_kinds is None:
+    if difficulty > 0:
         swap = {"cable": "ptz", **({"orbit": "dolly"} if difficulty > 0.5 else {})}
         kinds = [swap.get(k, k) for k in kinds]
+    return kinds
+
+
+def _draw_azimuths(rng, n_cams, J, along_pair_axis, axis_pull) -> np.ndarray:
+    """(C,) camera azimuths: even slots from a random offset with jitter, on / around the
+    pair axis with ``along_pair_axis``, pulled by ``axis_pull`` (see make_rig)."""
+    S = J.shape[0]
     slot = 2 * np.pi / n_cams
     az0 = rng.uniform(0, 2 * np.pi)
     if along_pair_axis and S >= 2:
@@ -403,66 +452,65 @@ def make_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, image_size=
     az = az0 + slot * np.arange(n_cams) + jitter
     if along_pair_axis and S >= 2 and n_cams == 2:
         az[1] = az0 + np.pi / 2 + 0.5 * jitter[1]  # second view from the side, not facing the first
-    axis_pull = float(axis_pull)
-    if not -1.0 <= axis_pull <= 1.0:
-        raise ValueError(f"axis_pull must be in [-1, 1], got {axis_pull!r}")
     if axis_pull != 0.0 and S >= 2:
         az = _pull_azimuths(az, J[:, :, PELVIS], axis_pull)
+    return az
 
-    Ks, Rs, tt, dists = [], [], [], []
-    for c, kind in enumerate(kinds):
-        if kind == "orbit":
-            centre = _traj_orbit(rng, ts, anchor, az[c])
-        elif kind == "dolly":
-            centre = _traj_dolly(rng, ts, anchor_mean, az[c])
-        elif kind == "handheld":
-            centre = _traj_handheld(rng, ts, anchor, az[c], fps)
-        elif kind == "ptz":
-            centre = _traj_ptz(rng, ts, anchor_mean, az[c])
-        else:
-            centre = _traj_cable(rng, ts, anchor, az[c])
-        if difficulty != 0.0:  # toward eye level and closer (harder) or up high (easier)
-            h_to = EYE_LEVEL_M if difficulty > 0 else HIGH_LEVEL_M
-            centre = np.array(centre, dtype=float)
-            centre[..., 2] += abs(difficulty) * (h_to - centre[..., 2])
-            if difficulty > 0:  # a near camera sees the near person cover more of the other
-                centre[..., :2] = anchor_mean[:2] + (1 - 0.3 * difficulty) * (centre[..., :2] - anchor_mean[:2])
-        centre = _enforce_clearance(centre, pair_centre, joints, az[c], kind in ("ptz", "dolly"), 0.5 * fps)
-        centre[:, 2] = np.maximum(centre[:, 2], MIN_CAM_HEIGHT_M + 0.05)
 
-        target = aim.copy()
-        if kind == "ptz":   # operator reframing: slow wobble of the aim point
-            amp, ph = rng.uniform(0.15, 0.3), rng.uniform(0, 2 * np.pi)
-            u = ts / (ts[-1] if ts[-1] > 0 else 1.0)
-            side = _horiz(np.array(az[c] + np.pi / 2))
-            target = target + amp * np.sin(2 * np.pi * u + ph)[:, None] * side
-            target[:, 2] += 0.5 * amp * np.cos(2 * np.pi * u + ph)
-        R, t = look_at(centre, target)
-        if kind == "handheld":  # rotation shake in the camera frame, then keep the centre
-            rot_rms = np.deg2rad(rng.uniform(0.4, 0.8))
-            R = _rotvec_to_matrix(_band_limited(rng, ts, rot_rms, 3, fps)) @ R
-            t = -np.einsum("tij,tj->ti", R, centre)
+def _draw_centres(rng, shot: _Shot, kind: str, az) -> np.ndarray:
+    """(T, 3) centres of one camera: its trajectory, moved by the difficulty, kept clear."""
+    ts, fps, difficulty = shot.ts, shot.fps, shot.difficulty
+    if kind == "orbit":
+        centre = _traj_orbit(rng, ts, shot.anchor, az)
+    elif kind == "dolly":
+        centre = _traj_dolly(rng, ts, shot.anchor_mean, az)
+    elif kind == "handheld":
+        centre = _traj_handheld(rng, ts, shot.anchor, az, fps)
+    elif kind == "ptz":
+        centre = _traj_ptz(rng, ts, shot.anchor_mean, az)
+    else:
+        centre = _traj_cable(rng, ts, shot.anchor, az)
+    if difficulty != 0.0:  # toward eye level and closer (harder) or up high (easier)
+        h_to = EYE_LEVEL_M if difficulty > 0 else HIGH_LEVEL_M
+        centre = np.array(centre, dtype=float)
+        centre[..., 2] += abs(difficulty) * (h_to - centre[..., 2])
+        if difficulty > 0:  # a near camera sees the near person cover more of the other
+            m = shot.anchor_mean[:2]
+            centre[..., :2] = m + (1 - 0.3 * difficulty) * (centre[..., :2] - m)
+    centre = _enforce_clearance(centre, shot.pair_centre, shot.joints, az, kind in ("ptz", "dolly"), 0.5 * fps)
+    centre[:, 2] = np.maximum(centre[:, 2], MIN_CAM_HEIGHT_M + 0.05)
+    return centre
 
-        fill = rng.uniform(0.78, 0.88)
-        if difficulty != 0.0:
-            fill *= 1.0 + (1.0 if difficulty > 0 else 0.2) * difficulty
-        f = _fit_focal((W, H), R, t, joints, fill, 0.4 * fps, f_lo, f_hi)
-        if kind == "ptz":   # deliberate zoom: widen by up to 25-45 % and back (stays in frame)
-            depth, m, phase = rng.uniform(0.25, 0.45), max(1, int(round(ts[-1] / 4.0))), rng.integers(2)
-            u = ts / (ts[-1] if ts[-1] > 0 else 1.0)
-            f = np.clip(f * (1 - depth * 0.5 * (1 - np.cos(np.pi * (m * u + phase)))), f_lo, f_hi)
 
-        d = np.zeros(5)
-        if distortion:
-            d[:4] = [rng.uniform(-0.1, 0.05), rng.uniform(-0.02, 0.02),
-                     rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3)]
-        Ks.append(intrinsics(f, W, H))
-        Rs.append(R)
-        tt.append(t)
-        dists.append(d)
+def _draw_camera(rng, shot: _Shot, kind: str, az, distortion: bool):
+    """One camera: K (T, 3, 3), R (T, 3, 3), t (T, 3), distortion (5,)."""
+    ts, fps, difficulty = shot.ts, shot.fps, shot.difficulty
+    (W, H), (f_lo, f_hi) = shot.image_wh, shot.focal_range
+    centre = _draw_centres(rng, shot, kind, az)
+    target = shot.aim.copy()
+    if kind == "ptz":   # operator reframing: slow wobble of the aim point
+        amp, ph = rng.uniform(0.15, 0.3), rng.uniform(0, 2 * np.pi)
+        u = ts / (ts[-1] if ts[-1] > 0 else 1.0)
+        side = _horiz(np.array(az + np.pi / 2))
+        target = target + amp * np.sin(2 * np.pi * u + ph)[:, None] * side
+        target[:, 2] += 0.5 * amp * np.cos(2 * np.pi * u + ph)
+    R, t = look_at(centre, target)
+    if kind == "handheld":  # rotation shake in the camera frame, then keep the centre
+        rot_rms = np.deg2rad(rng.uniform(0.4, 0.8))
+        R = _rotvec_to_matrix(_band_limited(rng, ts, rot_rms, 3, fps)) @ R
+        t = -np.einsum("tij,tj->ti", R, centre)
 
-    rig = CameraRig(np.stack(Ks), np.stack(Rs), np.stack(tt), np.stack(dists), (W, H), list(kinds))
-    cen = rig.centres()
-    if np.any(cen[..., 2] <= MIN_CAM_HEIGHT_M) or np.any(np.linalg.norm(cen - pair_centre, axis=-1) <= 2.5):
-        raise RuntimeError("make_rig: internal error, a camera is below 0.3 m or within 2.5 m of the pair")
-    return rig
+    fill = rng.uniform(0.78, 0.88)
+    if difficulty != 0.0:
+        fill *= 1.0 + (1.0 if difficulty > 0 else 0.2) * difficulty
+    f = _fit_focal((W, H), R, t, shot.joints, fill, 0.4 * fps, f_lo, f_hi)
+    if kind == "ptz":   # deliberate zoom: widen by up to 25-45 % and back (stays in frame)
+        depth, m, phase = rng.uniform(0.25, 0.45), max(1, int(round(ts[-1] / 4.0))), rng.integers(2)
+        u = ts / (ts[-1] if ts[-1] > 0 else 1.0)
+        f = np.clip(f * (1 - depth * 0.5 * (1 - np.cos(np.pi * (m * u + phase)))), f_lo, f_hi)
+
+    d = np.zeros(5)
+    if distortion:
+        d[:4] = [rng.uniform(-0.1, 0.05), rng.uniform(-0.02, 0.02),
+                 rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3)]
+    return intrinsics(f, W, H), R, t, d
