@@ -23,10 +23,10 @@ def main():
     from eval.pipeline import EvalConfig, evaluate_sequence
     from eval.report import aggregate, write_report
     from synth.io import read_sequence
-    from synth.render import RenderConfig, run
+    from synth.generate import RenderConfig, generate
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        path = run(RenderConfig(scene="boxing", cams=4, frames=250, out=tmp, labels_only=True))
+        path = generate(RenderConfig(scene="boxing", cams=4, frames=250, out=tmp, labels_only=True))
         t1 = time.perf_counter()
         model = flex.load(a.weights)
         d = read_sequence(path)

@@ -19,14 +19,14 @@ import shutil
 import tempfile
 import time
 
-from synth.render import RenderConfig, run
+from synth.generate import RenderConfig, generate
 
 CASES = [("boxing", 4, 250), ("dance", 4, 250), ("crossing", 4, 250), ("boxing", 8, 1000)]
 
 
 def _time(cfg) -> float:
     t0 = time.perf_counter()
-    run(cfg)
+    generate(cfg)
     return time.perf_counter() - t0
 
 
@@ -41,8 +41,8 @@ def main():
           f"{'view-frames/s':>14s}")
     with tempfile.TemporaryDirectory() as tmp:
         for body in bodies:
-            run(RenderConfig(scene="boxing", cams=2, frames=20, seed=99999, out=tmp, labels_only=True, body=body,
-                             progress=False))   # warm-up: anny model, numba kernels
+            generate(RenderConfig(scene="boxing", cams=2, frames=20, seed=99999, out=tmp, labels_only=True, body=body,
+                                  progress=False))   # warm-up: anny model, numba kernels
             for scene, cams, frames in CASES:
                 first, cached = [], []
                 for r in range(a.repeats):

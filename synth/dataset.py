@@ -57,13 +57,16 @@ from pathlib import Path
 
 import numpy as np
 
+from geometry.cli import OneLineParser
 from geometry.files import atomic_file
 
+from .generate import ENGINES, CliError, RenderConfig
+from .generate import generate as run  # one sequence; run_job calls it by this name (tests patch it)
 from .io import COMPLETE_MARKER, check_writable, verify_sequence
+from .limits import MAX_CAMS, MAX_FPS, MAX_RES_PX, MIN_CAMS, MIN_FPS, MIN_FRAMES, MIN_RES_PX
 from .motion.library import BODIES, SCENES
 from .occlusion import BANDS, Difficulty
 from .seeds import USER_SEED_LIMIT
-from .render import ENGINES, CliError, parse_config, run
 
 DATASET_FILE = "dataset.json"
 DATASET_FORMAT = 1
@@ -136,8 +139,8 @@ def resolve_spec(raw, source: str = "spec") -> dict:
         raise SpecError(f"{source}: seeds must be in 0..{USER_SEED_LIMIT - 1} (larger seeds are the training pool's namespace), "
                         f"got {[x for x in seeds if not 0 <= x < USER_SEED_LIMIT][:3]}")
     cams = _ints("cams", s["cams"])
-    if any(not 1 <= c <= 16 for c in cams):
-        raise SpecError(f"{source}: cams must be in 1..16, got {cams}")
+    if any(not MIN_CAMS <= c <= MAX_CAMS for c in cams):
+        raise SpecError(f"{source}: cams must be in {MIN_CAMS}..{MAX_CAMS}, got {cams}")
     occl = []
     for o in _as_list(s["occlusion"]):
         if o is None or o == "none":
@@ -156,20 +159,21 @@ def resolve_spec(raw, source: str = "spec") -> dict:
             raise SpecError(f"{source}: {key} lists a value twice: {vals}")
     for key in ("frames", "samples", "occlusion_tries"):
         v = s[key]
-        if not isinstance(v, int) or isinstance(v, bool) or v < (2 if key == "frames" else 1):
-            raise SpecError(f"{source}: {key} must be an int >= {2 if key == 'frames' else 1}, got {v!r}")
+        least = MIN_FRAMES if key == "frames" else 1
+        if not isinstance(v, int) or isinstance(v, bool) or v < least:
+            raise SpecError(f"{source}: {key} must be an int >= {least}, got {v!r}")
     try:
         fps = float(s["fps"])
     except (TypeError, ValueError):
         raise SpecError(f"{source}: fps must be a number, got {s['fps']!r}") from None
-    if not 1.0 <= fps <= 240.0:
-        raise SpecError(f"{source}: fps must be in 1..240, got {fps:g}")
+    if not MIN_FPS <= fps <= MAX_FPS:
+        raise SpecError(f"{source}: fps must be in {MIN_FPS:g}..{MAX_FPS:g}, got {fps:g}")
     try:
         w, h = (int(v) for v in str(s["resolution"]).lower().split("x"))
     except ValueError:
         raise SpecError(f"{source}: resolution must look like 640x480, got {s['resolution']!r}") from None
-    if not (16 <= w <= 8192 and 16 <= h <= 8192):
-        raise SpecError(f"{source}: resolution sides must be in 16..8192, got {s['resolution']!r}")
+    if not (MIN_RES_PX <= w <= MAX_RES_PX and MIN_RES_PX <= h <= MAX_RES_PX):
+        raise SpecError(f"{source}: resolution sides must be in {MIN_RES_PX}..{MAX_RES_PX}, got {s['resolution']!r}")
     if s["body"] not in BODIES:
         raise SpecError(f"{source}: body must be one of {', '.join(BODIES)}, got {s['body']!r}")
     if not isinstance(s["distortion"], bool):
@@ -191,6 +195,23 @@ def n_jobs(spec: dict) -> int:
     return int(np.prod([len(spec[k]) for k in ("scenes", "seeds", "cams", "occlusion", "engine")], dtype=np.int64))
 
 
+def _job_config(spec: dict, scene, seed, cams, occl, eng, name, out_root) -> RenderConfig:
+    """One job's RenderConfig (checked on creation, like synth.render's command line): the
+    spec's Cycles samples only for a cycles job and its occlusion tries only with an
+    occlusion target (elsewhere they keep RenderConfig's defaults, so the job's command,
+    ``cfg.command()``, names only what the job uses)."""
+    extra = {}
+    if eng == "cycles":
+        extra["samples"] = spec["samples"]
+    if occl:
+        extra["occlusion"], extra["occlusion_tries"] = occl, spec["occlusion_tries"]
+    w, h = (int(v) for v in spec["resolution"].split("x"))
+    return RenderConfig(scene=scene, seed=seed, cams=cams, frames=spec["frames"], fps=spec["fps"], res=(w, h),
+                        labels_only=eng == "labels", **({} if eng == "labels" else {"engine": eng}),
+                        distortion=spec["distortion"], body=spec.get("body", "human"), name=name,
+                        out=str(Path(out_root)), **extra)
+
+
 def expand_jobs(spec: dict, out_root, max_jobs: int | None = MAX_JOBS) -> list[dict]:
     """The spec's jobs in a fixed order: each {name, config (RenderConfig fields), command}.
     SpecError when there are more than ``max_jobs`` (None = no bound; ``--yes``)."""
@@ -204,19 +225,11 @@ def expand_jobs(spec: dict, out_root, max_jobs: int | None = MAX_JOBS) -> list[d
     for scene, seed, cams, occl, eng in itertools.product(spec["scenes"], spec["seeds"], spec["cams"],
                                                           spec["occlusion"], spec["engine"]):
         name = job_name(scene, seed, cams, occl, eng, many)
-        argv = ["--scene", scene, "--seed", str(seed), "--cams", str(cams), "--frames", str(spec["frames"]),
-                "--fps", f"{spec['fps']:g}", "--res", spec["resolution"]]
-        argv += ["--labels-only"] if eng == "labels" else ["--engine", eng] + (["--samples", str(spec["samples"])] if eng == "cycles" else [])
-        argv += ["--distortion"] if spec["distortion"] else []
-        argv += ["--body", spec.get("body", "human")]
-        argv += ["--occlusion", occl, "--occlusion-tries", str(spec["occlusion_tries"])] if occl else []
-        argv += ["--name", name, "--out", str(Path(out_root))]
-        # the job's config is what synth.render makes of its command: one mapping, one validation
+        cfg = _job_config(spec, scene, seed, cams, occl, eng, name, out_root)
         # overwrite: the dataset owns its root and redoes only what its own records call stale
         # (never a folder that is not a sequence, never rendered views by a labels-only job)
-        cfg = dataclasses.replace(parse_config(argv), progress=False, overwrite=True)
         jobs.append({"name": name, "scene": scene, "seed": seed, "cams": cams, "occlusion": occl, "engine": eng,
-                     "config": cfg, "command": "python -m synth.render " + " ".join(shlex.quote(a) for a in argv)})
+                     "config": dataclasses.replace(cfg, progress=False, overwrite=True), "command": cfg.command()})
     return jobs
 
 
@@ -511,14 +524,10 @@ def _run_dask(todo, address, workers, done):
 
 # ----------------------------------------------------------------------------- CLI
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise SpecError(f"{message} (see --help)")
-
-
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    p = _Parser(prog="python -m synth.dataset", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="python -m synth.dataset", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                      error_class=SpecError)
     p.add_argument("spec", help="dataset spec (YAML): keys in the description above; example specs/occlusion_stress.yaml; output format docs/format.md")
     p.add_argument("--out", required=True, help="dataset root folder (created if missing)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
