@@ -43,6 +43,7 @@ import yaml
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from geometry.files import atomic_file
 from geometry.kinematics import forward_kinematics_global, rigid_matrix
 from geometry.rotations import matrix_to_quat, quat_identity, rotation_between
 from geometry.skeleton import (H36M_JOINTS, N_RIG, RIG_INDEX, RIG_PARENTS, RIG_REST_DIR,
@@ -427,7 +428,6 @@ _SCALARS = ("height_m", "ankle_height_m", "foot_length_m")
 
 
 def _save(mesh: HumanMesh, path: Path):
-    from geometry.files import atomic_file
     with atomic_file(path) as f:
         np.savez(f, **{k: getattr(mesh, k) for k in _FIELDS}, **{k: getattr(mesh, k) for k in _SCALARS})
 

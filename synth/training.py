@@ -16,6 +16,8 @@ import numpy as np
 from geometry.camera import camera_to_subject, subject_frame_rotation
 from geometry.rotations import matrix_to_quat, quat_to_matrix
 
+from .detector_sim import DetectorNoise, detector_profile, oracle_detections, simulate_detections
+from .motion.bvh import bvh_to_h36m, retarget
 from .motion.library import SCENES, Scene, make_scene, scene_rng
 from .sequence import build_sequence
 from .seeds import train_seed
@@ -44,7 +46,6 @@ _SOURCE_CACHE: dict = {}
 
 
 def _source(path, fps: float):
-    from .motion.bvh import bvh_to_h36m
     key = (str(path), float(fps))
     if key not in _SOURCE_CACHE:
         _SOURCE_CACHE[key] = bvh_to_h36m(path, fps)
@@ -92,7 +93,6 @@ def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.
     if not files:
         sc = make_scene(scene, seed, n_frames, fps, body=body)
     else:
-        from .motion.bvh import retarget
         rng = scene_rng(scene, seed, "bvh-offset")
         sources = [_source(f, fps) for f in files]
         n_src = min(len(s.joints17) for s in sources)
@@ -166,10 +166,8 @@ def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_vie
     j2 = ps.joints2d[:, v, sl]
     vis = ps.visibility[:, v, sl]
     if detector == "sim":
-        from .detector_sim import DetectorNoise, simulate_detections
         kp_all = simulate_detections(j2, vis, rng, (DetectorNoise() if noise is None else noise).scaled(noise_scale))
     else:
-        from .detector_sim import oracle_detections
         kp_all = oracle_detections(j2, vis)
     kp = kp_all[s]
     X = ps.joints3d[s, sl]  # (W, 17, 3)
@@ -214,7 +212,6 @@ class Pool:
         self.n_frames, self.n_cams, self.p_bvh, self.rig_knobs = n_frames, n_cams, p_bvh, rig_knobs
         self.p_second, self.min_frames = float(p_second), min_frames
         self.human_share = float(human_share)
-        from .detector_sim import detector_profile
         self.noise = detector_profile(noise_profile)
         self.bvh_files = [str(f) for f in bvh_files]
         listed = set(self.bvh_files)

@@ -10,6 +10,7 @@ import numpy as np
 from ..body import BodySpec, sample_body
 from ..human import sample_human_body
 from . import boxing, crossing, dance
+from .bvh import retarget
 from .clip import MotionClip
 
 SCENES = {
@@ -81,7 +82,6 @@ def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str |
     clips, info = SCENES[scene](scene_rng(scene, seed, "motion"), bodies, n_frames, float(fps))
     retargeted = {}
     for k, path in enumerate(bvh):
-        from .bvh import retarget  # imported here: the procedural path does not need it
         clip = retarget(path, bodies[k].bone_lengths, fps=float(fps), ankle_height=bodies[k].ankle_height_m,
                         name=f"bvh:{Path(path).name}", joint_map=bvh_map)
         retargeted[k] = _fit_length(clip, n_frames)
