@@ -43,8 +43,14 @@ def solve_pose(bone_names, parents, ML, A, mapped: dict, J17, G, rest_rig):
         dict with basis (T, B, 4, 4) (identity for unmapped bones), pose (T, B, 4, 4) the
         armature-space pose matrices Blender will evaluate, scale_y {joint: k}.
     """
-    T = J17.shape[0]
-    B = len(bone_names)
+    targets, scale_y = _targets(bone_names, ML, A, mapped, J17, G, rest_rig)
+    basis, pose = _compose(parents, ML, targets, J17.shape[0])
+    return {"basis": basis, "pose": pose, "scale_y": scale_y}
+
+
+def _targets(bone_names, ML, A, mapped: dict, J17, G, rest_rig):
+    """Armature-space target matrices (T, 4, 4) of the mapped bones (by bone index) and
+    each mapped joint's stretch along its bone's Y (see the module doc)."""
     H = {h: i for i, h in enumerate(H36M_JOINTS)}
     bidx = {n: i for i, n in enumerate(bone_names)}
     Ainv = np.linalg.inv(A)
@@ -86,10 +92,17 @@ def solve_pose(bone_names, parents, ML, A, mapped: dict, J17, G, rest_rig):
         scale_y[h] = k
         W = rigid_matrix(sigma * R @ np.diag([1.0, k, 1.0]), J17[:, H[h]])  # world target
         targets[b] = Ainv @ W                                          # armature space
+    return targets, scale_y
 
-    # hierarchy: Blender composes (inherit_scale NONE, not connected, local location)
-    #   rotscale = orth(P_parent) @ offs, loc = P_parent @ offs, offs = ML_parent^-1 @ ML
-    #   P[:3, :3] = rotscale[:3, :3] @ basis[:3, :3];  P[:3, 3] = loc @ basis_location
+
+def _compose(parents, ML, targets: dict, T: int):
+    """Pose-bone basis (T, B, 4, 4) (identity for bones without a target) that makes each
+    targeted bone's armature-space pose its target, and the poses (T, B, 4, 4).
+
+    Blender composes (inherit_scale NONE, not connected, local location)
+    rotscale = orth(P_parent) @ offs, loc = P_parent @ offs, offs = ML_parent^-1 @ ML,
+    P[:3, :3] = rotscale[:3, :3] @ basis[:3, :3];  P[:3, 3] = loc @ basis_location."""
+    B = len(parents)
     inv = np.linalg.inv
     pose = np.empty((T, B, 4, 4))
     basis = np.broadcast_to(np.eye(4), (T, B, 4, 4)).copy()
@@ -111,7 +124,7 @@ def solve_pose(bone_names, parents, ML, A, mapped: dict, J17, G, rest_rig):
         else:
             pose[:, b] = rotscale
             pose[:, b, :3, 3] = loc[:, :3, 3]
-    return {"basis": basis, "pose": pose, "scale_y": scale_y}
+    return basis, pose
 
 
 def basis_channels(basis):
