@@ -11,6 +11,7 @@ import sys
 
 
 def main(argv=None) -> int:
+    # here, not at the top: flex sits below eval; this is only the command's documented name
     from eval.video import main as run
     return run(argv)
 

@@ -36,6 +36,14 @@ def pytest_runtest_setup(item):
                         f"holding {', '.join(s + '/' for s in missing)})")
 
 
+def pytest_collection_modifyitems(config, items):
+    """Every test that builds or renders a Blender scene is also ``slow`` (seconds to
+    minutes each), so ``pytest -m "not slow"`` leaves them out of the fast loop."""
+    for item in items:
+        if item.get_closest_marker("blender") and not item.get_closest_marker("slow"):
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture(scope="session")
 def mocap_dir() -> Path:
     return _mocap_dir()
