@@ -19,15 +19,34 @@ import numpy as np
 import torch
 
 from geometry.camera import subject_frame_rotation, world_to_cam
+from geometry.kinematics import forward_kinematics_matrices
 from geometry.rotations import quat_normalize, quat_to_matrix
+from geometry.skeleton import rig_to_h36m
 
+from .triangulate import triangulation_baseline
+
+
+def per_view_fk(local_quats, root_rot, bones) -> np.ndarray:
+    """Root-relative H36M joints (C, T, 17, 3) from shared local rig quaternions (T, 20, 4),
+    per-view root rotation matrices (C, T, 3, 3) and bone lengths (10,): each view's body
+    is the shared pose turned by its own root rotation. The same FK (and float32 torch
+    arithmetic) as FLEX's output layer, :func:`geometry.kinematics.forward_kinematics_matrices`
+    on the rig then the H36M joints; flex.api has no public FK, so this calls the geometry
+    layer FLEX itself calls rather than the model's internal ``Flex.fk``."""
+    with torch.no_grad():
+        local = quat_to_matrix(torch.tensor(local_quats, dtype=torch.float32))  # (T, 20, 3, 3)
+        roots = torch.tensor(root_rot, dtype=torch.float32)                     # (C, T, 3, 3)
+        C, T = roots.shape[:2]
+        rot = torch.cat([roots[..., None, :, :], local[None, :, 1:].expand(C, T, -1, 3, 3)], dim=-3)
+        b = torch.tensor(bones, dtype=torch.float32).expand(C, T, -1)
+        pos, _ = forward_kinematics_matrices(rot, b)
+    return rig_to_h36m(pos).numpy().astype(float)
 
 
 def averaged_monocular(model, kp):
     """K single-view FLEX runs fused late: sign-aligned mean of the shared local rotations,
     mean bone lengths, FK with each run's own root rotation -> (C, T, 17, 3). A view without
     any detection of the subject has no run: NaN there."""
-    from flex.model import Flex
     C = kp.shape[0]
     seen = [k for k in range(C) if (np.nan_to_num(kp[k, ..., 2]) > 0).any()]
     out = np.full(kp.shape[:2] + (17, 3), np.nan)
@@ -39,10 +58,7 @@ def averaged_monocular(model, kp):
     q = quat_normalize(q.mean(0))
     bones = np.mean([r.bones for r in runs], axis=0)
     roots = quat_to_matrix(np.stack([r.root_rotations[0] for r in runs]))  # (K, T, 3, 3)
-    with torch.no_grad():
-        j = Flex.fk(torch.tensor(q[None], dtype=torch.float32), torch.tensor(roots[None], dtype=torch.float32),
-                    torch.tensor(bones[None], dtype=torch.float32))
-    out[seen] = j[0].numpy().astype(float)
+    out[seen] = per_view_fk(q, roots, bones)
     return out
 
 
@@ -61,6 +77,5 @@ def subject_frames(root_world, R, t):
 def triangulated_joints(kp, cams, rel_sigma: float, rng):
     """DLT triangulation with exact (rel_sigma = 0) or perturbed extrinsics, expressed in
     each (true) camera frame, root-relative. Returns (C, T, 17, 3) and valid (T, 17)."""
-    from .triangulate import triangulation_baseline
     X, valid = triangulation_baseline(kp, cams, rel_sigma=rel_sigma, rng=rng)
     return world_to_camera_root_relative(X, cams["R"], cams["t"]), valid
