@@ -11,25 +11,24 @@ import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
+from flex.fit import align_scale_offset
 from geometry.camera import camera_to_subject
 from synth.detector_sim import detector_profile, oracle_detections, simulate_detections
 from synth.io import SequenceData
+from synth.occlusion import band_of, occlusion_stats
 
+from . import mediapipe_detector as MD
 from . import metrics as M
-from .baselines import averaged_monocular, subject_frames, triangulated_joints, world_to_camera_root_relative
+from .appearance import sequence_appearance
+from .baselines import subject_frames, world_to_camera_root_relative
 from .detection_error import joint_errors
-
-#: report.json method keys -> the labels report.md shows
-METHODS = {
-    "flex": "FLEX",
-    "flex_fit": "FLEX + multi-view 2D fit",
-    "triangulation_exact": "triangulation (exact cameras)",
-    "triangulation_perturbed_3pct": "triangulation (3% perturbed)",
-    "triangulation_perturbed_4pct": "triangulation (4% perturbed)",
-    "flex_mono_avg": "averaged monocular",
-}
-
+from .methods import METHODS, MethodInput, run_methods  # noqa: F401 (METHODS re-exported)
+from .tracking import (appearance_disagreement, associate_views, association_accuracy, identity_metrics,
+                       motion_disagreement, oracle_association, shuffle_people, track_features, track_view,
+                       track_view_robust)
 
 #: the 2D sources; mediapipe needs the optional extra (eval/mediapipe_detector.py)
 DETECTORS = ("sim", "gt", "mediapipe")
@@ -108,7 +107,6 @@ class SequenceResult:
 def sequence_occlusion(d: SequenceData) -> dict:
     """The sequence's occlusion statistics and band: from meta.json, or computed from the
     visibility labels for folders written before meta.json carried them."""
-    from synth.occlusion import band_of, occlusion_stats
     occ = d.meta.get("occlusion")
     if not occ:
         st = occlusion_stats(d.gt["visibility"], float(d.meta["fps"]))
@@ -135,25 +133,18 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
                                      detector_profile(cfg.sim_profile).scaled(cfg.noise_scale),
                                      image_size=tuple(d.meta["image_size"]))
         info = {}
-        from .mediapipe_detector import has_views
-        if cfg.appearance and has_views(d.path, vis.shape[1]):
+        if cfg.appearance and MD.has_views(d.path, vis.shape[1]):
             # rendered views: the same clothing-colour cue mediapipe's detections carry,
             # read under these detections, so every 2D source feeds the same tracker and association
-            from tqdm import tqdm
-
-            from .appearance import sequence_appearance
             with tqdm(total=vis.shape[1] * vis.shape[2], desc=f"appearance {d.path.name}", unit="view-frame", leave=False) as bar:
                 info["appearance"] = sequence_appearance(d.path, kp, progress=bar.update)
         return kp, info
     if cfg.detector == "mediapipe":
-        from . import mediapipe_detector as MD
         S, C, T = vis.shape[:3]
-        from tqdm import tqdm
         with tqdm(total=C * T, desc=f"mediapipe {d.path.name}", unit="view-frame", leave=False) as bar:
             kp, info = MD.detect_sequence(d.path, S, C, T, boxes=cfg.boxes, cache_dir=cfg.cache_dir, progress=bar.update)
         return kp, {k: v for k, v in info.items() if k != "landmarks"}  # keeps "appearance" (S, C, T, F)
     raise ValueError(f"unknown detector {cfg.detector!r}; choose one of: {', '.join(DETECTORS)}")
-
 
 
 def consistency_score(model, kp):
@@ -161,8 +152,6 @@ def consistency_score(model, kp):
     3D output projected with a weak-perspective camera fitted to that view's 2D (scale and
     offset, least squares), the confidence-weighted residual relative to the 2D size.
     Lower is better; a wrong cross-view association cannot explain all views at once."""
-    import torch
-    from flex.fit import align_scale_offset
     xy, w = np.nan_to_num(kp[..., :2]), np.nan_to_num(kp[..., 2])
     if not (w > 0).any():
         return 0.0  # a hypothesised subject nobody detected: nothing to explain
@@ -187,7 +176,6 @@ def association_cues(model, subjects, subject_feats=None) -> tuple:
     0.89 combined (exact 2D: 0.88 / 0.90 / 0.96); consistency fails on boxers, motion on
     walkers. With ``subject_feats`` (rendered views, a detector that reads pixels) a third
     cue, ``tracking.appearance_disagreement`` (clothes look alike from every view)."""
-    from .tracking import appearance_disagreement, motion_disagreement
     cons = sum(consistency_score(model, h) for h in subjects)
     mot = [motion_disagreement(h) for h in subjects]
     cues = (cons, (float(np.sum(mot)) if np.all(np.isfinite(mot)) else 0.0))
@@ -198,8 +186,8 @@ def association_cues(model, subjects, subject_feats=None) -> tuple:
 
 
 def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult:
-    from .tracking import (associate_views, association_accuracy, identity_metrics, oracle_association,
-                           shuffle_people, track_features, track_view, track_view_robust)
+    """One sequence through detection, tracking, association and every method of
+    :data:`eval.methods.REGISTRY` (the same tracked 2D for all)."""
     if cfg.tracker not in TRACKERS:
         raise ValueError(f"unknown tracker {cfg.tracker!r}; choose one of: {', '.join(TRACKERS)}")
     gt, cams = d.gt, d.cameras
@@ -259,16 +247,9 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         s_true = int(np.bincount(votes, minlength=S).argmax())
         R_subj = subject_frames(gt["joints3d_world"][s_true, :, 0], cams["R"], cams["t"])
         g = camera_to_subject(world_to_camera_root_relative(gt["joints3d_world"][s_true], cams["R"], cams["t"]), R_subj)
-        if present.any():
-            out = model.reconstruct(kp)
-            preds = {"flex": out.joints3d, "flex_fit": model.reconstruct(kp, refine=True).joints3d}
-        else:  # the detector never found this person in any view: nothing is reconstructed
-            out = None
-            preds = {"flex": np.full(kp.shape[:2] + (17, 3), np.nan), "flex_fit": np.full(kp.shape[:2] + (17, 3), np.nan)}
-        for key, sigma in (("triangulation_exact", 0.0), ("triangulation_perturbed_3pct", 0.03),
-                           ("triangulation_perturbed_4pct", 0.04)):
-            preds[key] = camera_to_subject(triangulated_joints(kp, cams, sigma, rng)[0], R_subj)
-        preds["flex_mono_avg"] = averaged_monocular(model, kp)
+        # None: the detector never found this person in any view, FLEX reconstructs nothing
+        out = model.reconstruct(kp) if present.any() else None
+        preds = run_methods(MethodInput(model=model, kp=kp, cameras=cams, R_subj=R_subj, rng=rng, flex_output=out))
         centre = kp[:, :, 0, :2]  # detected 2D pelvis per view (C, T, 2), for the trajectory plot
         subjects.append(SubjectResult(true_subject=s_true, gt=g, preds=preds, present=present,
                                       n_views_visible=(vis[s_true] == 0).sum(0), kp=kp, flex_output=out,
@@ -288,20 +269,3 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
                 errs.append(M.mpjpe(pk, sr.gt[:k], valid=sr.present[:k]))
             res.views_ablation[k] = float(np.nanmean(errs)) if errs else float("nan")
     return res
-
-
-def method_metrics(pred, gt, present, fps) -> dict:
-    """All scalar metrics of one method on one subject (C, T, 17, 3)."""
-    ok = present & np.isfinite(pred).all(axis=(-1, -2))
-    if not ok.any():
-        return {"coverage": 0.0}
-    p = np.where(ok[..., None, None], pred, gt)  # placeholders only: every metric below (scales included) uses ok frames
-    a_f, a_s = M.accel_error(p, gt, fps=fps, valid=ok)
-    return {
-        "coverage": float(ok.mean()),
-        "mpjpe_mm": M.mpjpe(p, gt, ok), "mpjpe_metric_mm": M.mpjpe_metric(p, gt, ok),
-        "n_mpjpe_mm": M.n_mpjpe(p, gt, ok), "pa_mpjpe_mm": M.pa_mpjpe(p, gt, ok),
-        "accel_mm_per_frame2": a_f, "accel_mm_per_s2": a_s,
-        "bone_error_mm": M.bone_length_error(p, gt, ok), "bone_std_mm": M.bone_length_std(p, ok),
-        "pck150": M.pck3d(p, gt, 150.0, ok), "auc150": M.auc(p, gt, 150.0, valid=ok),
-    }

@@ -19,12 +19,28 @@ from geometry.skeleton import H36M_PARENTS
 from .io import read_sequence
 
 
+def draw_skeletons(img, poses, colour, thickness=(1,), ok=None):
+    """Draw the H36M bones of one person's 2D poses on ``img`` (BGR, in place), bone by bone
+    (every pose's line of a bone before the next bone). ``poses``: (17, 2) px each, e.g. a
+    detection and a reprojection; ``thickness``: one line width per pose; ``ok``: per pose,
+    the (17,) joints that may be drawn (default: the finite ones). A bone is drawn where
+    both of its joints are ok. Returns ``img``."""
+    import cv2
+    if ok is None:
+        ok = [np.isfinite(pts).all(-1) for pts in poses]
+    for a, p in enumerate(H36M_PARENTS):
+        if p < 0:
+            continue
+        for pts, th, m in zip(poses, thickness, ok):
+            if m[a] and m[p]:
+                cv2.line(img, tuple(np.round(pts[a]).astype(int)), tuple(np.round(pts[p]).astype(int)), colour, th,
+                         cv2.LINE_AA)
+    return img
+
+
 def _draw(img, j2, vis, colour):
     import cv2
-    h, w = img.shape[:2]
-    for a, p in enumerate(H36M_PARENTS):
-        if p >= 0 and vis[a] < 3 and vis[p] < 3:
-            cv2.line(img, tuple(np.round(j2[a]).astype(int)), tuple(np.round(j2[p]).astype(int)), colour, 1, cv2.LINE_AA)
+    draw_skeletons(img, [j2], colour, (1,), ok=[vis < 3])
     for a in range(len(j2)):
         if vis[a] >= 3 or not np.all(np.isfinite(j2[a])):
             continue

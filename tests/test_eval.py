@@ -123,6 +123,7 @@ def test_person_never_detected_is_reported_not_a_crash(setup, monkeypatch):
     completes; the missing person has no FLEX reconstruction (NaN, coverage 0) and the
     partially seen one keeps its reconstruction from the views that saw it."""
     import eval.pipeline as P
+    from eval.aggregate import method_metrics
     from synth.io import read_sequence
     root, w = setup
     import flex
@@ -143,4 +144,52 @@ def test_person_never_detected_is_reported_not_a_crash(setup, monkeypatch):
     unseen = [sr for sr in res.subjects if not sr.present.any()]
     assert len(unseen) == 1 and np.isnan(unseen[0].preds["flex"]).all() and unseen[0].flex_output is None
     assert np.isnan(seen[0].preds["flex_mono_avg"][2]).all() and np.isfinite(seen[0].preds["flex_mono_avg"][0]).any()
-    assert P.method_metrics(unseen[0].preds["flex"], unseen[0].gt, unseen[0].present, res.fps) == {"coverage": 0.0}
+    assert method_metrics(unseen[0].preds["flex"], unseen[0].gt, unseen[0].present, res.fps) == {"coverage": 0.0}
+
+
+def test_averaged_monocular_fk_is_flex_output_layer_fk():
+    """eval.baselines.per_view_fk (geometry.kinematics, no model internals) gives exactly
+    what FLEX's own FK layer (Flex.fk) gives: the averaged-monocular numbers cannot move."""
+    from eval.baselines import per_view_fk
+    from geometry.rotations import quat_normalize, quat_to_matrix
+    rng = np.random.default_rng(3)
+    for C, T in ((1, 13), (3, 30)):
+        q = quat_normalize(rng.normal(size=(T, 20, 4)))
+        roots = quat_to_matrix(quat_normalize(rng.normal(size=(C, T, 4))))
+        bones = rng.uniform(0.1, 0.5, 10)
+        with torch.no_grad():
+            ref = Flex.fk(torch.tensor(q[None], dtype=torch.float32), torch.tensor(roots[None], dtype=torch.float32),
+                          torch.tensor(bones[None], dtype=torch.float32))[0].numpy().astype(float)
+        got = per_view_fk(q, roots, bones)
+        assert got.shape == (C, T, 17, 3) and np.array_equal(got, ref)
+
+
+def test_every_registered_method_is_run_and_labelled(setup):
+    """The pipeline runs exactly the registry's methods, in its order, and the labels the
+    report shows are the registry's."""
+    import eval.pipeline as P
+    from eval.methods import METHODS, REGISTRY
+    from synth.io import read_sequence
+    root, w = setup
+    import flex
+    res = P.evaluate_sequence(read_sequence(root / "boxing_s0"), flex.load(str(w)),
+                              P.EvalConfig(detector="gt", association="oracle", views_ablation=False))
+    keys = [m.key for m in REGISTRY]
+    assert all(list(sr.preds) == keys for sr in res.subjects)
+    assert METHODS == {m.key: m.label for m in REGISTRY} and P.METHODS is METHODS
+
+
+def test_draw_skeletons_draws_bones_with_both_joints_ok():
+    from geometry.skeleton import H36M_PARENTS
+    from synth.overlay import draw_skeletons
+    pose = np.stack([np.linspace(10, 90, 17), np.linspace(10, 90, 17)], -1)
+    img = draw_skeletons(np.zeros((100, 100, 3), np.uint8), [pose], (255, 255, 255))
+    assert img.any()
+    gone = pose.copy()
+    gone[:] = np.nan
+    assert not draw_skeletons(np.zeros((100, 100, 3), np.uint8), [gone], (255, 255, 255)).any()
+    # one joint excluded: only the bones touching it disappear
+    ok = np.ones(17, bool)
+    ok[16] = False
+    part = draw_skeletons(np.zeros((100, 100, 3), np.uint8), [pose], (255, 255, 255), ok=[ok])
+    assert part.sum() < img.sum() and H36M_PARENTS[16] >= 0

@@ -1,0 +1,143 @@
+"""The report's figures: MPJPE by visible views, by occlusion band and per joint, and per
+sequence FLEX's error over time and its root trajectory (top view)."""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from geometry.camera import camera_centre, world_to_cam
+from geometry.skeleton import H36M_JOINTS
+
+from . import metrics as M
+from .methods import METHODS
+
+
+def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
+    """The report's figures (report.md lists them) into ``out_dir``; returns their paths."""
+    # matplotlib imported here, not at the top: it adds ~0.3 s (measured with -X importtime)
+    # to every eval.run start, including --help and the input errors that never plot
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    files = []
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for m, d in rep["mpjpe_by_views_visible_mm"].items():
+        ks = [k for k, v in d.items() if v is not None]
+        ax.plot(ks, [d[k] for k in ks], marker="o", label=METHODS[m])
+    ax.set_xlabel("cameras in which the joint is visible")
+    ax.set_ylabel("MPJPE (mm)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_dir / "mpjpe_vs_views_visible.png", dpi=110)
+    files.append(out_dir / "mpjpe_vs_views_visible.png")
+    plt.close(fig)
+
+    bb = rep.get("by_occlusion_band") or {}
+    if bb:
+        bands, methods = list(bb), list(rep["table1_mpjpe_mm"])
+        fig, ax = plt.subplots(figsize=(7, 4))
+        w = 0.8 / len(methods)
+        for i, m in enumerate(methods):
+            ax.bar(np.arange(len(bands)) + (i - (len(methods) - 1) / 2) * w, [bb[b]["mpjpe_mm"][m] for b in bands],
+                   w, label=METHODS[m])
+        ax.set_xticks(np.arange(len(bands)),
+                      [f"{b}\n({bb[b]['sequences']} seq, {bb[b]['mean_occluded_share']:.0%} occluded)" for b in bands])
+        ax.set_ylabel("MPJPE (mm)")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3, axis="y")
+        fig.tight_layout()
+        fig.savefig(out_dir / "mpjpe_by_band.png", dpi=110)
+        files.append(out_dir / "mpjpe_by_band.png")
+        plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    w = 0.8 / len(METHODS)
+    for i, m in enumerate(METHODS):
+        v = rep["per_joint_mpjpe_mm"][m]
+        ax.bar(np.arange(17) + i * w, [v[j] for j in H36M_JOINTS], width=w, label=METHODS[m])
+    ax.set_xticks(np.arange(17) + 0.4)
+    ax.set_xticklabels(H36M_JOINTS, rotation=60, fontsize=7)
+    ax.set_ylabel("MPJPE (mm)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "per_joint.png", dpi=110)
+    files.append(out_dir / "per_joint.png")
+    plt.close(fig)
+
+    for r in results:
+        f = _trajectory_plot(plt, r, out_dir)
+        if f is not None:
+            files.append(f)
+        fig, ax = plt.subplots(figsize=(9, 3.2))
+        for sr in r.subjects:
+            e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds["flex"], sr.gt, sr.present), sr.gt).mean(-1)  # (C, T)
+            e = np.where(sr.present, e, np.nan)
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # frames no view detected: NaN, a gap in the line
+                ax.plot(np.nanmean(e, axis=0), label=f"subject {sr.true_subject}")
+            occl = (sr.n_views_visible < r.n_cams).mean(-1)  # share of joints not seen by every camera
+            ax.fill_between(np.arange(len(occl)), 0, occl * np.nanmax(e), alpha=0.12, step="mid")
+        ax.set_xlabel("frame")
+        ax.set_ylabel("FLEX MPJPE (mm)")
+        ax.set_title(f"{r.name}: error over time; shaded = share of joints occluded in some view")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        f = out_dir / f"mpjpe_over_time_{r.name}.png"
+        fig.savefig(f, dpi=100)
+        files.append(f)
+        plt.close(fig)
+    return files
+
+
+def root_trajectory_world(sr, cams, view: int = 0):
+    """FLEX's root path (T, 3) in world coordinates and its scale, for the global-position
+    figure.
+
+    FLEX gives the root depth in focal-length units and the detector the 2D pelvis; back-
+    projecting them needs the intrinsics and placing them in the world the extrinsics of
+    ``view``; both are used here for this visualisation only (FLEX never sees them). The
+    path is compared to the truth up to one least-squares scale, fitted in the camera's
+    frame (about the camera centre, so a subject standing still is well posed)."""
+    K, R, t = cams["K"][view], cams["R"][view], cams["t"][view]
+    d = sr.root_depth_over_focal[view]
+    uv = sr.centre_px[view]
+    z = d * K[:, 0, 0]
+    Xc = np.stack([(uv[:, 0] - K[:, 0, 2]) / K[:, 0, 0] * z, (uv[:, 1] - K[:, 1, 2]) / K[:, 1, 1] * z, z], -1)
+    Gc = world_to_cam(sr.gt_root_world[:, None], R, t)[:, 0]
+    ok = sr.present[view] & np.isfinite(Xc).all(-1)
+    k = float((Xc[ok] * Gc[ok]).sum() / max((Xc[ok] ** 2).sum(), 1e-12)) if ok.any() else np.nan
+    return np.einsum("tji,tj->ti", R, k * Xc - t), k, ok
+
+
+def _trajectory_plot(plt, r, out_dir):
+    fig, ax = plt.subplots(figsize=(5, 5))
+    drew = False
+    for sr, col in zip(r.subjects, ("tab:blue", "tab:orange", "tab:green")):
+        if sr.root_depth_over_focal is None:
+            continue
+        P, k, ok = root_trajectory_world(sr, r.cameras)
+        if ok.sum() < 3:
+            continue
+        g = sr.gt_root_world
+        ax.plot(g[:, 0], g[:, 1], color=col, lw=3, alpha=0.4, label=f"subject {sr.true_subject} truth")
+        ax.plot(np.where(ok, P[:, 0], np.nan), np.where(ok, P[:, 1], np.nan), color=col, ls="--", lw=1,
+                label=f"subject {sr.true_subject} FLEX (scale x{k:.2f})")
+        drew = True
+    if not drew:
+        plt.close(fig)
+        return None
+    c = camera_centre(r.cameras["R"][0, 0], r.cameras["t"][0, 0])
+    ax.plot(*c[:2], "k^", label="camera 0 (start)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{r.name}: root trajectory, top view (from camera 0)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    f = out_dir / f"trajectory_{r.name}.png"
+    fig.savefig(f, dpi=100)
+    plt.close(fig)
+    return f
