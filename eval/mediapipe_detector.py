@@ -60,6 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
+from geometry.files import atomic_file
 from geometry.skeleton import H36M_JOINTS
 from synth.io import is_writable
 
@@ -548,7 +549,6 @@ def _load(path: Path, params: dict):
 
 
 def _save(path: Path, kp, info, params):
-    from geometry.files import atomic_file
     meta = {k: v for k, v in info.items() if k not in ("landmarks", "appearance")}
     with atomic_file(path) as f:
         np.savez_compressed(f, kp=kp, landmarks=info["landmarks"], appearance=info["appearance"],

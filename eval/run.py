@@ -21,14 +21,24 @@ one 2D error table comparing them.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
 
-from synth.detector_sim import PROFILE_NAMES
+from tqdm import tqdm
 
+import flex
+from flex.api import RECEPTIVE_FIELD
+from synth.detector_sim import PROFILE_NAMES
+from synth.io import OutputError, check_sequence, check_writable, read_sequence
+
+from . import mediapipe_detector as MD
+from . import pipeline
+from .methods import METHODS
 from .pipeline import DETECTORS, TRACKERS, EvalConfig
+from .report import aggregate, write_combined_report, write_report
 
 BOXES = ("tracks", "oracle")
 ASSOCIATIONS = ("flex", "oracle")
@@ -63,7 +73,6 @@ def dataset_info(root: Path) -> dict | None:
     f = Path(root) / "dataset.json"
     if not f.is_file():
         return None
-    import json
     try:
         ds = json.loads(f.read_text())
     except ValueError as e:
@@ -113,21 +122,18 @@ def main(argv=None) -> int:
         if a.association not in ASSOCIATIONS:
             raise EvalError(f"unknown --association {a.association!r}; choose one of: {', '.join(ASSOCIATIONS)}")
         if "mediapipe" in a.detectors:
-            from .mediapipe_detector import DetectorUnavailable, check_available
             try:
-                check_available()
-            except DetectorUnavailable as e:
+                MD.check_available()
+            except MD.DetectorUnavailable as e:
                 raise EvalError(str(e)) from None
         if not str(a.out).strip():
             raise EvalError("--out is empty; name the report folder, e.g. --out eval_out")
         seqs = find_sequences(Path(a.root))
-        from synth.io import OutputError, check_writable
         try:  # before any work: a report that cannot be written is known now, not after an hour
             check_writable(Path(a.out))
         except OutputError as e:
             raise EvalError(str(e)) from None
         a.dataset = dataset_info(Path(a.root))
-        import flex
         try:
             model = flex.load(a.weights)
         except (FileNotFoundError, ValueError) as e:
@@ -142,11 +148,6 @@ def main(argv=None) -> int:
 
 def _read(seqs, needs_views: bool):
     """Read every sequence; (data list, [(path, why skipped)])."""
-    from tqdm import tqdm
-
-    from synth.io import check_sequence, read_sequence
-
-    from .mediapipe_detector import has_views
     data, skipped = [], []
     for path in seqs:
         try:
@@ -157,13 +158,12 @@ def _read(seqs, needs_views: bool):
             skipped.append((path, why))
             tqdm.write(f"skipped {path}: {why}")
             continue
-        from flex.api import RECEPTIVE_FIELD
         if int(d.meta["n_frames"]) < RECEPTIVE_FIELD:
             why = f"{d.meta['n_frames']} frames; FLEX needs at least {RECEPTIVE_FIELD} (its receptive field)"
             skipped.append((path, why))
             tqdm.write(f"skipped {path}: {why}")
             continue
-        if needs_views and not has_views(path, d.gt["visibility"].shape[1]):
+        if needs_views and not MD.has_views(path, d.gt["visibility"].shape[1]):
             why = ("no rendered views (labels only): --detector mediapipe needs views/cam*.mp4 and masks/cam*.npz; "
                    "render without --labels-only")
             skipped.append((path, why))
@@ -181,7 +181,6 @@ def _why(e: BaseException) -> str:
 
 def _run_many(a, seqs, model) -> int:
     """One full evaluation per detector (OUT/<detector>/), then the comparison report."""
-    from .report import write_combined_report
     data, skipped = _read(seqs, needs_views="mediapipe" in a.detectors)  # the same sequences for every detector
     reps = {}
     for det in a.detectors:
@@ -199,10 +198,6 @@ def _run_many(a, seqs, model) -> int:
 def _run(a, seqs, model, detector: str, out: Path, data=None):
     """Evaluate ``seqs`` with one detector and write its report to ``out``. Returns 0, or
     the report dict when called by _run_many (``data`` given)."""
-    from tqdm import tqdm
-
-    from .pipeline import evaluate_sequence
-    from .report import aggregate, write_report
     cfg = EvalConfig(detector=detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation,
                      boxes=a.boxes, cache_dir=str(Path(a.out)), tracker=a.tracker,
                      sim_profile=a.sim_profile, appearance=not a.no_appearance)
@@ -213,7 +208,7 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     skipped = list(skipped)
     for d in tqdm(loaded, desc=f"evaluating ({detector})", unit="sequence"):
         try:
-            res = evaluate_sequence(d, model, cfg)
+            res = pipeline.evaluate_sequence(d, model, cfg)  # looked up on the module: tests patch it
         except Exception as e:  # detection, tracking, reconstruction or scoring: this sequence only
             why = _why(e)
             skipped.append((d.path, why))
@@ -238,7 +233,6 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     rep = aggregate(results, cfg_dict)
     files = write_report(rep, out, results)
     t1 = rep["table1_mpjpe_mm"]
-    from .pipeline import METHODS
     print(f"evaluated {len(results)} sequence(s) in {time.perf_counter() - t0:.1f} s"
           + (f" ({len(skipped)} skipped)" if skipped else "") + f"; detector {rep['detector']['label']}; MPJPE (mm), mean over scenes:")
     for m in t1:

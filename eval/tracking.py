@@ -34,6 +34,10 @@ from scipy.optimize import linear_sum_assignment
 
 from geometry.skeleton import N_JOINTS, PELVIS
 
+from .appearance import distance as app_distance
+from .appearance import median_descriptor
+from .appearance import merge as app_merge
+
 #: a person is kept as a detection only with at least this many confident joints
 MIN_JOINTS = 4
 
@@ -278,8 +282,6 @@ def track_view_robust(dets_c: Sequence, feats_c: Sequence | None = None, n_track
     Returns:
         ``(tracks, assigned)`` as :func:`track_view`.
     """
-    from .appearance import distance as app_distance
-    from .appearance import merge as app_merge
     if n_tracks < 1:
         raise ValueError(f"n_tracks: expected >= 1, got {n_tracks}")
     T = len(dets_c)
@@ -369,8 +371,6 @@ def appearance_disagreement(subject_feats: np.ndarray) -> float:
     alike; NaN if fewer than two views have a descriptor.
 
     subject_feats: (C, T, F) one hypothesised subject's descriptors in every view."""
-    from .appearance import distance as app_distance
-    from .appearance import median_descriptor
     med = np.stack([median_descriptor(v) for v in np.asarray(subject_feats, float)])
     vals = [app_distance(med[a], med[b]) for a in range(len(med)) for b in range(a + 1, len(med))]
     vals = [v for v in vals if np.isfinite(v)]
@@ -420,7 +420,7 @@ def identity_metrics(assigned, true_id) -> dict:
         ``num_objects - num_misses``), ``num_misses``, ``num_false_positives``,
         ``num_fragmentations``.
     """
-    import motmetrics as mm  # lazy: pulls in pandas
+    import motmetrics as mm  # lazy: pulls in pandas (~1.7 s measured with -X importtime); only identity scoring needs it
 
     assigned = np.asarray(assigned)
     if assigned.ndim != 2:

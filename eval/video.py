@@ -32,13 +32,26 @@ contacts (T, 2), root_rotations, view_mask, the tracked 2D kp2d (K, T, 17, 3)),
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
+import shlex
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
+
+from geometry.camera import camera_to_subject
+from geometry.files import atomic_folder
+from geometry.skeleton import H36M_PARENTS
+from synth.io import read_sequence
+
+from . import mediapipe_detector as MD
+from . import metrics as M
+from .appearance import N_FEATURES
+from .tracking import MIN_JOINTS, associate_views, track_features, track_view_robust
 
 MAX_PEOPLE = 2
 #: colours (BGR) of person 0 and 1 in the overlay
@@ -89,10 +102,6 @@ def detect_video(info: VideoInfo, n_people: int, offset: int, n_frames: int, mar
     Returns per frame the (N_t, 17, 3) detections (x px, y px, confidence; people with >= 4
     joints), their (N_t, F) appearance descriptors, and timings."""
     import cv2
-
-    from . import mediapipe_detector as MD
-    from .appearance import N_FEATURES
-    from .tracking import MIN_JOINTS
     model = MD.BlazePose()
     dets, feats = [], []
     t0 = time.perf_counter()
@@ -233,12 +242,12 @@ class VideoResult:
 def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = True, weights=None,
                        progress: bool = True, out_fps: float | None = None) -> VideoResult:
     """Detect, track, associate and reconstruct (see the module docstring)."""
+    # flex and eval.pipeline import torch: kept here so that `python -m flex.video --help`
+    # and its input errors answer without it (about 4 s of start-up, -X importtime)
     import flex
     from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
-    from tqdm import tqdm
 
     from .pipeline import association_cues
-    from .tracking import associate_views, track_features, track_view_robust
     paths = [Path(p) for p in paths]
     if not 1 <= len(paths) <= MAX_VIEWS:
         raise VideoError(f"give 1 to {MAX_VIEWS} videos, got {len(paths)}")
@@ -323,8 +332,6 @@ def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = Tr
 def _overlay(res: VideoResult, path: Path, max_width: int = 1920) -> None:
     """The videos side by side (each scaled to a common height), each person's 2D drawn."""
     import cv2
-
-    from geometry.skeleton import H36M_PARENTS
     K = len(res.infos)
     h = min(i.height for i in res.infos)
     widths = [int(round(i.width * h / i.height)) for i in res.infos]
@@ -371,7 +378,6 @@ def _overlay(res: VideoResult, path: Path, max_width: int = 1920) -> None:
 
 def write_outputs(res: VideoResult, out: Path, command: str = "") -> Path:
     """person{k}.bvh / .npz, overlay.mp4, summary.json into ``out`` (atomically)."""
-    from geometry.files import atomic_folder
     out = Path(out)
     with atomic_folder(out) as tmp:
         for k, o in enumerate(res.people):
@@ -396,11 +402,8 @@ def score_against_sequence(out_dir, seq_dir) -> dict:
     (the lower-error one-to-one matching), MPJPE (mm, the paper's bone rescale) over the
     view-frames the person was detected in, as :func:`eval.pipeline.evaluate_sequence`
     scores FLEX. Needs the sequence's views in camera order and no offsets."""
-    from synth.io import read_sequence
-
-    from . import metrics as M
+    # eval.baselines imports torch (its FK): kept lazy like flex above, for the same reason
     from .baselines import subject_frames, world_to_camera_root_relative
-    from geometry.camera import camera_to_subject
     d = read_sequence(seq_dir)
     X, cams = d.gt["joints3d_world"], d.cameras
     S = X.shape[0]
@@ -411,7 +414,6 @@ def score_against_sequence(out_dir, seq_dir) -> dict:
         R_subj = subject_frames(X[s, :T, 0], cams["R"][:, :T], cams["t"][:, :T])
         gts.append(camera_to_subject(world_to_camera_root_relative(X[s, :T], cams["R"][:, :T], cams["t"][:, :T]), R_subj))
     err = np.array([[M.mpjpe(p["joints3d"], g, valid=p["view_mask"]) for g in gts] for p in people])
-    import itertools
     best = min(itertools.permutations(range(S), len(people)), key=lambda perm: sum(err[k, s] for k, s in enumerate(perm)))
     return {"per_person_mpjpe_mm": [round(float(err[k, s]), 1) for k, s in enumerate(best)],
             "true_subject": list(best), "mpjpe_mm": round(float(np.mean([err[k, s] for k, s in enumerate(best)])), 1)}
@@ -438,7 +440,6 @@ def main(argv=None) -> int:
         if out.exists() and not (a.overwrite and (out / "summary.json").is_file()):
             raise VideoError(f"{out} exists; choose another --out" + (
                 "" if not (out / "summary.json").is_file() else ", or pass --overwrite to replace it"))
-        import shlex
         command = "python -m flex.video " + " ".join(shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:]))
         t0 = time.perf_counter()
         res = reconstruct_videos(a.videos, n_people=a.people, offsets=a.offsets, refine=not a.no_refine,
