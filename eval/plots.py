@@ -16,8 +16,9 @@ from .methods import METHODS
 
 def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
     """The report's figures (report.md lists them) into ``out_dir``; returns their paths."""
-    # matplotlib imported here, not at the top: it adds ~0.3 s (measured with -X importtime)
-    # to every eval.run start, including --help and the input errors that never plot
+    # matplotlib imported here, not at the top: matplotlib.pyplot adds 1.2-1.8 s on top of
+    # eval.run's other imports (-X importtime), which `eval.run --help` and the input
+    # errors (they never plot) would pay
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

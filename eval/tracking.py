@@ -420,7 +420,9 @@ def identity_metrics(assigned, true_id) -> dict:
         ``num_objects - num_misses``), ``num_misses``, ``num_false_positives``,
         ``num_fragmentations``.
     """
-    import motmetrics as mm  # lazy: pulls in pandas (~1.7 s measured with -X importtime); only identity scoring needs it
+    # lazy: motmetrics pulls in pandas, ~1 s on top of eval.run's imports (-X importtime), which
+    # `eval.run --help`, its input errors and flex.video (it never scores identities) do not need
+    import motmetrics as mm
 
     assigned = np.asarray(assigned)
     if assigned.ndim != 2:

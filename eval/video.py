@@ -43,6 +43,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+import flex
+from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
 from geometry.camera import camera_to_subject
 from geometry.files import atomic_folder
 from geometry.skeleton import H36M_PARENTS
@@ -51,6 +53,8 @@ from synth.io import read_sequence
 from . import mediapipe_detector as MD
 from . import metrics as M
 from .appearance import N_FEATURES
+from .baselines import subject_frames, world_to_camera_root_relative
+from .pipeline import association_cues
 from .tracking import MIN_JOINTS, associate_views, track_features, track_view_robust
 
 MAX_PEOPLE = 2
@@ -242,12 +246,6 @@ class VideoResult:
 def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = True, weights=None,
                        progress: bool = True, out_fps: float | None = None) -> VideoResult:
     """Detect, track, associate and reconstruct (see the module docstring)."""
-    # flex and eval.pipeline import torch: kept here so that `python -m flex.video --help`
-    # and its input errors answer without it (about 4 s of start-up, -X importtime)
-    import flex
-    from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
-
-    from .pipeline import association_cues
     paths = [Path(p) for p in paths]
     if not 1 <= len(paths) <= MAX_VIEWS:
         raise VideoError(f"give 1 to {MAX_VIEWS} videos, got {len(paths)}")
@@ -402,8 +400,6 @@ def score_against_sequence(out_dir, seq_dir) -> dict:
     (the lower-error one-to-one matching), MPJPE (mm, the paper's bone rescale) over the
     view-frames the person was detected in, as :func:`eval.pipeline.evaluate_sequence`
     scores FLEX. Needs the sequence's views in camera order and no offsets."""
-    # eval.baselines imports torch (its FK): kept lazy like flex above, for the same reason
-    from .baselines import subject_frames, world_to_camera_root_relative
     d = read_sequence(seq_dir)
     X, cams = d.gt["joints3d_world"], d.cameras
     S = X.shape[0]
