@@ -6,6 +6,9 @@
   those source folders is absent (a fresh clone elsewhere still runs the rest).
 - ``write_file(name, text) -> Path``: a text file in the test's ``tmp_path``.
 - ``mixamo_text(prefix, spine2, frames) -> str``: a small Mixamo-named BVH figure.
+- ``visible_on_own_mask(seq_dir) -> (hits, n)``: of the n in-image joints labelled visible
+  (every subject, camera and frame of a rendered sequence), how many lie on their own
+  subject's instance-mask pixel.
 - ``pytest -m "not slow"`` is the fast loop (see the markers in pyproject.toml); CI runs all.
 """
 from __future__ import annotations
@@ -104,3 +107,26 @@ def _mixamo_text(prefix="mixamorig:", spine2=True, frames=3) -> str:
 @pytest.fixture(scope="session")
 def mixamo_text():
     return _mixamo_text
+
+
+def _visible_on_own_mask(seq_dir) -> tuple[int, int]:
+    from synth.io import read_sequence
+    d = read_sequence(seq_dir)
+    j2, vis = d.gt["joints2d"], d.gt["visibility"]  # (S, C, T, 17, 2), (S, C, T, 17)
+    hits = n = 0
+    for c in range(vis.shape[1]):
+        m = np.load(Path(seq_dir) / "masks" / f"cam{c}.npz")["mask"]  # (T, H, W) subject index + 1
+        H, W = m.shape[1:]
+        for s in range(vis.shape[0]):
+            for t in range(vis.shape[2]):
+                for j in np.nonzero(vis[s, c, t] == 0)[0]:
+                    u, v = np.round(j2[s, c, t, j]).astype(int)
+                    if 0 <= u < W and 0 <= v < H:
+                        n += 1
+                        hits += int(m[t, v, u] == s + 1)
+    return hits, n
+
+
+@pytest.fixture(scope="session")
+def visible_on_own_mask():
+    return _visible_on_own_mask

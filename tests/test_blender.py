@@ -98,22 +98,11 @@ def test_rendered_outputs(rendered):
     assert d.meta["n_frames"] == 5
 
 
-def test_visible_joints_fall_inside_their_own_mask(rendered):
+def test_visible_joints_fall_inside_their_own_mask(rendered, visible_on_own_mask):
     """2D of joints marked visible lies on that subject's mask pixels at 640x480 (issue goal
     >= 98%; the ray to a visible joint enters its own body first, so only the pixel grid at
     silhouettes can miss)."""
-    d = read_sequence(rendered)
-    j2, vis = d.gt["joints2d"], d.gt["visibility"]
-    hits, n = 0, 0
-    for c in range(2):
-        m = np.load(rendered / "masks" / f"cam{c}.npz")["mask"]
-        for s in range(2):
-            for t in range(5):
-                for j in np.nonzero(vis[s, c, t] == 0)[0]:
-                    u, v = np.round(j2[s, c, t, j]).astype(int)
-                    if 0 <= u < 640 and 0 <= v < 480:
-                        n += 1
-                        hits += m[t, v, u] == s + 1
+    hits, n = visible_on_own_mask(rendered)
     assert n > 50 and hits / n >= 0.98
 
 

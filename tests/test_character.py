@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from geometry.skeleton import RIG_TO_H36M
-from synth.io import read_sequence
 from synth.motion.bvh import JOINT_MAPS
 from synth.motion.library import make_scene
 from synth.render import main
@@ -165,27 +164,18 @@ def test_fbx_and_json_map(files, seq):
     assert _max_head_error(studio, seq) < 1e-3
 
 
-def test_render_with_character(files, tmp_path):
+def test_render_with_character(files, tmp_path, visible_on_own_mask):
     """The CLI renders with two character files (one per subject): both subjects get
     non-empty masks in every camera, and visible joints lie on their own subject's mask."""
     out = tmp_path / "out"
     rc = main(["--scene", "boxing", "--cams", "2", "--frames", "3", "--res", "320x240", "--out", str(out),
                "--character", files["glb"], files["fbx"]])
     assert rc == 0
-    d = read_sequence(out / "boxing_s0")
-    j2, vis = d.gt["joints2d"], d.gt["visibility"]
-    hits = n = 0
     for c in range(2):
         m = np.load(out / "boxing_s0" / "masks" / f"cam{c}.npz")["mask"]
         assert m.shape == (3, 240, 320)
         assert (m == 1).sum() > 200 and (m == 2).sum() > 200
-        for s in range(2):
-            for t in range(3):
-                for j in np.nonzero(vis[s, c, t] == 0)[0]:
-                    u, v = np.round(j2[s, c, t, j]).astype(int)
-                    if 0 <= u < 320 and 0 <= v < 240:
-                        n += 1
-                        hits += m[t, v, u] == s + 1
+    hits, n = visible_on_own_mask(out / "boxing_s0")
     assert n > 30 and hits / n >= 0.8  # measured 0.92: joints at the rim of thin parts miss
 
 

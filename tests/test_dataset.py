@@ -58,6 +58,7 @@ def test_one_sequence_regenerates_from_its_command(serial, tmp_path):
         assert (tmp_path / rec["name"] / f).read_bytes() == (root / rec["name"] / f).read_bytes()
 
 
+@pytest.mark.slow  # > 15 s on the 2-core machine
 def test_workers_and_dask_local_cluster_identical_to_serial(serial, tmp_path):
     """--workers 2 (local processes) and a Dask LocalCluster with 2 single-threaded worker
     processes write the same gt.npz / cameras.npz bytes as the serial run."""
@@ -72,6 +73,7 @@ def test_workers_and_dask_local_cluster_identical_to_serial(serial, tmp_path):
             assert _meta_wo_command(out / name / "meta.json") == _meta_wo_command(root / name / "meta.json")
 
 
+@pytest.mark.slow  # > 15 s on the 2-core machine
 def test_rerun_is_idempotent_and_resumes(serial, tmp_path):
     root, _ = serial
     out = tmp_path / "ds"
@@ -143,6 +145,7 @@ def test_cli_errors_and_dry_run(tmp_path, capsys):
     assert [j["name"] for j in jobs] == ["dance_s3_c4_labels", "dance_s3_c4_workbench"]
 
 
+@pytest.mark.slow  # > 15 s on the 2-core machine
 def test_eval_reports_by_band(serial, tmp_path):
     """eval.run on a dataset root: report.json/md carry MPJPE per occlusion band for every
     method, and with exact 2D and exact cameras triangulation is exact in every band."""

@@ -26,6 +26,7 @@ def setup(tmp_path_factory):
     return root, w
 
 
+@pytest.mark.slow  # > 15 s on the 2-core machine
 def test_exact_2d_exact_cameras_triangulation_is_exact(setup, tmp_path):
     """With the oracle detector and the oracle association, DLT with the exact cameras
     recovers the ground truth: MPJPE < 1 mm (a known answer for the whole pipeline:
@@ -58,6 +59,7 @@ def test_exact_2d_exact_cameras_triangulation_is_exact(setup, tmp_path):
     assert "## 2D detections vs the ground-truth 2D" in md
 
 
+@pytest.mark.slow  # > 15 s on the 2-core machine
 def test_sim_detector_with_flex_association_runs(setup, tmp_path):
     root, w = setup
     out = tmp_path / "rep2"
@@ -103,6 +105,7 @@ def test_empty_folder_is_refused(tmp_path):
     assert main([str(tmp_path)]) == 2
 
 
+@pytest.mark.slow  # > 15 s on the 2-core machine
 def test_broken_sequence_is_skipped_others_scored(setup, tmp_path):
     import shutil
     root, w = setup

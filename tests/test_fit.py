@@ -103,6 +103,7 @@ def test_truth_is_a_fixed_point_of_the_fit():
     assert _mpjpe_mm(fitted.joints3d[0], gt) < 5.0
 
 
+@pytest.mark.slow  # > 15 s on the 2-core machine
 def test_fit_repairs_perturbed_rotations_from_four_views():
     """Every local rotation turned by 10 deg about a random axis (~75 mm MPJPE): four exact
     views pull the fit back to under 20 mm; one view cannot resolve depth, but still helps."""

@@ -79,6 +79,7 @@ def test_knobs_move_occlusion_the_right_way():
         assert hard["occluded_share"] > easy["occluded_share"] + 0.08
 
 
+@pytest.mark.slow  # > 15 s on the 2-core machine
 @pytest.mark.parametrize("scene_name", ["boxing", "dance", "crossing"])
 def test_search_lands_every_band(scene_name):
     """Every scene lands in each band within the default 12 tries (seed 0, 4 cameras,
