@@ -71,8 +71,11 @@ def _imports():
         text = f.read_text()
         lines = text.splitlines()
         tree = ast.parse(text)
-        top = {id(n) for n in tree.body}
-        top |= {id(n) for n in ast.walk(tree) if isinstance(n, ast.If) and id(n) in top for n in n.body}
+        top = set()  # module level, including the bodies of module-level `if` / `try` blocks
+        for stmt in tree.body:
+            top.add(id(stmt))
+            if isinstance(stmt, (ast.If, ast.Try)):
+                top |= {id(s) for s in stmt.body}
         for node in ast.walk(tree):
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 for t in _targets(mod, node):
