@@ -17,8 +17,9 @@ from .normalize import normalize_views
 from .weights import WeightsError, first_line, read
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "flex_default.pt"
-#: frames the temporal convolutions see on each side add up to this window (F_S: 3 blocks
-#: of kernel 5); shorter inputs give the network no temporal context and are refused
+#: the shortest input accepted: the window the temporal convolutions of a network with one
+#: fusion block see (F_S: 3 blocks of kernel 5; each extra fusion block widens it by 4
+#: frames, zero-padded at the ends); shorter inputs give no temporal context and are refused
 RECEPTIVE_FIELD = 13
 MAX_VIEWS = 8
 #: a view-frame whose usable joints all lie within this many pixels of each other (all on

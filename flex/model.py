@@ -11,6 +11,11 @@ exist in which frame. Nothing about cameras is ever given to the network.
   a learned fusion-view token that queries all views of a frame. Every view is processed
   by the same weights and attention pools over an unordered set, so the fused features do
   not depend on view order (the release's circular padding over a fixed K=4 did).
+  With ``FlexConfig.view_mixing`` the fusion is early, as the paper's: every temporal
+  convolution of F_Q / F_S also convolves the mean over the present views, so a view's
+  features depend on the others before the attention (the order-free form of the paper's
+  multi-view convolution); ``fusion_blocks`` stacks such blocks. Without it (the weights up
+  to run 7) views meet only in the attention pooling, which is late fusion.
 * E_Q: shared local rotations (14 rotating rig joints), 2 foot-contact logits per frame;
   per view and frame, a root rotation and a scale-free log root depth.
 * E_S: one symmetric skeleton (10 bone lengths) per sequence (adaptive max-pool over time).
@@ -46,6 +51,12 @@ class FlexConfig:
     heads: int = 8            #: attention heads over views
     dropout: float = 0.25     #: dropout after each temporal convolution (paper: 0.25)
     disc_width: int = 16      #: channels per joint in each discriminator
+    #: early fusion (the paper's multi-view convolution, made order-free): each temporal
+    #: convolution of F_Q / F_S also sees the mean of all present views' features, so a
+    #: view's features depend on the others before attention pools them. False = the
+    #: weights up to run 7 (views meet only in the attention pooling, i.e. late fusion).
+    view_mixing: bool = False
+    fusion_blocks: int = 1    #: temporal blocks in F_Q / F_S before the attention over views
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -57,30 +68,66 @@ def _branch(c_in: int, c_out: int, k: int, dropout: float) -> nn.Sequential:
 
 
 class TemporalBlock(nn.Module):
-    """Three parallel temporal convolutions (5, 3, 1) summed, with a residual."""
+    """Three parallel temporal convolutions (5, 3, 1) summed, with a residual.
 
-    def __init__(self, c: int, dropout: float):
+    With ``view_mixing`` the input is K views of B sequences, (B*K, C, T), and each
+    branch adds a convolution of the mean over the present views (``view_mask`` (B, K, T))
+    before its normalisation: the permutation-equivariant form of a convolution that spans
+    views. The mixing convolutions start at zero, so a block starts as the block without it."""
+
+    KERNELS = (5, 3, 1)
+
+    def __init__(self, c: int, dropout: float, view_mixing: bool = False):
         super().__init__()
-        self.branches = nn.ModuleList([_branch(c, c, k, dropout) for k in (5, 3, 1)])
+        self.branches = nn.ModuleList([_branch(c, c, k, dropout) for k in self.KERNELS])
+        self.mix = None
+        if view_mixing:
+            self.mix = nn.ModuleList([nn.Conv1d(c, c, k, padding=k // 2, bias=False) for k in self.KERNELS])
+            for conv in self.mix:
+                nn.init.zeros_(conv.weight)
 
-    def forward(self, x):  # (N, C, T)
-        return x + sum(b(x) for b in self.branches)
+    def forward(self, x, view_mask=None):  # x (N, C, T); N = B*K with view mixing
+        if self.mix is None:
+            return x + sum(b(x) for b in self.branches)
+        B, K, T = view_mask.shape
+        m = view_mask.to(x.dtype)[:, :, None, :]  # (B, K, 1, T)
+        xv = x.reshape(B, K, -1, T)
+        mean = (xv * m).sum(1) / m.sum(1).clamp_min(1.0)  # (B, C, T) over present views
+        out = x
+        for branch, mix in zip(self.branches, self.mix):
+            h = branch[0](x).reshape(B, K, -1, T) + mix(mean)[:, None]
+            out = out + branch[1:](h.reshape(B * K, -1, T))
+        return out
+
+
+def _identity_block(block: TemporalBlock) -> TemporalBlock:
+    """Zero each branch's output (its normalisation's scale and shift): the block starts
+    as the identity, so it can be added to trained weights without changing their output."""
+    for branch in block.branches:
+        nn.init.zeros_(branch[1].weight)
+        nn.init.zeros_(branch[1].bias)
+    return block
 
 
 class MultiViewFusion(nn.Module):
     """F_Q / F_S: views (B, K, C_in, T) -> fused (B, W, T) and per-view (B, K, W, T)."""
 
-    def __init__(self, c_in: int, width: int, heads: int, dropout: float):
+    def __init__(self, c_in: int, width: int, heads: int, dropout: float, view_mixing: bool = False,
+                 blocks: int = 1):
         super().__init__()
         self.expand = nn.Conv1d(c_in, width, 1)
-        self.temporal = TemporalBlock(width, dropout)
+        self.temporal = TemporalBlock(width, dropout, view_mixing)
+        self.extra = nn.ModuleList([_identity_block(TemporalBlock(width, dropout, view_mixing))
+                                    for _ in range(blocks - 1)])
         self.fusion_token = nn.Parameter(torch.randn(width) * 0.02)
         self.attn = nn.MultiheadAttention(width, heads, batch_first=True)
         self.norm = nn.LayerNorm(width)
 
     def forward(self, x, view_mask):
         B, K, C, T = x.shape
-        h = self.temporal(self.expand(x.reshape(B * K, C, T)))  # (B*K, W, T)
+        h = self.temporal(self.expand(x.reshape(B * K, C, T)), view_mask)  # (B*K, W, T)
+        for block in self.extra:
+            h = block(h, view_mask)
         W = h.shape[1]
         per_view = h.reshape(B, K, W, T)
         tokens = per_view.permute(0, 3, 1, 2).reshape(B * T, K, W)
@@ -132,10 +179,10 @@ class Flex(nn.Module):
         super().__init__()
         self.cfg = cfg
         W, c_in = cfg.width, N_JOINTS * 3 + 1
-        self.F_Q = MultiViewFusion(c_in, W, cfg.heads, cfg.dropout)
+        self.F_Q = MultiViewFusion(c_in, W, cfg.heads, cfg.dropout, cfg.view_mixing, cfg.fusion_blocks)
         self.E_Q = Head(W, W, N_PRED * 4 + 2, cfg.dropout)
         self.E_root = Head(2 * W, W, 6 + 1, cfg.dropout)  # per view: root rotation (6D) + log depth
-        self.F_S = MultiViewFusion(c_in, W, cfg.heads, cfg.dropout)
+        self.F_S = MultiViewFusion(c_in, W, cfg.heads, cfg.dropout, cfg.view_mixing, cfg.fusion_blocks)
         self.E_S = nn.Sequential(TemporalBlock(W, cfg.dropout), TemporalBlock(W, cfg.dropout))
         self.E_S_out = nn.Linear(W, N_BONES)
         self.register_buffer("mean_bones", torch.tensor(MEAN_BONES_1P75, dtype=torch.float32))

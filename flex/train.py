@@ -31,7 +31,7 @@ from .losses import LossWeights, discriminator_loss, generator_losses
 from .model import Flex, FlexConfig, JointDiscriminators
 from .normalize import normalize_views
 from .data import Pool, generate, sample_window, split_real_clips
-from .weights import EXPORT_FORMAT, WeightsError, plain, read
+from .weights import EXPORT_FORMAT, WeightsError, first_line, plain, read
 
 VAL_SEED0 = 10_000
 
@@ -108,6 +108,28 @@ def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history
                     "sched_start": sched_start}, f)
 
 
+def init_from(model, disc, path) -> dict:
+    """Start a run from another run's weights (an exported file or a checkpoint), where
+    ``model`` may add layers that start as the identity (view mixing, extra fusion blocks):
+    those are the only weights allowed to be missing. The discriminator comes along when the
+    file holds one. Returns the file's dict. Raises WeightsError (one line) otherwise."""
+    st = read(path, "weights")
+    state = {k: v.float() if v.is_floating_point() else v for k, v in st.get("state_dict", st.get("model")).items()}
+    try:
+        missing, unexpected = model.load_state_dict(state, strict=False)
+    except RuntimeError as e:  # shapes differ (another --width): torch raises even when not strict
+        detail = next((ln.strip() for ln in str(e).splitlines() if "size mismatch" in ln), first_line(e))
+        raise WeightsError(f"{path} does not fit this network (--width / layers differ): {detail}") from None
+    new_layer = [k for k in missing if ".mix." in k or ".extra." in k]
+    if unexpected or len(new_layer) != len(missing):
+        other = sorted(set(missing) - set(new_layer)) + sorted(unexpected)
+        raise WeightsError(f"{path} does not fit this network (--width / layers differ): {len(other)} weights "
+                           f"do not match, e.g. {other[0]}")
+    if "disc" in st:
+        disc.load_state_dict(st["disc"])
+    return st
+
+
 def export_weights(path, model, cfg, facts):
     """The shipped file: generator weights (fp16 to stay small), config and training facts."""
     state = {k: (v.half() if v.is_floating_point() else v).cpu() for k, v in model.state_dict().items()}
@@ -124,6 +146,13 @@ def main(argv=None) -> int:
     p.add_argument("--width", type=int, default=FlexConfig.width, help="network width W (default 128)")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3, cosine decay)")
     p.add_argument("--dropout", type=float, default=FlexConfig.dropout, help="dropout after temporal convolutions (default 0.25, the paper's)")
+    p.add_argument("--view-mixing", action="store_true",
+                   help="early fusion: F_Q / F_S convolutions also see the mean of all views (see flex.model.FlexConfig)")
+    p.add_argument("--fusion-blocks", type=int, default=FlexConfig.fusion_blocks,
+                   help="temporal blocks in F_Q / F_S before the attention over views (default 1)")
+    p.add_argument("--init-from", default=None,
+                   help="start from these weights (exported file or checkpoint; layers this network adds start as "
+                        "the identity), with fresh optimisers and step 0")
     p.add_argument("--pool", type=int, default=120, help="sequences in the data pool (default 120)")
     p.add_argument("--refresh-every", type=int, default=10, help="replace one pool sequence every N steps")
     p.add_argument("--bvh-dir", default=None,
@@ -167,6 +196,12 @@ def main(argv=None) -> int:
     if args.steps < 1 or args.batch < 1 or args.window < 16:
         print("error: --steps and --batch must be >= 1 and --window >= 16", file=sys.stderr)
         return 2
+    if not 1 <= args.fusion_blocks <= 4:
+        print(f"error: --fusion-blocks must be in 1..4, got {args.fusion_blocks}", file=sys.stderr)
+        return 2
+    if args.init_from and args.resume and (Path(args.out) / "last.pt").is_file():
+        print("error: --init-from starts a new run but --resume found OUT/last.pt; pass one of them", file=sys.stderr)
+        return 2
 
     torch.manual_seed(args.seed)
     if args.threads:
@@ -182,9 +217,17 @@ def main(argv=None) -> int:
             return 2
         bvh_train, bvh_val, bvh_test = split.train, split.validation, split.test
     dev = torch.device(args.device)
-    cfg = FlexConfig(width=args.width, dropout=args.dropout)
+    cfg = FlexConfig(width=args.width, dropout=args.dropout, view_mixing=args.view_mixing,
+                     fusion_blocks=args.fusion_blocks)
     weights = LossWeights()
     model, disc = Flex(cfg).to(dev), JointDiscriminators(cfg).to(dev)
+    if args.init_from:
+        try:
+            init_from(model, disc, args.init_from)
+        except WeightsError as e:
+            print(f"error: --init-from: {e}", file=sys.stderr)
+            return 2
+        print(f"started from the weights in {args.init_from}")
     opt_g = torch.optim.Adam(model.parameters(), lr=args.lr)
     opt_d = torch.optim.Adam(disc.parameters(), lr=args.lr)
     step, history, sched_start = 0, [], 0
@@ -195,7 +238,12 @@ def main(argv=None) -> int:
         except WeightsError as e:
             print(f"error: cannot resume: {e}", file=sys.stderr)
             return 2
-        model.load_state_dict(st["model"])
+        try:
+            model.load_state_dict(st["model"])
+        except RuntimeError as e:
+            print(f"error: cannot resume: {ckpt} was trained with other layers than these flags ask for "
+                  f"(its config: {st['config']}): {str(e).splitlines()[0]}", file=sys.stderr)
+            return 2
         disc.load_state_dict(st["disc"])
         opt_g.load_state_dict(st["opt_g"])
         opt_d.load_state_dict(st["opt_d"])
@@ -266,6 +314,7 @@ def main(argv=None) -> int:
     if args.export:
         facts = {"steps": step, "batch": args.batch, "window": args.window, "lr": args.lr,
                  "pool": args.pool, "human_share": args.human_share, "noise_profile": args.noise_profile, "real_share": args.real_share, "second_clip": args.second_clip,
+                 "init_from": args.init_from,
                  "bvh_train": [str(f) for f in bvh_train], "bvh_validation": [str(f) for f in bvh_val],
                  "bvh_test": [str(f) for f in bvh_test],
                  "wall_s_this_run": round(time.time() - t0, 1), "history": history, "loss_weights": asdict(weights)}

@@ -37,8 +37,21 @@ def test_fk_layer_identity_gives_rest_pose_in_camera_frame():
     assert j[10, 1] == pytest.approx(-(0.233 + 0.257 + 0.121 + 0.115), abs=1e-6)
 
 
-def test_output_does_not_depend_on_view_order():
-    m = Flex(FlexConfig(width=32, heads=4)).eval()
+MIXING = FlexConfig(width=32, heads=4, view_mixing=True, fusion_blocks=2)
+
+
+def _with_random_mixing(m: Flex) -> Flex:
+    """Mixing convolutions and added blocks start at zero (the identity); give them weights."""
+    g = torch.Generator().manual_seed(5)
+    for name, prm in m.named_parameters():
+        if ".mix." in name or ".extra." in name:
+            prm.data = 0.1 * torch.randn(prm.shape, generator=g)
+    return m
+
+
+@pytest.mark.parametrize("cfg", [FlexConfig(width=32, heads=4), MIXING], ids=["late fusion", "view mixing"])
+def test_output_does_not_depend_on_view_order(cfg):
+    m = _with_random_mixing(Flex(cfg)).eval()
     x, ls, vm = _inputs()
     vm[0, 1, 5:9] = False  # a view missing for some frames
     perm = torch.tensor([2, 0, 1])
@@ -47,6 +60,57 @@ def test_output_does_not_depend_on_view_order():
     assert (a.local_quats - b.local_quats).abs().max() < 1e-5
     assert (a.bones - b.bones).abs().max() < 1e-5
     assert (a.joints3d[:, perm] - b.joints3d).abs().max() < 1e-5  # per-view outputs follow their view
+
+
+def test_view_mixing_lets_one_views_features_see_the_others():
+    """Early fusion: with view mixing, view 0's per-view features (before the attention)
+    change when only view 1's 2D changes; without it they cannot (late fusion). An absent
+    view's input must not reach the others."""
+    x, ls, vm = _inputs()
+    x2 = x.clone()
+    x2[:, 1] += 1.0
+    for cfg, coupled in ((FlexConfig(width=32, heads=4), False), (MIXING, True)):
+        m = _with_random_mixing(Flex(cfg)).eval()
+        feats = lambda xx: torch.cat([xx.reshape(B, K, T, 51), ls[..., None]], -1).permute(0, 1, 3, 2)
+        with torch.no_grad():
+            _, a = m.F_Q(feats(x), vm)
+            _, b = m.F_Q(feats(x2), vm)
+            vm_absent = vm.clone()
+            vm_absent[:, 1] = False
+            _, c = m.F_Q(feats(x), vm_absent)
+            _, d = m.F_Q(feats(x2), vm_absent)
+        moved = float((a[:, 0] - b[:, 0]).abs().max())
+        assert (moved > 1e-3) == coupled, (cfg, moved)
+        assert float((c[:, 0] - d[:, 0]).abs().max()) < 1e-6  # a masked view's values never leak
+
+
+def test_added_layers_start_as_the_identity_so_trained_weights_carry_over(tmp_path):
+    """flex.train --init-from: a late-fusion model's weights loaded into a view-mixing model
+    with an extra fusion block give the same output (the new layers start at zero), and a
+    file of another width is refused with one line."""
+    from flex.train import export_weights, init_from
+    from flex.weights import WeightsError
+    base = Flex(FlexConfig(width=32, heads=4)).eval()
+    with torch.no_grad():  # non-trivial normalisation statistics, as trained weights have
+        for mod in base.modules():
+            if isinstance(mod, torch.nn.BatchNorm1d):
+                mod.running_mean.uniform_(-0.5, 0.5)
+                mod.running_var.uniform_(0.5, 2.0)
+    f = tmp_path / "base.pt"
+    export_weights(f, base, base.cfg, {})
+    grown = Flex(MIXING)
+    init_from(grown, JointDiscriminators(MIXING), f)
+    grown.eval()
+    x, ls, vm = _inputs()
+    vm[1, 2, :10] = False
+    same = Flex(FlexConfig(width=32, heads=4))  # the exported (fp16) weights, as they are
+    init_from(same, JointDiscriminators(MIXING), f)
+    with torch.no_grad():
+        a, b = same.eval()(x, ls, vm), grown(x, ls, vm)
+        assert float((a.joints3d - b.joints3d).abs().max()) < 1e-5
+        assert float((a.bones - b.bones).abs().max()) < 1e-6
+    with pytest.raises(WeightsError, match="does not fit this network"):
+        init_from(Flex(FlexConfig(width=48, heads=4)), JointDiscriminators(MIXING), f)
 
 
 def test_any_number_of_views_and_length():
