@@ -207,7 +207,6 @@ def main(argv=None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
     bvh_train, bvh_val, bvh_test = [], [], []
     if args.bvh_dir:
         try:
@@ -249,6 +248,7 @@ def main(argv=None) -> int:
         opt_d.load_state_dict(st["opt_d"])
         step, history = st["step"], st["history"]
         sched_start = st.get("sched_start", 0)  # an interrupted fine-tune keeps its schedule
+        args.init_from = st.get("args", {}).get("init_from")  # where the resumed run began (recorded)
         print(f"resumed from {ckpt} at step {step}")
     s0 = step if args.restart_lr else sched_start  # where the cosine schedule starts
 
@@ -264,6 +264,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     bar = tqdm(total=args.steps, initial=step, desc="training FLEX", unit="step")
     rng = np.random.default_rng(args.seed + 17 + step)
+    out_dir.mkdir(parents=True, exist_ok=True)  # only once the run can start
     log = open(out_dir / "log.jsonl", "a")
     while step < args.steps:
         for g in (opt_g, opt_d):

@@ -119,7 +119,27 @@ def test_train_device_and_shares_checked(tmp_path, capsys):
     if not torch.cuda.is_available():
         assert main(["--device", "cuda", "--out", str(out)]) == 2
         assert "torch sees no CUDA device" in capsys.readouterr().err
+    assert main(["--fusion-blocks", "0", "--out", str(out)]) == 2
+    assert "--fusion-blocks must be in 1..4, got 0" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_train_init_from_another_width_is_one_line(tmp_path, capsys):
+    """--init-from weights of another width: one line naming the file, exit 2; --init-from
+    with --resume over an existing last.pt: refused (which one starts the run?)."""
+    from flex.model import Flex, FlexConfig
+    from flex.train import export_weights, main
+    w = tmp_path / "w32.pt"
+    export_weights(w, Flex(FlexConfig(width=32, heads=4)), FlexConfig(width=32, heads=4), {})
+    out = tmp_path / "run"
+    assert main(["--init-from", str(w), "--view-mixing", "--out", str(out), "--steps", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "w32.pt does not fit this network" in err[0] and "size mismatch" in err[0]
+    assert not out.exists()  # nothing started, nothing written
+    out.mkdir()
+    (out / "last.pt").write_bytes(b"x")
+    assert main(["--init-from", str(w), "--resume", "--out", str(out)]) == 2
+    assert "--init-from starts a new run but --resume found OUT/last.pt" in capsys.readouterr().err
 
 
 def test_train_logs_step_time(tmp_path, walker):
