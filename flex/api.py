@@ -14,7 +14,7 @@ from geometry.rotations import matrix_to_quat, quat_to_matrix
 from .fit import FitConfig, fit_to_views
 from .model import Flex, FlexConfig
 from .normalize import normalize_views
-from .weights import WeightsError, first_line, read
+from .weights import WeightsError, first_line, float_state, read
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "flex_default.pt"
 #: the shortest input accepted: the window the temporal convolutions of a network with one
@@ -152,14 +152,12 @@ def load(path=None) -> FlexReconstructor:
     (an exported file or a training checkpoint ``last.pt``)."""
     path = Path(path) if path is not None else DEFAULT_WEIGHTS
     st = read(path, "weights")  # weights_only: a crafted file cannot run code (flex/weights.py)
-    if "state_dict" in st:  # exported file
-        state, facts = st["state_dict"], st.get("facts", {})
-    else:  # training checkpoint
-        state, facts = st["model"], {"step": st.get("step")}
+    # an exported file carries training facts; a training checkpoint only its step
+    facts = st.get("facts", {}) if "state_dict" in st else {"step": st.get("step")}
     try:
         cfg = FlexConfig(**st["config"])
         model = Flex(cfg)
-        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
+        model.load_state_dict(float_state(st))
     except (TypeError, ValueError, RuntimeError) as e:
         raise WeightsError(f"{path} does not fit this FLEX model: {first_line(e)}") from None
     return FlexReconstructor(model, facts)

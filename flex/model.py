@@ -100,6 +100,12 @@ class TemporalBlock(nn.Module):
         return out
 
 
+def is_grown_layer(name: str) -> bool:
+    """Whether a parameter name belongs to a layer that starts as the identity (view mixing,
+    extra fusion blocks): weights from a network without them may lack exactly these."""
+    return ".mix." in name or ".extra." in name
+
+
 def _identity_block(block: TemporalBlock) -> TemporalBlock:
     """Zero each branch's output (its normalisation's scale and shift): the block starts
     as the identity, so it can be added to trained weights without changing their output."""

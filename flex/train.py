@@ -28,10 +28,10 @@ from geometry.skeleton import bone_rescale_factor
 from synth.motion.library import SCENES
 
 from .losses import LossWeights, discriminator_loss, generator_losses
-from .model import Flex, FlexConfig, JointDiscriminators
+from .model import Flex, FlexConfig, JointDiscriminators, is_grown_layer
 from .normalize import normalize_views
 from .data import Pool, generate, sample_window, split_real_clips
-from .weights import EXPORT_FORMAT, WeightsError, first_line, plain, read
+from .weights import EXPORT_FORMAT, WeightsError, first_line, float_state, plain, read
 
 VAL_SEED0 = 10_000
 
@@ -114,17 +114,14 @@ def init_from(model, disc, path) -> dict:
     those are the only weights allowed to be missing. The discriminator comes along when the
     file holds one. Returns the file's dict. Raises WeightsError (one line) otherwise."""
     st = read(path, "weights")
-    state = {k: v.float() if v.is_floating_point() else v for k, v in st.get("state_dict", st.get("model")).items()}
     try:
-        missing, unexpected = model.load_state_dict(state, strict=False)
+        missing, unexpected = model.load_state_dict(float_state(st), strict=False)
+        other = sorted(k for k in missing if not is_grown_layer(k)) + sorted(unexpected)
+        detail = f"{len(other)} weights do not match, e.g. {other[0]}" if other else None
     except RuntimeError as e:  # shapes differ (another --width): torch raises even when not strict
         detail = next((ln.strip() for ln in str(e).splitlines() if "size mismatch" in ln), first_line(e))
-        raise WeightsError(f"{path} does not fit this network (--width / layers differ): {detail}") from None
-    new_layer = [k for k in missing if ".mix." in k or ".extra." in k]
-    if unexpected or len(new_layer) != len(missing):
-        other = sorted(set(missing) - set(new_layer)) + sorted(unexpected)
-        raise WeightsError(f"{path} does not fit this network (--width / layers differ): {len(other)} weights "
-                           f"do not match, e.g. {other[0]}")
+    if detail:
+        raise WeightsError(f"{path} does not fit this network (--width / layers differ): {detail}")
     if "disc" in st:
         disc.load_state_dict(st["disc"])
     return st
@@ -241,7 +238,7 @@ def main(argv=None) -> int:
             model.load_state_dict(st["model"])
         except RuntimeError as e:
             print(f"error: cannot resume: {ckpt} was trained with other layers than these flags ask for "
-                  f"(its config: {st['config']}): {str(e).splitlines()[0]}", file=sys.stderr)
+                  f"(its config: {st['config']}): {first_line(e)}", file=sys.stderr)
             return 2
         disc.load_state_dict(st["disc"])
         opt_g.load_state_dict(st["opt_g"])

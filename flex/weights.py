@@ -67,3 +67,10 @@ def read(path, kind: str = "weights") -> dict:
     if not isinstance(st["config"], dict):
         raise WeightsError(f"{path}: the config entry is not a dict")
     return st
+
+
+def float_state(st: dict) -> dict:
+    """The generator weights of a file read by :func:`read` (an exported file's
+    ``state_dict`` or a checkpoint's ``model``), floating tensors as float32 (exports are fp16)."""
+    state = st["state_dict"] if "state_dict" in st else st["model"]
+    return {k: v.float() if v.is_floating_point() else v for k, v in state.items()}

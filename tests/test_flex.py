@@ -5,7 +5,7 @@ import torch
 
 from flex.api import RECEPTIVE_FIELD, FlexReconstructor, load
 from flex.losses import LossWeights, discriminator_loss, generator_losses
-from flex.model import PRED_JOINTS, Flex, FlexConfig, JointDiscriminators
+from flex.model import PRED_JOINTS, Flex, FlexConfig, JointDiscriminators, is_grown_layer
 from geometry.rotations import quat_identity
 from geometry.skeleton import MEAN_BONES_1P75, N_RIG
 
@@ -44,7 +44,7 @@ def _with_random_mixing(m: Flex) -> Flex:
     """Mixing convolutions and added blocks start at zero (the identity); give them weights."""
     g = torch.Generator().manual_seed(5)
     for name, prm in m.named_parameters():
-        if ".mix." in name or ".extra." in name:
+        if is_grown_layer(name):
             prm.data = 0.1 * torch.randn(prm.shape, generator=g)
     return m
 
