@@ -6,15 +6,21 @@
    validation namespace, synth.seeds.CALIBRATION; resumable, ~15 min on 2 cores) unless
    ``--no-render``.
 2. Runs mediapipe with tracked boxes (the real path; detections cached beside each sequence).
-3. Measures BlazePose per ground-truth visibility class (visible / self-occluded /
+3. Measures where BlazePose puts each keypoint relative to the rig's joint: an offset per
+   keypoint in the frame of the bone ending at it (:mod:`geometry.keypoints`), fitted to its
+   detections of visible joints (Huber least squares, :func:`fit_offsets`). The statistics
+   below are measured from those keypoints, not the joints, so the sim's noise is what is
+   left after BlazePose's definition; the sim then aims at the same keypoints.
+4. Measures BlazePose per ground-truth visibility class (visible / self-occluded /
    other-person-occluded): detection rate, error relative to the body size (median, 90th and
    99th percentile), the confidence's quartiles, snaps onto the other person, left/right and
    limb swaps, and whole-person misses against the share of the person hidden by the other.
-4. Fits ``synth.detector_sim.DetectorNoise`` to those numbers (closed forms and 1-D searches,
+5. Fits ``synth.detector_sim.DetectorNoise`` to those numbers (closed forms and 1-D searches,
    then ROUNDS rounds of simulate-compare-correct, :func:`refine`, then the share of gross
    errors by what they cost 3D, :func:`fit_gross_share`) and, with ``--write``, stores the profile ``calibrated`` in
-   ``synth/detector_profiles.json`` (the evaluator's default; ``ideal`` is the old one).
-5. Prints mediapipe, calibrated sim and ideal sim side by side (the sims run on the same
+   ``synth/detector_profiles.json`` with the offsets (the evaluator's default; ``ideal`` is
+   the old one).
+6. Prints mediapipe, calibrated sim and ideal sim side by side (the sims run on the same
    ground truth, 3 seeds each) and writes ``--json``.
 
 Statistics, on the detections with their true identities (mediapipe rows are labelled by the
@@ -47,7 +53,7 @@ sys.path.insert(0, str(ROOT))
 
 from geometry.skeleton import H36M_FLIP  # noqa: E402
 from synth.detector_sim import (LIMB_SWAP_GROUPS, PROFILES_FILE, DetectorNoise, body_size_px,  # noqa: E402
-                                simulate_detections)
+                                detector_keypoints_2d, simulate_detections)
 from synth.visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBLE  # noqa: E402
 
 SPEC = ROOT / "specs" / "detector_calibration.yaml"
@@ -337,9 +343,9 @@ def fit_gross_share(prof: DetectorNoise, target_mm: float, data) -> tuple[Detect
     def cost(k):
         po = prof.p_outlier  # visible and self-occluded only: the hidden joints' errors are the class itself
         p = replace(prof, p_outlier=(min(1.0, k * po[0]), min(1.0, k * po[1]), po[2]))
-        return p, float(np.mean([triangulation_mpjpe(simulate_detections(d.gt["joints2d"], d.gt["visibility"], 1, p,
+        return p, float(np.mean([triangulation_mpjpe(simulate_detections(j2, d.gt["visibility"], 1, p,
                                                                         image_size=tuple(d.meta["image_size"])), d)
-                                 for d in data]))
+                                 for d, j2 in data]))
     lo, hi = np.log(0.01), 0.0
     for _ in range(8):
         mid = 0.5 * (lo + hi)
@@ -348,6 +354,72 @@ def fit_gross_share(prof: DetectorNoise, target_mm: float, data) -> tuple[Detect
     p, mm = cost(k)
     print(f"gross-error scale {k:.3f}: simulated triangulation {mm:.1f} mm vs mediapipe {target_mm:.1f} mm", flush=True)
     return p, k
+
+
+def fit_offsets(seqs, dets) -> tuple[np.ndarray, np.ndarray]:
+    """BlazePose's keypoint offsets (17, 3) metres in bone frames (geometry.keypoints), from
+    its detections of visible joints (true identities) on every calibration sequence, and
+    the median residual per keypoint before / after (17, 2) metres."""
+    from geometry.keypoints import keypoint_frames, offset_observations, robust_offsets
+    from geometry.kinematics import forward_kinematics_global
+    per_seq = []
+    for d, kp in zip(seqs, dets):
+        g, cam = d.gt, d.cameras
+        if np.any(cam.get("dist", 0)):
+            raise SystemExit(f"error: {d.path.name} has lens distortion; the calibration set is rendered without")
+        _, g_rot = forward_kinematics_global(g["rotations"], g["bone_lengths"][:, None], g["root_pos"])
+        use = (g["visibility"] == VISIBLE) & (np.nan_to_num(kp[..., 2]) > 0)
+        per_seq.append(offset_observations(kp, g["joints3d_world"], keypoint_frames(g_rot), cam["K"], cam["R"], cam["t"], use))
+    pooled = [(np.concatenate([o[j][0] for o in per_seq]), np.concatenate([o[j][1] for o in per_seq])) for j in range(17)]
+    offsets, resid, _ = robust_offsets(pooled)
+    return offsets, resid
+
+
+def keypoint_table(offsets, resid) -> str:
+    """Markdown: each keypoint's offset (mm, bone frame) and the median residual it removes."""
+    from geometry.skeleton import H36M_JOINTS
+    lines = ["| keypoint | offset x / y / z (mm, bone frame) | |offset| mm | median residual before -> after (mm) |",
+             "|---|---|---|---|"]
+    for j, n in enumerate(H36M_JOINTS):
+        o = 1000 * offsets[j]
+        lines.append(f"| {n} | {o[0]:.0f} / {o[1]:.0f} / {o[2]:.0f} | {np.linalg.norm(o):.0f} | "
+                     f"{1000 * resid[j, 0]:.0f} -> {1000 * resid[j, 1]:.0f} |")
+    return "\n".join(lines)
+
+
+def plot_offsets(offsets, path: Path):
+    """Front and side view of the rest pose: the rig's joints and BlazePose's keypoints
+    (offsets drawn 3x longer, so a 2 cm offset shows)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from geometry.kinematics import forward_kinematics
+    from geometry.rotations import quat_identity
+    from geometry.skeleton import H36M_PARENTS, MEAN_BONES_1P75, RIG_TO_H36M
+    joints = forward_kinematics(quat_identity((20,)), MEAN_BONES_1P75)[RIG_TO_H36M]  # rest: bone frames = body frame
+    marks = joints + 3.0 * offsets
+    fig, axes = plt.subplots(1, 2, figsize=(8, 6))
+    for ax, (i, name) in zip(axes, ((0, "front (x: the body's right)"), (1, "side (y: forward)"))):
+        for j, p in enumerate(H36M_PARENTS):
+            if p >= 0:
+                ax.plot(joints[[p, j], i], joints[[p, j], 2], color="0.6", lw=2)
+        ax.scatter(joints[:, i], joints[:, 2], s=18, color="k", label="rig joint", zorder=3)
+        for j in range(len(joints)):
+            ax.annotate("", xy=(marks[j, i], marks[j, 2]), xytext=(joints[j, i], joints[j, 2]),
+                        arrowprops=dict(arrowstyle="->", color="tab:red", lw=1.2))
+        ax.scatter(marks[:, i], marks[:, 2], s=18, color="tab:red", marker="x", label="BlazePose keypoint (offset x 3)",
+                   zorder=4)
+        ax.set_xlim(-0.4, 0.4)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_title(name)
+        ax.set_xlabel("m")
+    axes[1].legend(loc="lower right", fontsize=8)
+    fig.suptitle("Where BlazePose puts its keypoints (calibration renders, visible joints)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 # --- driver -----------------------------------------------------------------------------------------
@@ -382,6 +454,7 @@ def main():
     p.add_argument("--no-render", action="store_true", help="use the sequences already in --data")
     p.add_argument("--write", action="store_true", help=f"store the fitted profile in {PROFILES_FILE.name}")
     p.add_argument("--json", default=None, help="write every statistic here")
+    p.add_argument("--plot", default=None, help="draw the keypoint offsets on the rest pose into this PNG")
     a = p.parse_args()
     data = Path(a.data)
     if not a.no_render:
@@ -392,17 +465,28 @@ def main():
     if not seqs:
         sys.exit(f"error: no sequences in {data}; run without --no-render")
     from tqdm import tqdm
-    mp_stats, gts, w, seqdata, tri_mp = [], [], [], [], []
     t0 = time.perf_counter()
+    loaded, dets = [], []
     for q in tqdm(seqs, desc="mediapipe on the calibration set", unit="sequence"):
         d = read_sequence(q)
+        S, C, T = d.gt["visibility"].shape[:3]
+        loaded.append(d)
+        dets.append(detect_sequence(q, S, C, T, boxes="tracks")[0])
+    offsets, offset_resid = fit_offsets(loaded, dets)
+    print(keypoint_table(offsets, offset_resid), flush=True)
+    if a.plot:
+        plot_offsets(offsets, Path(a.plot))
+        print(f"wrote {a.plot}", flush=True)
+    mp_stats, gts, w, seqdata, tri_mp = [], [], [], [], []
+    for d, kp in zip(loaded, dets):
         vis = d.gt["visibility"]
         S, C, T = vis.shape[:3]
-        kp, _ = detect_sequence(q, S, C, T, boxes="tracks")
-        mp_stats.append(measure(kp, d.gt["joints2d"], vis))
-        seqdata.append(d)
+        # BlazePose's errors measured from where it aims (its keypoints), not from the joints
+        j2 = detector_keypoints_2d(d.gt, d.cameras, offsets)
+        mp_stats.append(measure(kp, j2, vis))
+        seqdata.append((d, j2))
         tri_mp.append(triangulation_mpjpe(kp, d))
-        gts.append((q.name, d.gt["joints2d"], vis, tuple(d.meta["image_size"])))
+        gts.append((d.path.name, j2, vis, tuple(d.meta["image_size"])))
         w.append(S * C * T)
     mp = pool(mp_stats, w)
     prof = refine(fit_profile(mp), mp, gts, w)
@@ -423,14 +507,17 @@ def main():
     params = {f.name: getattr(prof, f.name) for f in prof.__dataclass_fields__.values()}
     print("\nfitted profile:", json.dumps(params))
     if a.json:
-        Path(a.json).write_text(json.dumps({"stats": rows, "profile": params, "sequences": [q.name for q in seqs]}, indent=1))
+        Path(a.json).write_text(json.dumps({"stats": rows, "profile": params, "keypoint_offsets_m": offsets.tolist(),
+                                            "keypoint_offset_residual_median_m": offset_resid.tolist(),
+                                            "sequences": [q.name for q in seqs]}, indent=1))
     if a.write:
         cur = json.loads(PROFILES_FILE.read_text()) if PROFILES_FILE.is_file() else {}
-        cur["calibrated"] = {"params": params, "source": {
+        cur["calibrated"] = {"params": params, "keypoint_offsets_m": np.round(offsets, 4).tolist(), "source": {
             "command": "python benchmarks/calibrate_detector.py --write", "spec": SPEC.name,
             "sequences": [q.name for q in seqs], "detector": "mediapipe BlazePose full, tracked boxes",
             "largest_relative_difference": {"value": rel, "what": what}, "gross_scale": gross_scale,
-            "triangulation_true_ids_mm": {"mediapipe": float(np.mean(tri_mp))}}}
+            "triangulation_true_ids_mm": {"mediapipe": float(np.mean(tri_mp))},
+            "keypoint_offset_residual_median_m": np.round(offset_resid, 4).tolist()}}
         PROFILES_FILE.write_text(json.dumps(cur, indent=1) + "\n")
         print(f"wrote profile 'calibrated' to {PROFILES_FILE}")
 

@@ -33,6 +33,7 @@ class MethodInput:
     R_subj: np.ndarray          # (C, T, 3, 3) camera -> subject-centred frame of the true root
     rng: np.random.Generator    # the sequence's perturbation generator, shared by the methods in order
     flex_output: object = None  # FLEX on all views (FlexOutput), None where no view detected the subject
+    fit: object = None          # the flex.fit.FitConfig of "FLEX + fit" (None: its defaults)
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,7 @@ def _flex(x: MethodInput) -> np.ndarray:
 
 
 def _flex_fit(x: MethodInput) -> np.ndarray:
-    return _missing(x) if x.flex_output is None else x.model.reconstruct(x.kp, refine=True).joints3d
+    return _missing(x) if x.flex_output is None else x.model.reconstruct(x.kp, refine=True, fit=x.fit).joints3d
 
 
 def _triangulation(rel_sigma: float) -> Callable[[MethodInput], np.ndarray]:

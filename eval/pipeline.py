@@ -14,9 +14,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from flex.fit import align_scale_offset
+from flex.fit import FitConfig, align_scale_offset
 from geometry.camera import camera_to_subject
-from synth.detector_sim import detector_profile, oracle_detections, simulate_detections
+from synth.detector_sim import (detector_keypoints_2d, detector_profile, keypoint_offsets, oracle_detections,
+                                simulate_detections)
 from synth.io import SequenceData
 from synth.occlusion import band_of, occlusion_stats
 
@@ -43,6 +44,8 @@ class EvalConfig:
     sim_profile: the simulated detector's profile (synth.detector_sim.PROFILE_NAMES).
     appearance: use the detector's appearance descriptors (mediapipe) in tracking and
     association (False: poses and motion only, for ablation).
+    keypoint_offsets: "FLEX + fit" models where the detector puts its keypoints (see
+    :func:`detector_offsets`; False: ablation).
 
     boxes (mediapipe only): tracks | oracle (person boxes from the renderer's masks).
     cache_dir: where mediapipe detections are cached when the sequence folder is read-only."""
@@ -57,6 +60,9 @@ class EvalConfig:
     tracker: str = "robust"
     sim_profile: str = "calibrated"
     appearance: bool = True
+    #: fit with the detector's keypoint definition (geometry.keypoints): mediapipe and a sim
+    #: profile that carries BlazePose's measured offsets; False: keypoints taken for joints
+    keypoint_offsets: bool = True
 
 
 def detector_label(detector: str, boxes: str = "tracks", sim_profile: str = "calibrated") -> str:
@@ -104,6 +110,16 @@ class SequenceResult:
     occlusion: dict = field(default_factory=dict)  # meta.json's occlusion statistics, band and request
 
 
+def detector_offsets(detector: str, sim_profile: str = "calibrated"):
+    """Where a 2D source puts its keypoints relative to the rig's joints, (17, 3) metres in
+    bone frames (geometry.keypoints), or None: exact 2D and the ideal sim aim at the joints;
+    mediapipe and the calibrated sim at BlazePose's keypoints, measured on the calibration
+    renders and stored with the calibrated profile."""
+    if detector == "gt":
+        return None
+    return keypoint_offsets("calibrated" if detector == "mediapipe" else sim_profile)
+
+
 def sequence_occlusion(d: SequenceData) -> dict:
     """The sequence's occlusion statistics and band: from meta.json, or computed from the
     visibility labels for folders written before meta.json carried them."""
@@ -129,6 +145,8 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
         if cfg.detector == "gt":
             kp = oracle_detections(j2, vis)
         else:
+            # the calibrated sim aims where BlazePose does (its keypoint offsets), then errs like it
+            j2 = detector_keypoints_2d(d.gt, d.cameras, keypoint_offsets(cfg.sim_profile))
             kp = simulate_detections(j2, vis, _seq_rng(d.path.name, cfg.seed, "detector"),
                                      detector_profile(cfg.sim_profile).scaled(cfg.noise_scale),
                                      image_size=tuple(d.meta["image_size"]))
@@ -237,6 +255,8 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
     ident["idf1"] = float(np.mean([v["idf1"] for v in ident["per_view"]]))
 
     rng = _seq_rng(d.path.name, cfg.seed, "perturb")
+    offsets = detector_offsets(cfg.detector, cfg.sim_profile) if cfg.keypoint_offsets else None
+    fit = FitConfig(keypoint_offsets=offsets)
     subjects = []
     vis = gt["visibility"]
     for i in range(S):
@@ -249,7 +269,7 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         g = camera_to_subject(world_to_camera_root_relative(gt["joints3d_world"][s_true], cams["R"], cams["t"]), R_subj)
         # None: the detector never found this person in any view, FLEX reconstructs nothing
         out = model.reconstruct(kp) if present.any() else None
-        preds = run_methods(MethodInput(model=model, kp=kp, cameras=cams, R_subj=R_subj, rng=rng, flex_output=out))
+        preds = run_methods(MethodInput(model=model, kp=kp, cameras=cams, R_subj=R_subj, rng=rng, flex_output=out, fit=fit))
         centre = kp[:, :, 0, :2]  # detected 2D pelvis per view (C, T, 2), for the trajectory plot
         subjects.append(SubjectResult(true_subject=s_true, gt=g, preds=preds, present=present,
                                       n_views_visible=(vis[s_true] == 0).sum(0), kp=kp, flex_output=out,

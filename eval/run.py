@@ -102,6 +102,9 @@ def main(argv=None) -> int:
     p.add_argument("--sim-profile", default="calibrated",
                    help=f"--detector sim profile: {', '.join(PROFILE_NAMES)} (calibrated: fitted to BlazePose by "
                         "benchmarks/calibrate_detector.py; ideal: the kinder hand-set one FLEX trained with) (default calibrated)")
+    p.add_argument("--no-keypoint-offsets", action="store_true",
+                   help="ablation: the fit takes the detector's keypoints for the rig's joints (default: mediapipe and the "
+                        "calibrated sim are fitted with BlazePose's measured keypoint offsets, geometry.keypoints)")
     p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled assets/flex_default.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated detector and the perturbations")
     p.add_argument("--no-views-ablation", action="store_true", help="skip rerunning FLEX with 1..C views")
@@ -200,7 +203,8 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     the report dict when called by _run_many (``data`` given)."""
     cfg = EvalConfig(detector=detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation,
                      boxes=a.boxes, cache_dir=str(Path(a.out)), tracker=a.tracker,
-                     sim_profile=a.sim_profile, appearance=not a.no_appearance)
+                     sim_profile=a.sim_profile, appearance=not a.no_appearance,
+                     keypoint_offsets=not a.no_keypoint_offsets)
     t0 = time.perf_counter()
     many = data is not None
     loaded, skipped = data if many else _read(seqs, needs_views=detector == "mediapipe")

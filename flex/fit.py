@@ -32,9 +32,12 @@ from dataclasses import dataclass
 
 import torch
 
+from geometry.keypoints import keypoint_frames, offset_keypoints
+from geometry.kinematics import forward_kinematics_matrices
 from geometry.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
+from geometry.skeleton import N_JOINTS, RIG_TO_H36M
 
-from .model import PRED_JOINTS, Flex, FlexRaw
+from .model import PRED_JOINTS, FlexRaw
 
 
 @dataclass
@@ -51,6 +54,11 @@ class FitConfig:
     w_bones: float = 0.1         #: squared log change of each bone length (proportions; the size is the network's)
     w_focal: float = 0.01        #: squared log change of each view's focal length from its guess
     depth_guess_m: float = 5.0   #: subject distance that initialises each view's focal length
+    #: (17, 3) metres or None: where the detector puts each keypoint relative to the rig's
+    #: joint, in the frame of the bone ending at it (:mod:`geometry.keypoints`; measured per
+    #: detector by ``benchmarks/calibrate_detector.py``). The fit then matches the 2D with
+    #: those markers and returns the joints; None: the keypoints are the joints
+    keypoint_offsets: object = None
 
 
 def align_scale_offset(P, x, w):
@@ -106,32 +114,42 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
     opt = torch.optim.Adam([local6, root6, log_bones, log_focal], lr=cfg.lr)
     eye = torch.eye(3).expand(T, 20, 3, 3)
 
+    offsets = None
+    if cfg.keypoint_offsets is not None:
+        offsets = torch.as_tensor(cfg.keypoint_offsets, dtype=bones0.dtype)
+        if tuple(offsets.shape) != (N_JOINTS, 3) or not bool(torch.isfinite(offsets).all()):
+            raise ValueError(f"FitConfig.keypoint_offsets: expected ({N_JOINTS}, 3) finite metres, got {tuple(offsets.shape)}")
+
     def pose():
         local = eye.clone()
         local[:, idx] = rot6d_to_matrix(local6)
         # 2D fixes proportions, not size (the closed-form scale absorbs it): the fit keeps
         # the network's overall size (mean log change 0) and changes proportions only
         bones = bones0 * torch.exp(log_bones - log_bones.mean())
-        # FK once in the body frame (root rotation = identity), then each view's root
-        # rotation: the same joints as FK per view, K times cheaper
-        body = Flex.fk_matrices(local[None], eye[None, None, :, 0], bones[None])[0, 0]  # (T, 17, 3)
-        X = torch.einsum("ktij,tnj->ktni", rot6d_to_matrix(root6), body)
-        return X, local, bones
+        # FK once in the body frame (root rotation = identity: the root is not predicted,
+        # local[:, 0] stays I), then each view's root rotation: K times cheaper than FK per view
+        pos, g_rot = forward_kinematics_matrices(local, bones)  # (T, 20, 3), (T, 20, 3, 3)
+        body = pos[:, list(RIG_TO_H36M)]  # (T, 17, 3) joints
+        marks = body if offsets is None else offset_keypoints(body, keypoint_frames(g_rot), offsets)
+        R_root = rot6d_to_matrix(root6)
+        X = torch.einsum("ktij,tnj->ktni", R_root, body)
+        X_kp = X if offsets is None else torch.einsum("ktij,tnj->ktni", R_root, marks)
+        return X, X_kp, local, bones
 
     focal0 = None
     w_smooth = cfg.w_smooth if K > 1 else cfg.w_smooth_one_view
     sig2 = cfg.robust_scale ** 2
     for _ in range(cfg.iters):
-        X, _, _ = pose()  # (K, T, 17, 3) metres, subject-centred frames
-        _, a = align_scale_offset(X[..., :2], xy, w)  # weak perspective first: a (K, T) units / metre
+        X, X_kp, _, _ = pose()  # (K, T, 17, 3) metres, subject-centred frames: joints, keypoints
+        _, a = align_scale_offset(X_kp[..., :2], xy, w)  # weak perspective first: a (K, T) units / metre
         a = a.detach().clamp_min(1e-3)
         if focal0 is None:  # focal length (px) that puts the subject at depth_guess_m
             a_seen = torch.where(seen, a * s, torch.full_like(a, float("nan")))
             focal0 = (cfg.depth_guess_m * torch.nanmedian(a_seen, dim=1).values)[:, None]
             focal0 = torch.where(torch.isfinite(focal0), focal0, torch.ones_like(focal0))
         depth = (focal0 * torch.exp(log_focal) / (a * s)).clamp(0.5, 100.0)  # (K, T) metres
-        persp = (1.0 + X[..., 2] / depth[..., None]).clamp_min(0.2)
-        res, _ = align_scale_offset(X[..., :2] / persp[..., None], xy, w)
+        persp = (1.0 + X_kp[..., 2] / depth[..., None]).clamp_min(0.2)
+        res, _ = align_scale_offset(X_kp[..., :2] / persp[..., None], xy, w)
         r2 = (res ** 2).sum(-1)
         loss_2d = 100.0 * (w * sig2 * r2 / (r2 + sig2)).sum() / w.sum().clamp_min(1e-6)
         acc = X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2]
@@ -142,7 +160,7 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
         loss.backward()
         opt.step()
     with torch.no_grad():
-        X, local, bones = pose()
+        X, _, local, bones = pose()
         q = torch.from_numpy(matrix_to_quat(local.double().numpy())).to(raw.local_quats.dtype)
     return FlexRaw(local_quats=q[None], root_rot=rot6d_to_matrix(root6.detach())[None], log_depth=raw.log_depth,
                    contact_logits=raw.contact_logits, bones=bones[None], joints3d=X[None])

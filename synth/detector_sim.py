@@ -11,6 +11,11 @@ person / 3 out of frame). Output is ``kp`` (S, C, T, 17, 3): x px, y px, confide
 
 What a real detector does, and how it is imitated (in this order):
 
+0. **Its own keypoints.** A detector's hip is not the rig's hip joint. A profile may carry
+   the detector's keypoint offsets (:func:`keypoint_offsets`; the calibrated one carries
+   BlazePose's, :mod:`geometry.keypoints`); the caller turns the truth into the 2D the
+   detector aims at with :func:`detector_keypoints_2d` and corrupts that.
+
 1. **Jitter.** Every joint gets an error ``z * std * size``: ``size`` is the subject's 2D body
    size in that view and frame (:func:`body_size_px`), ``std`` the per-coordinate standard
    deviation for the joint's visibility case (``jitter_visible`` / ``jitter_self`` /
@@ -214,6 +219,46 @@ def detector_profile(name: str) -> DetectorNoise:
         raise ValueError(f"detector profile {name!r} not readable from {PROFILES_FILE} ({e}); "
                          "rerun benchmarks/calibrate_detector.py") from None
     return DetectorNoise(**{k: tuple(v) if isinstance(v, list) else v for k, v in params.items()})
+
+
+def keypoint_offsets(name: str):
+    """Where the detector that profile ``name`` imitates puts its keypoints relative to the
+    rig's joints: (17, 3) metres in each keypoint's bone frame (:mod:`geometry.keypoints`),
+    measured with the profile by ``benchmarks/calibrate_detector.py``; None for ``ideal``
+    (its keypoints are the joints) or a profile stored without them."""
+    if name == "ideal":
+        return None
+    detector_profile(name)  # the same one-line error for an unknown or unreadable profile
+    import json
+    v = json.loads(PROFILES_FILE.read_text())[name].get("keypoint_offsets_m")
+    if v is None:
+        return None
+    off = np.asarray(v, dtype=float)
+    if off.shape != (N_JOINTS, 3) or not np.isfinite(off).all():
+        raise ValueError(f"detector profile {name!r}: keypoint_offsets_m must be {N_JOINTS} x 3 finite metres, "
+                         f"got shape {off.shape}; rerun benchmarks/calibrate_detector.py")
+    return off
+
+
+def detector_keypoints_2d(gt: dict, cameras: dict, offsets=None) -> np.ndarray:
+    """The 2D a detector with these keypoint offsets would aim at: (S, C, T, 17, 2) px.
+
+    gt: a sequence's ``rotations`` (S, T, 20, 4), ``bone_lengths`` (S, 10), ``root_pos``
+    (S, T, 3) and ``joints2d``; cameras: ``K``, ``R``, ``t`` per view and frame and
+    ``dist``. offsets None: the true joints2d (the rig's joints)."""
+    if offsets is None:
+        return np.asarray(gt["joints2d"], dtype=float)
+    from geometry.camera import project_points
+    from geometry.keypoints import keypoint_frames, offset_keypoints
+    from geometry.kinematics import forward_kinematics_global
+    from geometry.skeleton import RIG_TO_H36M
+    pos, g_rot = forward_kinematics_global(gt["rotations"], gt["bone_lengths"][:, None], gt["root_pos"])
+    marks = offset_keypoints(pos[..., RIG_TO_H36M, :], keypoint_frames(g_rot), np.asarray(offsets, dtype=float))
+    dist = cameras.get("dist")
+    uv = np.stack([project_points(marks[s][None], cameras["K"], cameras["R"], cameras["t"],
+                                  None if dist is None else dist[:, None])[0] for s in range(marks.shape[0])])
+    # keep the truth's missing entries missing (behind a camera)
+    return np.where(np.isfinite(gt["joints2d"]), uv, np.nan)
 
 
 # --- helpers --------------------------------------------------------------------------------

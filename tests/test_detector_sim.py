@@ -324,3 +324,20 @@ def test_profiles():
     assert isinstance(cal, DetectorNoise) and cal != DetectorNoise()
     with pytest.raises(ValueError, match="unknown detector profile 'best'; choose one of: calibrated, ideal"):
         detector_profile("best")
+
+
+def test_calibrated_profile_carries_blazepose_keypoint_offsets():
+    """The calibrated profile stores where BlazePose puts its keypoints (17 x 3 m, bone
+    frames; benchmarks/calibrate_detector.py): its neck and head come from face landmarks,
+    so they sit in front of the rig's joints (+y is forward; measured ~6 cm), and no offset
+    is larger than a body part is thick (< 10 cm). ideal aims at the joints."""
+    from geometry.skeleton import H36M_JOINTS
+    from synth.detector_sim import keypoint_offsets
+    assert keypoint_offsets("ideal") is None
+    off = keypoint_offsets("calibrated")
+    assert off.shape == (17, 3) and np.isfinite(off).all()
+    assert np.linalg.norm(off, axis=-1).max() < 0.10
+    for name in ("neck", "head"):
+        assert off[H36M_JOINTS.index(name), 1] > 0.03, off[H36M_JOINTS.index(name)]
+    with pytest.raises(ValueError, match="unknown detector profile 'best'"):
+        keypoint_offsets("best")

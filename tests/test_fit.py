@@ -130,3 +130,35 @@ def test_fit_refuses_a_batch():
     nv = normalize_views(torch.from_numpy(item["kp"])[None])
     with pytest.raises(ValueError, match="one sequence at a time"):
         fit_to_views(two, nv["x"], nv["log_scale"])
+
+
+def test_fit_with_keypoint_offsets_explains_offset_keypoints():
+    """2D of keypoints that sit off the joints (hips 6 cm out and 8 cm up, shoulders 5 cm
+    up, knees 4 cm forward in their bone frames; a BlazePose-like definition), pinhole
+    views at 5 m (the fit's own projection model). Started at the truth, the fit told the
+    offsets stays there (< 3 mm; measured 0.2); not told, it bends the skeleton toward the
+    keypoints (> 25 mm off; measured 50: hips and shoulders are 5-10 cm from the joints)."""
+    from geometry.keypoints import keypoint_frames, offset_keypoints
+    from geometry.kinematics import forward_kinematics_matrices
+    from geometry.skeleton import RIG_TO_H36M
+    item = _held_out()
+    gt = item["joints_subj"].astype(float)
+    raw = _raw_from_truth(item)
+    off = np.zeros((17, 3))
+    off[[1, 4]] = [[0.06, 0, 0.08], [-0.06, 0, 0.08]]   # r_hip (+x is the body's right), l_hip
+    off[[11, 14]] = [0, 0, 0.05]                         # shoulders
+    off[[2, 5]] = [0, 0.04, 0]                           # knees, forward
+    local = torch.tensor(quat_to_matrix(item["rotations"].astype(float)))
+    local[:, 0] = torch.eye(3, dtype=local.dtype)
+    pos, g_rot = forward_kinematics_matrices(local, torch.tensor(item["bones"], dtype=local.dtype))
+    marks = offset_keypoints(pos[:, list(RIG_TO_H36M)], keypoint_frames(g_rot), torch.tensor(off))
+    X = torch.einsum("ktij,tnj->ktni", torch.tensor(quat_to_matrix(item["root_quat_subj"].astype(float))), marks).numpy()
+    uv = 1000.0 * X[..., :2] / (5.0 + X[..., 2:]) + 320.0
+    kp = np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1).astype(np.float32)
+    nv = normalize_views(torch.from_numpy(kp)[None])
+    told = fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=200, w_smooth=0.0, keypoint_offsets=off))
+    blind = fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=200, w_smooth=0.0))
+    assert _mpjpe_mm(told.joints3d[0], gt) < 3.0
+    assert _mpjpe_mm(blind.joints3d[0], gt) > 25.0
+    with pytest.raises(ValueError, match=r"keypoint_offsets: expected \(17, 3\)"):
+        fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=1, keypoint_offsets=np.zeros(3)))
