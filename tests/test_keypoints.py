@@ -99,3 +99,14 @@ def test_detector_keypoints_2d_projects_the_offset_markers():
     np.testing.assert_allclose(uv[0, :, :, 1], expect, atol=1e-9)
     np.testing.assert_allclose(np.delete(uv, 1, axis=3), np.delete(j2d, 1, axis=3), atol=1e-9)
     assert np.isnan(uv[1, 2, 4, 5]).all()
+
+
+def test_the_evaluator_fits_each_2d_source_with_its_own_keypoints():
+    """Exact 2D and the ideal sim aim at the joints (no offsets); mediapipe and the
+    calibrated sim at BlazePose's keypoints, the offsets stored with the calibrated profile."""
+    from eval.pipeline import detector_offsets
+    from synth.detector_sim import keypoint_offsets
+    assert detector_offsets("gt") is None and detector_offsets("sim", "ideal") is None
+    cal = keypoint_offsets("calibrated")
+    np.testing.assert_array_equal(detector_offsets("mediapipe"), cal)
+    np.testing.assert_array_equal(detector_offsets("sim", "calibrated"), cal)
