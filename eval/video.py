@@ -8,7 +8,8 @@ per video (:mod:`eval.mediapipe_detector`, tracks mode, with appearance), the ro
 per-view tracker (:func:`eval.tracking.track_view_robust`), the camera-free cross-view
 association (:func:`eval.tracking.associate_views` on FLEX consistency, motion and
 appearance, :func:`eval.pipeline.association_cues`), then FLEX per person (with the
-multi-view 2D fit unless ``--no-refine``).
+multi-view 2D fit unless ``--no-refine``; the fit matches BlazePose's own keypoints, a
+measured offset from each joint, as the evaluator does: :func:`eval.pipeline.detector_offsets`).
 
 Videos: 1 to 8 (``flex.api.MAX_VIEWS``), any resolution each. Start times: ``--offsets``
 gives, per video, the frames to skip at its start so that frame 0 of every video is the
@@ -45,6 +46,7 @@ from tqdm import tqdm
 
 import flex
 from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
+from flex.fit import FitConfig
 from geometry.camera import camera_to_subject
 from geometry.files import atomic_folder
 from geometry.skeleton import H36M_PARENTS
@@ -54,7 +56,7 @@ from . import mediapipe_detector as MD
 from . import metrics as M
 from .appearance import N_FEATURES
 from .baselines import subject_frames, world_to_camera_root_relative
-from .pipeline import association_cues
+from .pipeline import association_cues, detector_offsets
 from .tracking import MIN_JOINTS, associate_views, track_features, track_view_robust
 
 MAX_PEOPLE = 2
@@ -319,7 +321,8 @@ def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = Tr
         if not present.any():
             raise VideoError(f"person {k} was never found in any video (asked for --people {n_people}); "
                              "try --people 1")
-        res.people.append(model.reconstruct(kp, refine=refine))
+        # BlazePose's keypoints are not the rig's joints: the fit matches its measured keypoints
+        res.people.append(model.reconstruct(kp, refine=refine, fit=FitConfig(keypoint_offsets=detector_offsets("mediapipe"))))
         res.kp.append(kp)
         res.found_share.append(present.mean(axis=1))
     res.timings = {"detect_s": round(det_s, 2), "track_s": round(t1 - t0 - det_s, 2),

@@ -64,7 +64,10 @@ import numpy as np
 from scipy.ndimage import convolve1d, gaussian_filter1d
 from scipy.special import ndtr, ndtri
 
-from geometry.skeleton import H36M_FLIP, H36M_JOINTS, N_JOINTS
+from geometry.camera import project_points
+from geometry.keypoints import keypoint_frames, offset_keypoints
+from geometry.kinematics import forward_kinematics_global
+from geometry.skeleton import H36M_FLIP, H36M_JOINTS, N_JOINTS, RIG_TO_H36M
 from synth.visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBLE
 
 _H = {n: i for i, n in enumerate(H36M_JOINTS)}
@@ -248,10 +251,6 @@ def detector_keypoints_2d(gt: dict, cameras: dict, offsets=None) -> np.ndarray:
     ``dist``. offsets None: the true joints2d (the rig's joints)."""
     if offsets is None:
         return np.asarray(gt["joints2d"], dtype=float)
-    from geometry.camera import project_points
-    from geometry.keypoints import keypoint_frames, offset_keypoints
-    from geometry.kinematics import forward_kinematics_global
-    from geometry.skeleton import RIG_TO_H36M
     pos, g_rot = forward_kinematics_global(gt["rotations"], gt["bone_lengths"][:, None], gt["root_pos"])
     marks = offset_keypoints(pos[..., RIG_TO_H36M, :], keypoint_frames(g_rot), np.asarray(offsets, dtype=float))
     dist = cameras.get("dist")
