@@ -209,18 +209,26 @@ PROFILE_NAMES = ("calibrated", "ideal")
 PROFILES_FILE = Path(__file__).with_name("detector_profiles.json")
 
 
+def _stored_profile(name: str) -> dict:
+    """The stored entry of a non-ideal profile (``params`` and optional ``keypoint_offsets_m``),
+    or one clear error for an unknown or unreadable one."""
+    if name not in PROFILE_NAMES:
+        raise ValueError(f"unknown detector profile {name!r}; choose one of: {', '.join(PROFILE_NAMES)}")
+    import json  # only the stored profiles need it
+    try:
+        entry = json.loads(PROFILES_FILE.read_text())[name]
+        entry["params"]
+    except (OSError, ValueError, KeyError) as e:
+        raise ValueError(f"detector profile {name!r} not readable from {PROFILES_FILE} ({e}); "
+                         "rerun benchmarks/calibrate_detector.py") from None
+    return entry
+
+
 def detector_profile(name: str) -> DetectorNoise:
     """The named :class:`DetectorNoise` (:data:`PROFILE_NAMES`)."""
     if name == "ideal":
         return DetectorNoise()
-    if name not in PROFILE_NAMES:
-        raise ValueError(f"unknown detector profile {name!r}; choose one of: {', '.join(PROFILE_NAMES)}")
-    import json
-    try:
-        params = json.loads(PROFILES_FILE.read_text())[name]["params"]
-    except (OSError, ValueError, KeyError) as e:
-        raise ValueError(f"detector profile {name!r} not readable from {PROFILES_FILE} ({e}); "
-                         "rerun benchmarks/calibrate_detector.py") from None
+    params = _stored_profile(name)["params"]
     return DetectorNoise(**{k: tuple(v) if isinstance(v, list) else v for k, v in params.items()})
 
 
@@ -231,9 +239,7 @@ def keypoint_offsets(name: str):
     (its keypoints are the joints) or a profile stored without them."""
     if name == "ideal":
         return None
-    detector_profile(name)  # the same one-line error for an unknown or unreadable profile
-    import json
-    v = json.loads(PROFILES_FILE.read_text())[name].get("keypoint_offsets_m")
+    v = _stored_profile(name).get("keypoint_offsets_m")
     if v is None:
         return None
     off = np.asarray(v, dtype=float)
