@@ -44,6 +44,8 @@ import json
 import subprocess
 import sys
 import time
+import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -51,9 +53,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from geometry.skeleton import H36M_FLIP  # noqa: E402
+from geometry.skeleton import H36M_FLIP, H36M_PARENTS  # noqa: E402
+from geometry.keypoints import shared_errors  # noqa: E402
 from synth.detector_sim import (LIMB_SWAP_GROUPS, PROFILES_FILE, DetectorNoise, body_size_px,  # noqa: E402
-                                detector_keypoints_2d, simulate_detections)
+                                detector_keypoints_2d, detector_keypoints_3d, simulate_sequence)
 from synth.visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBLE  # noqa: E402
 
 SPEC = ROOT / "specs" / "detector_calibration.yaml"
@@ -65,6 +68,47 @@ CONF_PCT = (0.5, 10, 20, 30, 40, 50, 60, 70, 80, 90, 99.5)
 ROUNDS = 4
 #: lags (frames) of the error autocorrelation the temporal model is fitted to
 LAGS = (1, 2, 4, 8)
+#: rounds of fitting the error all views share (:func:`fit_shared`), each followed by
+#: REFINE_AFTER_SHARED rounds of :func:`refine` (the per-view jitters shrink as it grows)
+SHARED_ROUNDS = 3
+REFINE_AFTER_SHARED = 2
+#: errors larger than this (body sizes) are gross ones, left out of the shared-error
+#: statistics (the gross-error model accounts for them)
+SHARED_GATE = 0.1
+#: frames of visible inlier detections a (person, view, keypoint) series needs for its mean
+#: error (the per-series bias) to be measured
+BIAS_MIN_FRAMES = 30
+#: largest neighbour correlation of the jitter refine may reach (the sim's own measured
+#: value stays below it: the bias and the shared part are independent per joint)
+JOINT_CORR_MAX = 0.9
+#: largest class jitter refine may reach, body sizes: beyond it most errors leave the image,
+#: the median of the detections left stops growing and refine ran away (a 2-sequence trial
+#: reached 7 body sizes for other-occluded joints after 10 rounds); BlazePose's is ~0.12
+JITTER_MAX = 0.3
+#: median norm of a 3D standard normal vector (the shared error's std -> its median norm)
+MEDIAN_NORM_3D = 1.5382
+
+
+@dataclass
+class CalSeq:
+    """One calibration sequence as the fits use it: the data, BlazePose's keypoints in 2D
+    (S, C, T, 17, 2) px and 3D (S, T, 17, 3) world metres, and the offsets that made them."""
+    d: object
+    j2: np.ndarray
+    points3d: np.ndarray
+    offsets: np.ndarray
+
+    @property
+    def vis(self):
+        return self.d.gt["visibility"]
+
+    @property
+    def image_size(self):
+        return tuple(self.d.meta["image_size"])
+
+    def simulate(self, noise: DetectorNoise, seed) -> np.ndarray:
+        return simulate_sequence(self.d.gt, self.d.cameras, np.random.default_rng(seed), noise, self.offsets,
+                                 image_size=self.image_size)
 
 
 def measure(kp, j2d, vis) -> dict:
@@ -102,14 +146,37 @@ def measure(kp, j2d, vis) -> dict:
         }
     # temporal autocorrelation of the visible joints' errors (per series, mean removed;
     # gross errors over 0.1 body sizes left out)
-    ev = np.where((((vis == VISIBLE) & det & fin))[..., None], (kp[..., :2] - j2d) / size[..., None, None], np.nan)
-    ev = ev - np.nanmean(ev, axis=2, keepdims=True)
+    ev0 = np.where((((vis == VISIBLE) & det & fin))[..., None], (kp[..., :2] - j2d) / size[..., None, None], np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # series without a visible detection
+        ev = ev0 - np.nanmean(ev0, axis=2, keepdims=True)
     out["autocorr"] = {}
     for lag in LAGS:
         a, b = ev[:, :, :-lag], ev[:, :, lag:]
         m = np.isfinite(a) & np.isfinite(b) & (np.abs(a) < 0.1) & (np.abs(b) < 0.1)
         den = np.sqrt(np.sum(a[m] ** 2) * np.sum(b[m] ** 2))
         out["autocorr"][lag] = float(np.sum(a[m] * b[m]) / den) if den > 0 else float("nan")
+    # the per-series bias: each (person, view, keypoint)'s mean visible inlier error over the
+    # sequence (>= BIAS_MIN_FRAMES frames), its median norm
+    ev_in = np.where((np.abs(ev0) < 0.1).all(-1, keepdims=True), ev0, np.nan)
+    n_in = np.isfinite(ev_in[..., 0]).sum(2)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        series_mean = np.linalg.norm(np.nanmean(ev_in, axis=2), axis=-1)
+    sm = series_mean[n_in >= BIAS_MIN_FRAMES]
+    out["bias_median"] = float(np.median(sm)) if sm.size else float("nan")
+    # coherence: correlation of the (series-mean-removed) errors of neighbouring joints in one
+    # detection, per coordinate, averaged over the skeleton's bones
+    evc = np.where((np.abs(ev0) < 0.1).all(-1, keepdims=True), ev, np.nan)
+    corr = []
+    for j, par in enumerate(H36M_PARENTS):
+        if par < 0:
+            continue
+        a, b = evc[..., j, :].reshape(-1, 2), evc[..., par, :].reshape(-1, 2)
+        m = np.isfinite(a).all(-1) & np.isfinite(b).all(-1)
+        if m.sum() > 20:
+            corr.append(np.mean([np.corrcoef(a[m, i], b[m, i])[0, 1] for i in range(2)]))
+    out["joint_corr"] = float(np.mean(corr)) if corr else float("nan")
     other = (vis == OTHER_OCCLUDED) & fin & det
     out["snap_rate"] = float(snapped[other].mean()) if other.any() else 0.0
     if snapped.any():
@@ -154,6 +221,32 @@ def measure(kp, j2d, vis) -> dict:
     return out
 
 
+def shared_stats(pairs) -> dict:
+    """How much of a detector's error the views share, per keypoint: for visible, detected
+    inlier joints (error < SHARED_GATE body sizes) seen so by >= 3 views, the error
+    triangulated (:func:`geometry.keypoints.shared_errors`). ``pairs``: (kp, CalSeq) per
+    sequence, pooled. Returns per keypoint (17 lists, mm): ``shared`` median |s|,
+    ``per_view`` median error of one view, ``residual`` median per-view residual, and the
+    same three over all keypoints (``*_all``)."""
+    sh, ev, rv = [[] for _ in range(17)], [[] for _ in range(17)], [[] for _ in range(17)]
+    for kp, cs in pairs:
+        cam = cs.d.cameras
+        rel = np.linalg.norm(kp[..., :2] - cs.j2, axis=-1) / body_size_px(cs.j2)[..., None]
+        use = (cs.vis == VISIBLE) & (np.nan_to_num(kp[..., 2]) > 0) & (rel < SHARED_GATE)
+        s, e, r = shared_errors(kp, cs.points3d, cam["K"], cam["R"], cam["t"], use)
+        n = np.linalg.norm(s, axis=-1)
+        for j in range(17):
+            sh[j].append(n[..., j][np.isfinite(n[..., j])])
+            ev[j].append(e[..., j][np.isfinite(e[..., j])])
+            rv[j].append(r[..., j][np.isfinite(r[..., j])])
+    out = {}
+    for name, v in (("shared", sh), ("per_view", ev), ("residual", rv)):
+        per = [np.concatenate(x) for x in v]
+        out[name] = [float(1000 * np.median(x)) if x.size else float("nan") for x in per]
+        out[name + "_all"] = float(1000 * np.median(np.concatenate(per)))
+    return out
+
+
 def pool(stats: list[dict], weights: list[int]) -> dict:
     """Weighted mean of per-sequence statistics (weights: person-frames)."""
     w = np.asarray(weights, float)
@@ -172,7 +265,8 @@ def pool(stats: list[dict], weights: list[int]) -> dict:
                                     if k not in ("conf_q",) else np.average(np.array([c[k] for c in cs]), axis=0, weights=np.maximum(cw, 1e-9)).tolist())
                                 for k in cs[0] if k != "n"}
         out["classes"][name]["n"] = int(cw.sum())
-    for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate", "person_mean_share"):
+    for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate", "person_mean_share", "bias_median",
+              "joint_corr"):
         out[k] = float(avg([s[k] for s in stats]))
     out["person_miss_fit"] = [float(v) for v in avg([s["person_miss_fit"] for s in stats])]
     out["autocorr"] = {lag: float(avg([s["autocorr"][lag] for s in stats])) for lag in LAGS}
@@ -254,7 +348,11 @@ def fit_profile(mp: dict) -> DetectorNoise:
     a, b, p_drop = _miss_model(mp)
     snap_conf = tuple(float(v) for v in np.maximum.accumulate(mp.get("snap_conf_q", conf["other"])))
     sf, w, ss = fit_temporal(mp["autocorr"])
+    # the per-series bias: a first guess from its median norm (1.18 std for a 2D Gaussian),
+    # refine corrects it against what the rest of the noise leaves in the series means
     return DetectorNoise(temporal_sigma_frames=sf, slow_share=w, slow_sigma_frames=ss,
+        jitter_bias=float(mp["bias_median"]) / 1.177 * 0.7,
+        joint_corr=float(np.clip(mp["joint_corr"], 0.0, JOINT_CORR_MAX)),
         jitter_visible=fits["visible"][0], jitter_self=fits["self"][0], jitter_other=fits["other"][0],
         jitter_snap=float(mp.get("snap_err", 0.05)) / 1.177,
         p_snap_other=float(np.clip(mp["snap_rate"], 0, 1)),
@@ -267,18 +365,42 @@ def fit_profile(mp: dict) -> DetectorNoise:
     )
 
 
-def simulate_stats(noise: DetectorNoise, gts, weights, seeds: int) -> dict:
-    """Pooled statistics of the simulated detector on the calibration set's ground truth."""
-    st, ww = [], []
-    for i, (_, j2, vis, size) in enumerate(gts):
+def simulate_stats(noise: DetectorNoise, seqs: list[CalSeq], weights, seeds: int) -> dict:
+    """Pooled statistics of the simulated detector on the calibration set's ground truth,
+    with the shared-error statistics (:func:`shared_stats`) under ``"shared"``."""
+    st, ww, pairs = [], [], []
+    for i, cs in enumerate(seqs):
         for k in range(seeds):
-            kp = simulate_detections(j2, vis, np.random.default_rng([i, k, 7]), noise, image_size=size)
-            st.append(measure(kp, j2, vis))
+            kp = cs.simulate(noise, [i, k, 7])
+            st.append(measure(kp, cs.j2, cs.vis))
             ww.append(weights[i])
-    return pool(st, ww)
+            pairs.append((kp, cs))
+    return {**pool(st, ww), "shared": shared_stats(pairs)}
 
 
-def refine(prof: DetectorNoise, mp: dict, gts, weights, rounds: int = ROUNDS) -> DetectorNoise:
+def fit_shared(prof: DetectorNoise, mp: dict, target: dict, seqs: list[CalSeq], weights) -> DetectorNoise:
+    """The std of the error all views share, per keypoint (``shared_3d_m``), so that the
+    simulated detector's triangulated error (:func:`shared_stats`) matches BlazePose's:
+    per round, simulate and move each keypoint's variance by the difference of the squared
+    medians (the shared part adds ``(MEDIAN_NORM_3D x std)^2`` to the squared median of
+    what independent errors alone leave), then :func:`refine` the per-view jitters to
+    ``mp``'s statistics (the shared part has made each view's error larger). ``target``:
+    BlazePose's :func:`shared_stats`."""
+    from dataclasses import replace
+    tgt = np.asarray(target["shared"], float)
+    var = np.asarray(np.broadcast_to(np.asarray(prof.shared_3d_m, float), (17,)), float) ** 2
+    for r in range(SHARED_ROUNDS):
+        got = np.asarray(simulate_stats(prof, seqs, weights, 1)["shared"]["shared"], float)
+        step = np.where(np.isfinite(tgt) & np.isfinite(got), (tgt ** 2 - got ** 2) / (1000 * MEDIAN_NORM_3D) ** 2, 0.0)
+        var = np.maximum(var + step, 0.0)
+        prof = replace(prof, shared_3d_m=tuple(float(v) for v in np.round(np.sqrt(var), 4)))
+        print(f"shared round {r + 1}/{SHARED_ROUNDS}: triangulated error median {np.median(got):.1f} mm "
+              f"(target {np.median(tgt):.1f}), worst keypoint off by {np.max(np.abs(got - tgt)):.1f} mm", flush=True)
+        prof = refine(prof, mp, seqs, weights, rounds=REFINE_AFTER_SHARED)
+    return prof
+
+
+def refine(prof: DetectorNoise, mp: dict, seqs: list[CalSeq], weights, rounds: int = ROUNDS) -> DetectorNoise:
     """Correct the first fit by simulation: each round simulates the calibration set with the
     profile and scales each parameter by how far its statistic is from mediapipe's (the
     class jitters by the median errors, swap probabilities by their rates, the drop and
@@ -295,24 +417,29 @@ def refine(prof: DetectorNoise, mp: dict, gts, weights, rounds: int = ROUNDS) ->
 
     cls_t = mp["classes"]
     for r in range(rounds):
-        sim = simulate_stats(prof, gts, weights, 1)
+        sim = simulate_stats(prof, seqs, weights, 1)
         cs = sim["classes"]
         miss_v = ratio(1 - cls_t["visible"]["detection_rate"], 1 - cs["visible"]["detection_rate"])
         miss_o = ratio(1 - cls_t["other"]["detection_rate"], 1 - cs["other"]["detection_rate"])
         prof = replace(
             prof,
-            jitter_visible=prof.jitter_visible * ratio(cls_t["visible"]["err_median"], cs["visible"]["err_median"]),
-            jitter_self=prof.jitter_self * ratio(cls_t["self"]["err_median"], cs["self"]["err_median"]),
-            jitter_other=prof.jitter_other * ratio(cls_t["other"]["err_median"], cs["other"]["err_median"]),
+            jitter_visible=min(JITTER_MAX, prof.jitter_visible * ratio(cls_t["visible"]["err_median"], cs["visible"]["err_median"])),
+            jitter_self=min(JITTER_MAX, prof.jitter_self * ratio(cls_t["self"]["err_median"], cs["self"]["err_median"])),
+            jitter_other=min(JITTER_MAX, prof.jitter_other * ratio(cls_t["other"]["err_median"], cs["other"]["err_median"])),
+            jitter_bias=min(JITTER_MAX, prof.jitter_bias * ratio(mp["bias_median"], sim["bias_median"])),
+            joint_corr=min(JOINT_CORR_MAX, prof.joint_corr * ratio(mp["joint_corr"], sim["joint_corr"])),
             p_swap_lr=min(1.0, prof.p_swap_lr * ratio(mp["lr_swap_rate"], sim["lr_swap_rate"])),
             p_swap_limb=min(1.0, prof.p_swap_limb * ratio(mp["limb_swap_rate"], sim["limb_swap_rate"])),
             p_drop=min(0.5, prof.p_drop * miss_v),
             miss_person=(prof.miss_person[0], min(4.0, prof.miss_person[1] * miss_o)),
         )
         print(f"refine round {r + 1}/{rounds}: median error visible {cs['visible']['err_median']:.3f} "
-              f"(target {cls_t['visible']['err_median']:.3f}), other detection {cs['other']['detection_rate']:.3f} "
+              f"(target {cls_t['visible']['err_median']:.3f}), per-series bias {sim['bias_median']:.4f} "
+              f"(target {mp['bias_median']:.4f}), joint correlation {sim['joint_corr']:.2f} (target {mp['joint_corr']:.2f}), "
+              f"other detection {cs['other']['detection_rate']:.3f} "
               f"(target {cls_t['other']['detection_rate']:.3f}), snaps {sim['snap_rate']:.3f} (target {mp['snap_rate']:.3f})",
               flush=True)
+
     return prof
 
 
@@ -330,7 +457,7 @@ def triangulation_mpjpe(kp, d) -> float:
     return float(np.nanmean(out))
 
 
-def fit_gross_share(prof: DetectorNoise, target_mm: float, data) -> tuple[DetectorNoise, float]:
+def fit_gross_share(prof: DetectorNoise, target_mm: float, seqs: list[CalSeq]) -> tuple[DetectorNoise, float]:
     """Scale the gross-error probabilities of the visible and self-occluded joints so that
     the simulated detections cost 3D what
     BlazePose's do: exact-camera triangulation with the true identities (mediapipe:
@@ -343,9 +470,7 @@ def fit_gross_share(prof: DetectorNoise, target_mm: float, data) -> tuple[Detect
     def cost(k):
         po = prof.p_outlier  # visible and self-occluded only: the hidden joints' errors are the class itself
         p = replace(prof, p_outlier=(min(1.0, k * po[0]), min(1.0, k * po[1]), po[2]))
-        return p, float(np.mean([triangulation_mpjpe(simulate_detections(j2, d.gt["visibility"], 1, p,
-                                                                        image_size=tuple(d.meta["image_size"])), d)
-                                 for d, j2 in data]))
+        return p, float(np.mean([triangulation_mpjpe(cs.simulate(p, 1), cs.d) for cs in seqs]))
     lo, hi = np.log(0.01), 0.0
     for _ in range(8):
         mid = 0.5 * (lo + hi)
@@ -440,11 +565,30 @@ def table(rows: dict) -> str:
         keys.append((f"{cname}: confidence 10th pct", lambda s, c=cname: s["classes"][c]["conf_q"][1]))
     for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate"):
         keys.append((k, lambda s, k=k: s[k]))
+    keys.append(("visible: per-series bias, median |mean error|", lambda s: s["bias_median"]))
+    keys.append(("visible: error correlation of neighbouring joints", lambda s: s["joint_corr"]))
     for lag in LAGS:
         keys.append((f"visible error autocorrelation, lag {lag}", lambda s, lag=lag: s["autocorr"][lag]))
     lines = ["| statistic | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
     for label, get in keys:
         lines.append(f"| {label} | " + " | ".join(f"{get(rows[n]):.3f}" for n in names) + " |")
+    return "\n".join(lines)
+
+
+def shared_table(rows: dict) -> str:
+    """Markdown: per keypoint, the error all views share (triangulated, :func:`shared_stats`)
+    and one view's error, mm, per detector."""
+    from geometry.skeleton import H36M_JOINTS
+    names = list(rows)
+    lines = ["| keypoint | " + " | ".join(f"{n}: shared / one view (mm)" for n in names) + " |",
+             "|" + "---|" * (len(names) + 1)]
+    for j, jn in enumerate(list(H36M_JOINTS) + ["all"]):
+        cells = []
+        for n in names:
+            sh = rows[n]["shared"]
+            a, b = (sh["shared_all"], sh["per_view_all"]) if jn == "all" else (sh["shared"][j], sh["per_view"][j])
+            cells.append(f"{a:.0f} / {b:.0f}")
+        lines.append(f"| {jn} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -477,25 +621,27 @@ def main():
     if a.plot:
         plot_offsets(offsets, Path(a.plot))
         print(f"wrote {a.plot}", flush=True)
-    mp_stats, gts, w, seqdata, tri_mp = [], [], [], [], []
+    mp_stats, cal, w, tri_mp = [], [], [], []
     for d, kp in zip(loaded, dets):
         vis = d.gt["visibility"]
         S, C, T = vis.shape[:3]
         # BlazePose's errors measured from where it aims (its keypoints), not from the joints
-        j2 = detector_keypoints_2d(d.gt, d.cameras, offsets)
-        mp_stats.append(measure(kp, j2, vis))
-        seqdata.append((d, j2))
+        cs = CalSeq(d, detector_keypoints_2d(d.gt, d.cameras, offsets), detector_keypoints_3d(d.gt, offsets), offsets)
+        mp_stats.append(measure(kp, cs.j2, vis))
+        cal.append(cs)
         tri_mp.append(triangulation_mpjpe(kp, d))
-        gts.append((d.path.name, j2, vis, tuple(d.meta["image_size"])))
         w.append(S * C * T)
-    mp = pool(mp_stats, w)
-    prof = refine(fit_profile(mp), mp, gts, w)
-    prof, gross_scale = fit_gross_share(prof, float(np.mean(tri_mp)), seqdata)
+    mp = {**pool(mp_stats, w), "shared": shared_stats(list(zip(dets, cal)))}
+    print(shared_table({"mediapipe": mp}), flush=True)
+    prof = refine(fit_profile(mp), mp, cal, w)
+    prof = fit_shared(prof, mp, mp["shared"], cal, w)
+    prof, gross_scale = fit_gross_share(prof, float(np.mean(tri_mp)), cal)
     rows = {"mediapipe": mp}
     for name, noise in (("calibrated sim", prof), ("ideal sim", DetectorNoise())):
-        rows[name] = simulate_stats(noise, gts, w, SIM_SEEDS)
+        rows[name] = simulate_stats(noise, cal, w, SIM_SEEDS)
     print(f"\n{len(seqs)} sequences ({', '.join(q.name for q in seqs)}), {time.perf_counter() - t0:.0f} s\n")
     print(table(rows))
+    print("\n" + shared_table(rows))
     worst = []
     for cname in CLASSES.values():
         for k in ("detection_rate", "err_median"):

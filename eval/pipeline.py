@@ -16,8 +16,7 @@ from tqdm import tqdm
 
 from flex.fit import FitConfig, align_scale_offset
 from geometry.camera import camera_to_subject
-from synth.detector_sim import (detector_keypoints_2d, detector_profile, keypoint_offsets, oracle_detections,
-                                simulate_detections)
+from synth.detector_sim import detector_profile, keypoint_offsets, oracle_detections, simulate_sequence
 from synth.io import SequenceData
 from synth.occlusion import band_of, occlusion_stats
 
@@ -145,11 +144,11 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
         if cfg.detector == "gt":
             kp = oracle_detections(j2, vis)
         else:
-            # the calibrated sim aims where BlazePose does (its keypoint offsets), then errs like it
-            j2 = detector_keypoints_2d(d.gt, d.cameras, keypoint_offsets(cfg.sim_profile))
-            kp = simulate_detections(j2, vis, _seq_rng(d.path.name, cfg.seed, "detector"),
-                                     detector_profile(cfg.sim_profile).scaled(cfg.noise_scale),
-                                     image_size=tuple(d.meta["image_size"]))
+            # the calibrated sim aims where BlazePose does (its keypoint offsets), then errs like
+            # it: partly in 3D (the error all views share), partly per view
+            kp = simulate_sequence(d.gt, d.cameras, _seq_rng(d.path.name, cfg.seed, "detector"),
+                                   detector_profile(cfg.sim_profile).scaled(cfg.noise_scale),
+                                   offsets=keypoint_offsets(cfg.sim_profile), image_size=tuple(d.meta["image_size"]))
         info = {}
         if cfg.appearance and MD.has_views(d.path, vis.shape[1]):
             # rendered views: the same clothing-colour cue mediapipe's detections carry,

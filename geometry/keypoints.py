@@ -50,6 +50,28 @@ def offset_keypoints(joints3d, frames, offsets):
     return joints3d + (frames @ offsets[..., None])[..., 0]
 
 
+def _linearised_pinhole(points_world, K, R_cam_world, t_cam_world):
+    """The pinhole linearised at each point, in metres at the point's depth.
+
+    points_world (S, T, 17, 3); K, R_cam_world (C, T, 3, 3); t_cam_world (C, T, 3).
+    Returns ``(uv, m_per_px, J)``: the projection (S, C, T, 17, 2) px, the metres per pixel
+    at the point's depth ``z / fx`` (S, C, T, 17), and J (S, C, T, 17, 2, 3): d(u, v)/d(X_cam)
+    times ``z / fx`` (pixels turned into metres at that depth)."""
+    Xc = np.einsum("ctab,stjb->sctja", R_cam_world, points_world) + t_cam_world[None, :, :, None, :]
+    z = Xc[..., 2]
+    fx, fy = K[:, :, 0, 0][None, ..., None], K[:, :, 1, 1][None, ..., None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.stack([fx * Xc[..., 0] / z + K[:, :, 0, 2][None, ..., None],
+                       fy * Xc[..., 1] / z + K[:, :, 1, 2][None, ..., None]], -1)
+        J = np.zeros(Xc.shape[:-1] + (2, 3))
+        J[..., 0, 0] = 1.0
+        J[..., 1, 1] = fy / fx
+        J[..., 0, 2] = -Xc[..., 0] / z
+        J[..., 1, 2] = -(fy / fx) * Xc[..., 1] / z
+        m_per_px = np.where(z > 1e-3, z / fx, np.nan)
+    return uv, m_per_px, J
+
+
 def offset_observations(kp, joints3d_world, frames_world, K, R_cam_world, t_cam_world, use):
     """The linear equations that tie each keypoint's offset to one detection.
 
@@ -64,24 +86,48 @@ def offset_observations(kp, joints3d_world, frames_world, K, R_cam_world, t_cam_
     (S, C, T, 17) bool: the detections to learn from (e.g. visible joints only).
     Returns per keypoint ``(A (N_j, 2, 3), b (N_j, 2))``, metres."""
     kp = np.asarray(kp, dtype=float)
-    S, C, T = kp.shape[:3]
-    Xc = np.einsum("ctab,stjb->sctja", R_cam_world, joints3d_world) + t_cam_world[None, :, :, None, :]
-    z = Xc[..., 2]
-    fx, fy = K[:, :, 0, 0][None, ..., None], K[:, :, 1, 1][None, ..., None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = fx * Xc[..., 0] / z + K[:, :, 0, 2][None, ..., None]
-        v = fy * Xc[..., 1] / z + K[:, :, 1, 2][None, ..., None]
-    # d(u, v)/d(X_cam), times z / fx: metres at the joint's depth
-    J = np.zeros(Xc.shape[:-1] + (2, 3))
-    J[..., 0, 0] = 1.0
-    J[..., 1, 1] = fy / fx
-    J[..., 0, 2] = -Xc[..., 0] / z
-    J[..., 1, 2] = -(fy / fx) * Xc[..., 1] / z
+    uv, m_per_px, J = _linearised_pinhole(joints3d_world, K, R_cam_world, t_cam_world)
     RF = np.einsum("ctab,stjbd->sctjad", R_cam_world, frames_world)  # offset frame in camera axes
     A = J @ RF
-    b = np.stack([kp[..., 0] - u, kp[..., 1] - v], -1) * (z / fx)[..., None]
-    ok = use & (z > 1e-3) & np.isfinite(b).all(-1)
+    b = (kp[..., :2] - uv) * m_per_px[..., None]
+    ok = use & np.isfinite(b).all(-1)
     return [(A[..., j, :, :][ok[..., j]], b[..., j, :][ok[..., j]]) for j in range(N_JOINTS)]
+
+
+def shared_errors(kp, points_world, K, R_cam_world, t_cam_world, use, min_views: int = 3):
+    """Split detections' 2D errors into the part every view shares and the rest.
+
+    Linearising the pinhole at the true keypoint, the errors of one keypoint in the views
+    of ``use`` (metres at its depth) are explained by one 3D displacement ``s`` (least
+    squares: the error triangulated) plus a residual per view. Errors independent per view
+    leave ``|s|`` about as large as one view's error (it is their average, through the
+    views' geometry); errors the views agree on (a detector that infers the wrong pose)
+    make ``|s|`` larger and the residuals smaller. Compare a detector with a simulation of
+    independent errors on the same truth (benchmarks/calibrate_detector.py).
+
+    kp: (S, C, T, 17, 2+) px with true identities; points_world (S, T, 17, 3) the true
+    keypoints; cameras as :func:`offset_observations` (no lens distortion); use
+    (S, C, T, 17) bool; min_views: views needed to solve for ``s``.
+    Returns ``(s, err, resid)``: s (S, T, 17, 3) world metres (NaN where fewer views), the
+    per-view error norm and residual norm (S, C, T, 17) metres (NaN outside ``use`` or
+    where s is not solved)."""
+    kp = np.asarray(kp, dtype=float)
+    uv, m_per_px, J = _linearised_pinhole(points_world, K, R_cam_world, t_cam_world)
+    Jw = J @ R_cam_world[None, :, :, None]                         # world metres -> metres at depth
+    b = (kp[..., :2] - uv) * m_per_px[..., None]
+    ok = use & np.isfinite(b).all(-1) & np.isfinite(Jw).all((-1, -2))
+    w = ok[..., None, None].astype(float)
+    Jw0, b0 = np.where(ok[..., None, None], Jw, 0.0), np.where(ok[..., None], b, 0.0)
+    AtA = np.sum(w * np.swapaxes(Jw0, -1, -2) @ Jw0, axis=1)       # (S, T, 17, 3, 3)
+    Atb = np.sum(np.swapaxes(Jw0, -1, -2) @ b0[..., None], axis=1)[..., 0]
+    solved = (ok.sum(1) >= min_views) & (np.linalg.cond(AtA + 1e-12 * np.eye(3)) < 1e8)
+    s = np.full(AtA.shape[:-1], np.nan)
+    if solved.any():
+        s[solved] = np.linalg.solve(AtA[solved], Atb[solved][..., None])[..., 0]
+    err = np.where(ok, np.linalg.norm(b, axis=-1), np.nan)
+    pred = (Jw @ np.nan_to_num(s)[:, None, ..., None])[..., 0]
+    resid = np.where(ok & solved[:, None], np.linalg.norm(b - pred, axis=-1), np.nan)
+    return s, np.where(solved[:, None], err, np.nan), resid
 
 
 def robust_offsets(obs, scale_m: float = 0.05, gate_m: float = 0.5, iters: int = 10):

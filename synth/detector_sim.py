@@ -14,7 +14,10 @@ What a real detector does, and how it is imitated (in this order):
 0. **Its own keypoints.** A detector's hip is not the rig's hip joint. A profile may carry
    the detector's keypoint offsets (:func:`keypoint_offsets`; the calibrated one carries
    BlazePose's, :mod:`geometry.keypoints`); the caller turns the truth into the 2D the
-   detector aims at with :func:`detector_keypoints_2d` and corrupts that.
+   detector aims at with :func:`detector_keypoints_2d` and corrupts that. Part of a real
+   detector's error is the same in every view (it infers a wrong pose, not wrong pixels):
+   ``shared_3d_m`` moves the 3D keypoints by a smooth random displacement before they are
+   projected (:func:`shared_errors_3d`); :func:`simulate_sequence` does all of this.
 
 1. **Jitter.** Every joint gets an error ``z * std * size``: ``size`` is the subject's 2D body
    size in that view and frame (:func:`body_size_px`), ``std`` the per-coordinate standard
@@ -24,7 +27,10 @@ What a real detector does, and how it is imitated (in this order):
    of ``temporal_sigma_frames``: a detector's errors drift smoothly, they are not white
    (lag-k autocorrelation ``exp(-k^2 / (4 sigma^2))``, 0.94 at lag 1 for sigma = 2);
    ``slow_share`` of the variance can come from a second, slower field
-   (``slow_sigma_frames``), as a real detector's errors persist.
+   (``slow_sigma_frames``), as a real detector's errors persist; and ``jitter_bias`` adds
+   an error constant over the sequence per subject, view and keypoint (the same person
+   seen from the same side is misread the same way). ``joint_corr`` correlates the jitter
+   of neighbouring joints (a detector's pose is coherent: its errors move whole limbs).
    Gross errors (``p_outlier`` per case, a real detector's heavy tail): in runs of frames
    of a person's detection the std is ``outlier_scale`` times larger (all its joints at once).
 2. **Confidence.** Uniform in the case's range (``conf_visible`` / ``conf_self`` /
@@ -67,7 +73,7 @@ from scipy.special import ndtr, ndtri
 from geometry.camera import project_points
 from geometry.keypoints import keypoint_frames, offset_keypoints
 from geometry.kinematics import forward_kinematics_global
-from geometry.skeleton import H36M_FLIP, H36M_JOINTS, N_JOINTS, RIG_TO_H36M
+from geometry.skeleton import H36M_FLIP, H36M_JOINTS, H36M_PARENTS, N_JOINTS, RIG_TO_H36M
 from synth.visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBLE
 
 _H = {n: i for i, n in enumerate(H36M_JOINTS)}
@@ -120,6 +126,17 @@ class DetectorNoise:
     slow_share: float = 0.0
     #: ... smoothed over time with a Gaussian of this std, in frames
     slow_sigma_frames: float = 10.0
+    #: std (per coordinate, fraction of body size) of an error that stays the same for the
+    #: whole sequence, per subject, view and keypoint: a real detector errs the same way on
+    #: the same person seen from the same side (BlazePose: 42% of its visible error variance
+    #: is such a per-series mean, white or smooth noise leaves ~12% over 100 frames). Views
+    #: disagree on it and time cannot average it away, so it bends a multi-view fit.
+    jitter_bias: float = 0.0
+    #: correlation of the jitter of two neighbouring joints (parent and child) in one
+    #: detection, ``joint_corr ** hops`` along the skeleton for joints farther apart: a real
+    #: detector returns a coherent pose, so its errors move whole limbs (BlazePose: 0.47
+    #: between neighbours; independent errors, 0, are averaged away by a skeleton fit)
+    joint_corr: float = 0.0
     #: P(a run of frames in which a joint is other-occluded snaps to the occluder's nearest joint)
     p_snap_other: float = 0.25
     #: P(a (subject, view, frame) detection lies in a whole-body left/right swap run)
@@ -150,12 +167,20 @@ class DetectorNoise:
     #: the person behind), clipped to [0, 1]; decided on a smooth field, so misses come in runs.
     #: base in [0, 1], slope in [0, 4]
     miss_person: tuple = (0.0, 0.0)
+    #: std per axis, metres, of the part of each keypoint's error that *every view shares*:
+    #: a 3D displacement of the keypoint (smooth over time like the jitter) that each view
+    #: projects (:func:`shared_errors_3d`, :func:`simulate_sequence`). A real detector's
+    #: error comes from the pose it infers, so views agree on part of it and more views
+    #: cannot average it away; 0: errors independent per view. Scalar or one per keypoint.
+    shared_3d_m: float | tuple = 0.0
 
     def __post_init__(self):
-        for f in ("jitter_visible", "jitter_self", "jitter_other", "jitter_snap", "temporal_sigma_frames"):
+        for f in ("jitter_visible", "jitter_self", "jitter_other", "jitter_snap", "jitter_bias", "temporal_sigma_frames"):
             v = getattr(self, f)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"DetectorNoise.{f}: expected a finite value >= 0, got {v}")
+        if not 0.0 <= self.joint_corr < 1.0:
+            raise ValueError(f"DetectorNoise.joint_corr: expected a value in [0, 1), got {self.joint_corr}")
         if not (np.isfinite(self.slow_sigma_frames) and self.slow_sigma_frames > 0):
             raise ValueError(f"DetectorNoise.slow_sigma_frames: expected a finite value > 0, got {self.slow_sigma_frames}")
         for f in ("p_snap_other", "p_swap_lr", "p_swap_limb", "p_drop", "conf_error_corr", "slow_share"):
@@ -175,6 +200,10 @@ class DetectorNoise:
         a, b = self.swap_frames
         if not (int(a) == a and int(b) == b and 1 <= a <= b):
             raise ValueError(f"DetectorNoise.swap_frames: expected integers 1 <= min <= max, got {self.swap_frames}")
+        sh = np.asarray(self.shared_3d_m, dtype=float)
+        if sh.shape not in ((), (N_JOINTS,)) or not (np.isfinite(sh).all() and (sh >= 0).all()):
+            raise ValueError(f"DetectorNoise.shared_3d_m: expected one value or {N_JOINTS} (metres, finite, >= 0), "
+                             f"got {self.shared_3d_m}")
 
     def scaled(self, k: float) -> "DetectorNoise":
         """All error magnitudes and probabilities times ``k`` (probabilities clipped to 1);
@@ -189,6 +218,8 @@ class DetectorNoise:
             v = getattr(self, f.name)
             if f.name.startswith("jitter_"):
                 kw[f.name] = v * k
+            elif f.name == "shared_3d_m":
+                kw[f.name] = v * k if np.ndim(v) == 0 else tuple(x * k for x in v)
             elif f.name == "p_outlier":
                 kw[f.name] = tuple(min(1.0, x * k) for x in v)
             elif f.name == "miss_person":
@@ -249,21 +280,72 @@ def keypoint_offsets(name: str):
     return off
 
 
-def detector_keypoints_2d(gt: dict, cameras: dict, offsets=None) -> np.ndarray:
+def detector_keypoints_3d(gt: dict, offsets=None) -> np.ndarray:
+    """Where a detector with these keypoint offsets (17, 3 metres in bone frames, or None:
+    the rig's joints) puts its keypoints in 3D: (S, T, 17, 3) world metres, from the
+    truth's ``rotations``, ``bone_lengths`` and ``root_pos``."""
+    pos, g_rot = forward_kinematics_global(gt["rotations"], gt["bone_lengths"][:, None], gt["root_pos"])
+    marks = pos[..., RIG_TO_H36M, :]
+    if offsets is not None:
+        marks = offset_keypoints(marks, keypoint_frames(g_rot), np.asarray(offsets, dtype=float))
+    return marks
+
+
+def detector_keypoints_2d(gt: dict, cameras: dict, offsets=None, error_3d_m=None) -> np.ndarray:
     """The 2D a detector with these keypoint offsets would aim at: (S, C, T, 17, 2) px.
 
     gt: a sequence's ``rotations`` (S, T, 20, 4), ``bone_lengths`` (S, 10), ``root_pos``
     (S, T, 3) and ``joints2d``; cameras: ``K``, ``R``, ``t`` per view and frame and
-    ``dist``. offsets None: the true joints2d (the rig's joints)."""
-    if offsets is None:
+    ``dist``. offsets None: the rig's joints. error_3d_m: optional (S, T, 17, 3) world
+    metres added to the keypoints before projection (the error every view shares,
+    :func:`shared_errors_3d`). Both None: the true joints2d."""
+    if offsets is None and error_3d_m is None:
         return np.asarray(gt["joints2d"], dtype=float)
-    pos, g_rot = forward_kinematics_global(gt["rotations"], gt["bone_lengths"][:, None], gt["root_pos"])
-    marks = offset_keypoints(pos[..., RIG_TO_H36M, :], keypoint_frames(g_rot), np.asarray(offsets, dtype=float))
+    marks = detector_keypoints_3d(gt, offsets)
+    if error_3d_m is not None:
+        err = np.asarray(error_3d_m, dtype=float)
+        if err.shape != marks.shape:
+            raise ValueError(f"error_3d_m: expected {marks.shape} (S, T, 17, 3) metres, got {err.shape}")
+        marks = marks + err
     dist = cameras.get("dist")
     uv = np.stack([project_points(marks[s][None], cameras["K"], cameras["R"], cameras["t"],
                                   None if dist is None else dist[:, None])[0] for s in range(marks.shape[0])])
     # keep the truth's missing entries missing (behind a camera)
     return np.where(np.isfinite(gt["joints2d"]), uv, np.nan)
+
+
+def shared_errors_3d(rng, shape, noise: "DetectorNoise") -> np.ndarray:
+    """The part of a detector's error that every view shares: (S, T, 17, 3) world metres,
+    std ``noise.shared_3d_m`` per axis (per keypoint if it has 17 values), smooth over time
+    with the same temporal model as the per-view jitter (``temporal_sigma_frames``,
+    ``slow_share`` of the variance at ``slow_sigma_frames``). shape: (S, T, 17)."""
+    if not isinstance(rng, np.random.Generator):
+        rng = np.random.default_rng(rng)
+    S, T, J = (int(v) for v in shape)
+    z = _smooth_normal(rng, (S, 1, T, J, 3), float(noise.temporal_sigma_frames))
+    if noise.slow_share > 0:
+        w = float(noise.slow_share)
+        z = np.sqrt(1.0 - w) * z + np.sqrt(w) * _smooth_normal(rng, (S, 1, T, J, 3), float(noise.slow_sigma_frames))
+    std = np.broadcast_to(np.asarray(noise.shared_3d_m, dtype=float), (J,))
+    return z[:, 0] * std[:, None]
+
+
+def simulate_sequence(gt: dict, cameras: dict, rng, noise: "DetectorNoise", offsets=None,
+                      image_size=None) -> np.ndarray:
+    """The simulated detector on one sequence's ground truth, as the evaluator and the
+    calibration run it: aim at the detector's keypoints (``offsets``, :func:`keypoint_offsets`),
+    move them by the error all views share (:func:`shared_errors_3d`, when
+    ``noise.shared_3d_m`` is not 0), then corrupt each view (:func:`simulate_detections`).
+    Returns (S, C, T, 17, 3) like :func:`simulate_detections`."""
+    if not isinstance(rng, np.random.Generator):
+        rng = np.random.default_rng(rng)
+    vis = gt["visibility"]
+    err = None
+    if np.any(np.asarray(noise.shared_3d_m) > 0):
+        S, _, T, J = vis.shape
+        err = shared_errors_3d(rng, (S, T, J), noise)
+    j2 = detector_keypoints_2d(gt, cameras, offsets, err)
+    return simulate_detections(j2, vis, rng, noise, image_size=image_size)
 
 
 # --- helpers --------------------------------------------------------------------------------
@@ -312,6 +394,32 @@ def body_size_px(joints2d) -> np.ndarray:
     good = np.isfinite(size)
     fallback = float(np.median(size[good])) if good.any() else 1.0
     return np.where(good, size, fallback)
+
+
+def _skeleton_hops() -> np.ndarray:
+    """(17, 17) number of bones between two H36M joints along the skeleton tree."""
+    n = len(H36M_PARENTS)
+    hops = np.full((n, n), n, dtype=np.int64)
+    for a in range(n):
+        hops[a, a] = 0
+        frontier, seen = [a], {a}
+        while frontier:
+            nxt = []
+            for u in frontier:
+                for v in [H36M_PARENTS[u]] + [c for c in range(n) if H36M_PARENTS[c] == u]:
+                    if v >= 0 and v not in seen:
+                        seen.add(v)
+                        hops[a, v] = hops[a, u] + 1
+                        nxt.append(v)
+            frontier = nxt
+    return hops
+
+
+def _joint_mixing(rho: float) -> np.ndarray:
+    """(17, 17) lower-triangular L with ``L @ L.T = rho ** hops``: mixes independent unit
+    normals per joint into ones correlated along the skeleton (an exponential kernel of
+    the tree distance, positive definite for a tree), each still of unit variance."""
+    return np.linalg.cholesky(float(rho) ** _skeleton_hops())
 
 
 def _smooth_normal(rng, shape, sigma: float) -> np.ndarray:
@@ -422,6 +530,9 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
     if n.slow_share > 0:  # a slow part of the error (unit variance kept)
         w = float(n.slow_share)
         z_err = np.sqrt(1.0 - w) * z_err + np.sqrt(w) * _smooth_normal(rng, (S, C, T, J, 2), float(n.slow_sigma_frames))
+    z_bias = rng.standard_normal((S, C, 1, J, 2)) if n.jitter_bias > 0 else None
+    if n.joint_corr > 0:  # coherent across the skeleton (unit variance per joint kept)
+        z_err = np.einsum("kj,...jd->...kd", _joint_mixing(float(n.joint_corr)), z_err)
 
     finite = np.isfinite(j2d).all(-1)
     valid = finite & (vis != OUT_OF_FRAME)
@@ -436,6 +547,8 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
         k_out = np.array(list(n.outlier_scale) + [n.outlier_scale[2]])[vis]
         std = std * np.where(ndtr(z_outlier)[..., None] < p_out, k_out, 1.0)
     pos = j2d + z_err * (std * size)[..., None]
+    if z_bias is not None:  # the per-series bias: one draw per subject, view and keypoint
+        pos = pos + z_bias * (n.jitter_bias * size)[..., None]
 
     # 2. confidence: uniform per case, via a Gaussian copula mixing the error's own rank
     #    (exp(-|z|^2 / 2) is U(0, 1) for a 2D standard normal z; high when the error is small)

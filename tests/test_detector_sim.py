@@ -92,6 +92,49 @@ def test_errors_are_temporally_correlated(seq):
     assert np.exp(-1 / 16) > 0.5
 
 
+def test_per_series_bias_is_constant_over_time_and_differs_per_view(seq):
+    """``jitter_bias`` alone (0.02 body sizes, no jitter): each (subject, view, joint)'s error
+    is one constant over all 300 frames (std over time 0), its std across series is 0.02
+    (within 15% over 2 x 4 x 17 x 2 draws), and two views of the same joint are
+    uncorrelated (|r| < 0.3); 0 leaves the random stream of earlier profiles unchanged."""
+    j = _static(seq.joints2d[0, 0, 0], 2, 4, 300)
+    v = np.zeros(j.shape[:-1], np.uint8)
+    size = body_size_px(j)[..., None, None]
+    quiet = replace(CLEAN, jitter_visible=0.0)
+    kp = simulate_detections(j, v, np.random.default_rng(2), replace(quiet, jitter_bias=0.02))
+    e = (kp[..., :2] - j) / size
+    assert e.std(axis=2).max() < 1e-12
+    assert abs(e[:, :, 0].std() / 0.02 - 1) < 0.15, e[:, :, 0].std()
+    r = np.corrcoef(e[:, 0, 0].ravel(), e[:, 1, 0].ravel())[0, 1]
+    assert abs(r) < 0.3, r
+    a = simulate_detections(j, v, np.random.default_rng(5), CLEAN)
+    b = simulate_detections(j, v, np.random.default_rng(5), replace(CLEAN, jitter_bias=0.0))
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="jitter_bias"):
+        DetectorNoise(jitter_bias=-0.01)
+
+
+def test_joint_errors_are_coherent_along_the_skeleton(seq):
+    """``joint_corr`` 0.5: the jitter of a joint and its parent correlates 0.5, of joints two
+    bones apart 0.25 (rho ** hops; within 0.06 over 2 x 4 x 300 frames), and each joint keeps
+    its std (0.012 body sizes, within 10%); 0 gives independent joints (|r| < 0.06)."""
+    from geometry.skeleton import H36M_PARENTS
+    j = _static(seq.joints2d[0, 0, 0], 2, 4, 300)
+    v = np.zeros(j.shape[:-1], np.uint8)
+    size = body_size_px(j)[..., None, None]
+    wrist, elbow, shoulder = (H36M_JOINTS.index(n) for n in ("l_wrist", "l_elbow", "l_shoulder"))
+    assert H36M_PARENTS[wrist] == elbow and H36M_PARENTS[elbow] == shoulder
+    for rho in (0.5, 0.0):
+        kp = simulate_detections(j, v, np.random.default_rng(4), replace(CLEAN, temporal_sigma_frames=0.0, joint_corr=rho))
+        e = ((kp[..., :2] - j) / size).reshape(-1, 17, 2)
+        r1 = np.mean([np.corrcoef(e[:, wrist, i], e[:, elbow, i])[0, 1] for i in range(2)])
+        r2 = np.mean([np.corrcoef(e[:, wrist, i], e[:, shoulder, i])[0, 1] for i in range(2)])
+        assert abs(r1 - rho) < 0.06 and abs(r2 - rho ** 2) < 0.06, (rho, r1, r2)
+        assert abs(e.std(axis=0).mean() / CLEAN.jitter_visible - 1) < 0.1
+    with pytest.raises(ValueError, match="joint_corr"):
+        DetectorNoise(joint_corr=1.0)
+
+
 def test_snapping_rate(seq):
     """Two people, subject 1 a copy of subject 0 shifted 1.5 body sizes to the right (so the
     nearest joint of the other person is well separated from the true joint). Subject 0's

@@ -5,11 +5,11 @@ import pytest
 
 from geometry.camera import look_at, project_points
 from geometry.keypoints import (KEYPOINT_FRAME_JOINT, keypoint_frames, offset_keypoints, offset_observations,
-                                robust_offsets)
+                                robust_offsets, shared_errors)
 from geometry.kinematics import forward_kinematics_global
 from geometry.rotations import axis_angle_to_quat
 from geometry.skeleton import H36M_JOINTS, MEAN_BONES_1P75, RIG_INDEX, RIG_TO_H36M
-from synth.detector_sim import detector_keypoints_2d
+from synth.detector_sim import DetectorNoise, detector_keypoints_2d, shared_errors_3d, simulate_sequence
 
 
 def _motion(T=40, S=1, seed=0):
@@ -99,6 +99,64 @@ def test_detector_keypoints_2d_projects_the_offset_markers():
     np.testing.assert_allclose(uv[0, :, :, 1], expect, atol=1e-9)
     np.testing.assert_allclose(np.delete(uv, 1, axis=3), np.delete(j2d, 1, axis=3), atol=1e-9)
     assert np.isnan(uv[1, 2, 4, 5]).all()
+
+
+def test_shared_errors_split_what_the_views_agree_on():
+    """A 3D displacement of every keypoint (std 40 mm per axis) projected into 4 views is
+    recovered by the triangulated error (residual ~0: the linearisation's, median < 1 mm,
+    max 2 mm), while independent per-view errors of the same size leave residuals as large
+    as the errors (> 0.6 x) and a triangulated part well below the shared one (0.63 x)."""
+    rng = np.random.default_rng(4)
+    T = 30
+    q, root, joints, _ = _motion(T)
+    K, R, t = _cameras(T)
+    disp = rng.normal(0, 0.04, joints.shape)
+    uv = project_points((joints + disp)[0][None], K, R, t)[0][None]  # (1, C, T, 17, 2)
+    use = np.ones(uv.shape[:-1], bool)
+    use[0, 3, :5] = False                                           # one view missing: 3 left
+    s, err, resid = shared_errors(uv, joints, K, R, t, use)
+    np.testing.assert_allclose(s, disp, atol=2e-3)                  # linearisation: < 2 mm at 5 m
+    assert np.nanmedian(resid) < 1e-3 and np.nanmax(resid) < 5e-3 and np.nanmedian(err) > 0.03
+    assert np.isnan(resid[0, 3, :5]).all() and np.isfinite(s[0, :5]).all()
+    # independent errors of ~the same per-view size: residuals carry most of it
+    px = np.nanmedian(err) * 800 / 5.0 / 1.18                       # metres at 5 m -> px std
+    uv_i = project_points(joints[0][None], K, R, t)[0][None] + rng.normal(0, px, uv.shape)
+    s_i, err_i, resid_i = shared_errors(uv_i, joints, K, R, t, np.ones(uv.shape[:-1], bool))
+    assert np.nanmedian(resid_i) > 0.6 * np.nanmedian(err_i)
+    assert np.median(np.linalg.norm(s_i, axis=-1)) < 0.75 * np.median(np.linalg.norm(disp, axis=-1))  # measured 0.63
+    # only 2 views: nothing solved
+    two = np.zeros(uv.shape[:-1], bool)
+    two[:, :2] = True
+    assert np.isnan(shared_errors(uv, joints, K, R, t, two)[0]).all()
+
+
+def test_simulated_shared_error_is_one_3d_displacement_for_all_views():
+    """With every per-view error off, the sim's shared part (``shared_3d_m`` 50 mm) moves a
+    keypoint by one 3D displacement that all views project (triangulated residual: median < 1 mm,
+    the linearisation's),
+    std 50 mm per axis (measured within 20% over 2 x 200 frames x 17), smooth over time
+    (lag-1 autocorrelation > 0.8 with temporal_sigma_frames 2), and 0 leaves the truth."""
+    T = 200
+    q, root, joints, _ = _motion(T, S=2, seed=6)
+    K, R, t = _cameras(T, C=4)
+    j2d = np.stack([project_points(joints[s][None], K, R, t)[0] for s in range(2)])
+    gt = {"rotations": q, "bone_lengths": np.stack([MEAN_BONES_1P75] * 2), "root_pos": root, "joints2d": j2d,
+          "visibility": np.zeros(j2d.shape[:-1], np.int64)}
+    cams = {"K": K, "R": R, "t": t, "dist": np.zeros((4, 5))}
+    quiet = DetectorNoise(jitter_visible=0.0, p_swap_lr=0.0, p_swap_limb=0.0, p_drop=0.0, p_snap_other=0.0)
+    np.testing.assert_allclose(simulate_sequence(gt, cams, 0, quiet)[..., :2], j2d, atol=1e-9)
+    noisy = DetectorNoise(**{**quiet.__dict__, "shared_3d_m": 0.05})
+    kp = simulate_sequence(gt, cams, 0, noisy)
+    s, err, resid = shared_errors(kp, joints, K, R, t, np.ones(kp.shape[:-1], bool))
+    assert np.nanmedian(resid) < 1e-3 and np.nanmax(resid) < 0.01  # linearisation only
+    assert 0.04 < np.nanstd(s) < 0.06, np.nanstd(s)
+    lag1 = np.corrcoef(s[:, :-1].ravel(), s[:, 1:].ravel())[0, 1]
+    assert lag1 > 0.8, lag1
+    # per keypoint: 17 stds, the field is scaled per keypoint
+    e = shared_errors_3d(1, (2, T, 17), DetectorNoise(shared_3d_m=tuple([0.0] * 16 + [0.05])))
+    assert np.abs(e[..., :16, :]).max() == 0 and 0.04 < e[..., 16, :].std() < 0.06
+    with pytest.raises(ValueError, match="shared_3d_m"):
+        DetectorNoise(shared_3d_m=(0.01, 0.02))
 
 
 def test_the_evaluator_fits_each_2d_source_with_its_own_keypoints():
