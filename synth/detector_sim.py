@@ -134,7 +134,7 @@ class DetectorNoise:
     jitter_bias: float = 0.0
     #: correlation of the jitter of two neighbouring joints (parent and child) in one
     #: detection, ``joint_corr ** hops`` along the skeleton for joints farther apart: a real
-    #: detector returns a coherent pose, so its errors move whole limbs (BlazePose: 0.47
+    #: detector returns a coherent pose, so its errors move whole limbs (BlazePose: 0.54
     #: between neighbours; independent errors, 0, are averaged away by a skeleton fit)
     joint_corr: float = 0.0
     #: P(a run of frames in which a joint is other-occluded snaps to the occluder's nearest joint)
