@@ -53,7 +53,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from geometry.skeleton import H36M_FLIP, H36M_PARENTS  # noqa: E402
+from geometry.skeleton import H36M_FLIP, H36M_JOINTS, H36M_PARENTS  # noqa: E402
 from geometry.keypoints import shared_errors  # noqa: E402
 from synth.detector_sim import (LIMB_SWAP_GROUPS, PROFILES_FILE, DetectorNoise, body_size_px,  # noqa: E402
                                 detector_keypoints_2d, detector_keypoints_3d, simulate_sequence)
@@ -72,9 +72,10 @@ LAGS = (1, 2, 4, 8)
 #: REFINE_AFTER_SHARED rounds of :func:`refine` (the per-view jitters shrink as it grows)
 SHARED_ROUNDS = 3
 REFINE_AFTER_SHARED = 2
-#: errors larger than this (body sizes) are gross ones, left out of the shared-error
-#: statistics (the gross-error model accounts for them)
-SHARED_GATE = 0.1
+#: errors larger than this (body sizes) are gross ones, left out of the statistics of how
+#: errors hang together (autocorrelation, per-series bias, joint coherence, shared error;
+#: the gross-error model accounts for them)
+INLIER_GATE = 0.1
 #: frames of visible inlier detections a (person, view, keypoint) series needs for its mean
 #: error (the per-series bias) to be measured
 BIAS_MIN_FRAMES = 30
@@ -153,12 +154,13 @@ def measure(kp, j2d, vis) -> dict:
     out["autocorr"] = {}
     for lag in LAGS:
         a, b = ev[:, :, :-lag], ev[:, :, lag:]
-        m = np.isfinite(a) & np.isfinite(b) & (np.abs(a) < 0.1) & (np.abs(b) < 0.1)
+        m = np.isfinite(a) & np.isfinite(b) & (np.abs(a) < INLIER_GATE) & (np.abs(b) < INLIER_GATE)
         den = np.sqrt(np.sum(a[m] ** 2) * np.sum(b[m] ** 2))
         out["autocorr"][lag] = float(np.sum(a[m] * b[m]) / den) if den > 0 else float("nan")
     # the per-series bias: each (person, view, keypoint)'s mean visible inlier error over the
     # sequence (>= BIAS_MIN_FRAMES frames), its median norm
-    ev_in = np.where((np.abs(ev0) < 0.1).all(-1, keepdims=True), ev0, np.nan)
+    inlier = (np.abs(ev0) < INLIER_GATE).all(-1, keepdims=True)
+    ev_in = np.where(inlier, ev0, np.nan)
     n_in = np.isfinite(ev_in[..., 0]).sum(2)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -167,7 +169,7 @@ def measure(kp, j2d, vis) -> dict:
     out["bias_median"] = float(np.median(sm)) if sm.size else float("nan")
     # coherence: correlation of the (series-mean-removed) errors of neighbouring joints in one
     # detection, per coordinate, averaged over the skeleton's bones
-    evc = np.where((np.abs(ev0) < 0.1).all(-1, keepdims=True), ev, np.nan)
+    evc = np.where(inlier, ev, np.nan)
     corr = []
     for j, par in enumerate(H36M_PARENTS):
         if par < 0:
@@ -223,7 +225,7 @@ def measure(kp, j2d, vis) -> dict:
 
 def shared_stats(pairs) -> dict:
     """How much of a detector's error the views share, per keypoint: for visible, detected
-    inlier joints (error < SHARED_GATE body sizes) seen so by >= 3 views, the error
+    inlier joints (error < INLIER_GATE body sizes) seen so by >= 3 views, the error
     triangulated (:func:`geometry.keypoints.shared_errors`). ``pairs``: (kp, CalSeq) per
     sequence, pooled. Returns per keypoint (17 lists, mm): ``shared`` median |s|,
     ``per_view`` median error of one view, ``residual`` median per-view residual, and the
@@ -232,7 +234,7 @@ def shared_stats(pairs) -> dict:
     for kp, cs in pairs:
         cam = cs.d.cameras
         rel = np.linalg.norm(kp[..., :2] - cs.j2, axis=-1) / body_size_px(cs.j2)[..., None]
-        use = (cs.vis == VISIBLE) & (np.nan_to_num(kp[..., 2]) > 0) & (rel < SHARED_GATE)
+        use = (cs.vis == VISIBLE) & (np.nan_to_num(kp[..., 2]) > 0) & (rel < INLIER_GATE)
         s, e, r = shared_errors(kp, cs.points3d, cam["K"], cam["R"], cam["t"], use)
         n = np.linalg.norm(s, axis=-1)
         for j in range(17):
@@ -439,7 +441,6 @@ def refine(prof: DetectorNoise, mp: dict, seqs: list[CalSeq], weights, rounds: i
               f"other detection {cs['other']['detection_rate']:.3f} "
               f"(target {cls_t['other']['detection_rate']:.3f}), snaps {sim['snap_rate']:.3f} (target {mp['snap_rate']:.3f})",
               flush=True)
-
     return prof
 
 
@@ -502,7 +503,6 @@ def fit_offsets(seqs, dets) -> tuple[np.ndarray, np.ndarray]:
 
 def keypoint_table(offsets, resid) -> str:
     """Markdown: each keypoint's offset (mm, bone frame) and the median residual it removes."""
-    from geometry.skeleton import H36M_JOINTS
     lines = ["| keypoint | offset x / y / z (mm, bone frame) | |offset| mm | median residual before -> after (mm) |",
              "|---|---|---|---|"]
     for j, n in enumerate(H36M_JOINTS):
@@ -578,7 +578,6 @@ def table(rows: dict) -> str:
 def shared_table(rows: dict) -> str:
     """Markdown: per keypoint, the error all views share (triangulated, :func:`shared_stats`)
     and one view's error, mm, per detector."""
-    from geometry.skeleton import H36M_JOINTS
     names = list(rows)
     lines = ["| keypoint | " + " | ".join(f"{n}: shared / one view (mm)" for n in names) + " |",
              "|" + "---|" * (len(names) + 1)]

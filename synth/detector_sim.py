@@ -63,11 +63,14 @@ are drawn in a fixed order with shapes that depend only on (S, C, T), never on t
 from __future__ import annotations
 
 import warnings
+from functools import lru_cache
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import convolve1d, gaussian_filter1d
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import shortest_path
 from scipy.special import ndtr, ndtri
 
 from geometry.camera import project_points
@@ -398,23 +401,12 @@ def body_size_px(joints2d) -> np.ndarray:
 
 def _skeleton_hops() -> np.ndarray:
     """(17, 17) number of bones between two H36M joints along the skeleton tree."""
-    n = len(H36M_PARENTS)
-    hops = np.full((n, n), n, dtype=np.int64)
-    for a in range(n):
-        hops[a, a] = 0
-        frontier, seen = [a], {a}
-        while frontier:
-            nxt = []
-            for u in frontier:
-                for v in [H36M_PARENTS[u]] + [c for c in range(n) if H36M_PARENTS[c] == u]:
-                    if v >= 0 and v not in seen:
-                        seen.add(v)
-                        hops[a, v] = hops[a, u] + 1
-                        nxt.append(v)
-            frontier = nxt
-    return hops
+    child = [j for j, p in enumerate(H36M_PARENTS) if p >= 0]
+    bones = csr_matrix((np.ones(len(child)), (child, [H36M_PARENTS[j] for j in child])), shape=(N_JOINTS, N_JOINTS))
+    return shortest_path(bones, directed=False, unweighted=True).astype(np.int64)
 
 
+@lru_cache(maxsize=8)
 def _joint_mixing(rho: float) -> np.ndarray:
     """(17, 17) lower-triangular L with ``L @ L.T = rho ** hops``: mixes independent unit
     normals per joint into ones correlated along the skeleton (an exponential kernel of
