@@ -465,7 +465,15 @@ def fit_gross_share(prof: DetectorNoise, target_mm: float, seqs: list[CalSeq]) -
     ``target_mm``) on the calibration set, bisection on log(scale) in [0.01, 1]. The
     quantile fit alone makes gross errors too common: BlazePose's worst joints come in few
     person-frames and with lower confidence, so they cost triangulation far less (on this
-    set: 207 mm simulated vs 73 mm real at scale 1)."""
+    set: 207 mm simulated vs 73 mm real at scale 1).
+
+    Tried and rejected on the validation criterion (2026-12-18; per-sequence agreement of
+    FLEX and FLEX + fit with BlazePose on this set, median |sim / mediapipe - 1|, shipped
+    profile 0.12 / 0.26): matching the *median* sequence instead of the mean (the mean is
+    dominated by BlazePose's worst sequence, crossing_s21001 272 mm, the others 60-99 mm):
+    scale 0.27, 0.18 / 0.37, fewer gross errors made the sim kinder still; refitting the
+    temporal model inside :func:`refine` to the measured autocorrelation: unstable (ran to
+    the grid's edges, other-occluded detection rate 26.6% off), 0.14 / 0.26."""
     from dataclasses import replace
 
     def cost(k):

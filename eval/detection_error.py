@@ -15,6 +15,8 @@ are detected within 10% of the body size ("good").
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from synth.detector_sim import body_size_px
@@ -23,6 +25,12 @@ CLASSES = {0: "visible", 1: "self_occluded", 2: "other_occluded"}
 CLASS_LABELS = {"visible": "visible", "self_occluded": "self-occluded", "other_occluded": "other-person-occluded"}
 GOOD_FRAC = 0.10
 CONFIDENT = 0.5
+#: a detection is one of the person it is labelled with only if the median error of its
+#: detected joints is at most this many body sizes (the diagonal of the person's 2D joint
+#: extent, ~1.1 x its height: 0.2 is ~35 cm on an adult); beyond, it is a false detection
+#: (a "person" made of parts of both, or of the background). On BlazePose's tracked boxes
+#: of the calibration set 2.8% of the labelled detections are beyond it, 92% within 0.06.
+MATCH_GATE = 0.2
 
 
 def joint_errors(kp, joints2d, visibility) -> dict:
@@ -40,6 +48,23 @@ def joint_errors(kp, joints2d, visibility) -> dict:
         ok = sel & det & np.isfinite(err)
         out[name] = {"n": int(sel.sum()), "px": err[ok], "rel": (err / size)[ok], "conf": kp[..., 2][ok]}
     return out
+
+
+def matches_person(kp, joints2d, gate: float = MATCH_GATE) -> np.ndarray:
+    """(S, C, T) bool: the detection ``kp[s, c, t]`` is a detection of subject ``s`` (median
+    error of its detected joints <= ``gate`` body sizes); False also where there is no
+    detection. For identity scoring only: a detector with identities attached (mediapipe's
+    tracked boxes are labelled by pose, one-to-one) labels every detection, also one that
+    is nobody; scoring such a false detection as its label's identity counted ID switches
+    that are false positives (eval.tracking.shuffle_people's ``unmatched``).
+    ``kp`` (S, C, T, 17, 3), ``joints2d`` (S, C, T, 17, 2) px."""
+    kp = np.asarray(kp, float)
+    j2 = np.asarray(joints2d, float)
+    det = (np.nan_to_num(kp[..., 2]) > 0) & np.isfinite(kp[..., :2]).all(-1) & np.isfinite(j2).all(-1)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # rows without a detected joint: NaN, no match
+        median = np.nanmedian(np.where(det, np.linalg.norm(kp[..., :2] - j2, axis=-1), np.nan), axis=-1)
+    return det.any(-1) & (median <= gate * body_size_px(j2))
 
 
 def summarize(raw_list) -> dict:

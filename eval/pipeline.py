@@ -24,7 +24,7 @@ from . import mediapipe_detector as MD
 from . import metrics as M
 from .appearance import sequence_appearance
 from .baselines import subject_frames, world_to_camera_root_relative
-from .detection_error import joint_errors
+from .detection_error import joint_errors, matches_person
 from .methods import METHODS, MethodInput, run_methods  # noqa: F401 (METHODS re-exported)
 from .tracking import (appearance_disagreement, associate_views, association_accuracy, identity_metrics,
                        motion_disagreement, oracle_association, shuffle_people, track_features, track_view,
@@ -214,7 +214,10 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
     if not cfg.appearance:
         appearance = None
     det_err = joint_errors(kp_true, gt["joints2d"], gt["visibility"])
-    dets, true_id, *feats = shuffle_people(kp_true, _seq_rng(d.path.name, cfg.seed, "shuffle"), features=appearance)
+    # identities are scored on real detections only: a detection that is nobody (mediapipe's
+    # labels are attached by pose, every detection gets one) is a false positive, not a switch
+    dets, true_id, *feats = shuffle_people(kp_true, _seq_rng(d.path.name, cfg.seed, "shuffle"), features=appearance,
+                                           unmatched=~matches_person(kp_true, gt["joints2d"]))
     feats = feats[0] if feats else None
     # both trackers run and are scored; cfg.tracker's tracks feed everything downstream
     tracks, assigned, ident = [], [], {"per_view": [], "tracker": cfg.tracker, "appearance": feats is not None,

@@ -95,7 +95,7 @@ def pose_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 # --- 1. detections without identities ------------------------------------------------------
-def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS, features=None) -> tuple:
+def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS, features=None, unmatched=None) -> tuple:
     """Drop the identities of the detector's output.
 
     Args:
@@ -105,13 +105,17 @@ def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS, features=None) -> tupl
             of its joints have confidence > 0 there (default 4).
         features: optional (S, C, T, F) per-detection appearance (``eval.appearance``),
             shuffled with the detections.
+        unmatched: optional (S, C, T) bool, detections that are nobody although the
+            detector labelled them ``s`` (``eval.detection_error.matches_person`` False):
+            they stay in ``dets`` (the tracker sees them) with true id -1, which
+            :func:`identity_metrics` scores as false positives, not as subject ``s``.
 
     Returns:
         ``(dets, true_id)``: lists of lists indexed ``[c][t]``; ``dets[c][t]`` is a
         (N, 17, 3) float array of the detected people in random order, ``true_id[c][t]``
         the (N,) int array of their hidden subject indices (``dets[c][t][i]`` is
-        ``kp[true_id[c][t][i], c, t]``); with ``features``, ``(dets, true_id, feats)``,
-        ``feats[c][t]`` (N, F) in the rows' order.
+        ``kp[true_id[c][t][i], c, t]``, true id -1 where ``unmatched``); with ``features``,
+        ``(dets, true_id, feats)``, ``feats[c][t]`` (N, F) in the rows' order.
     """
     kp = np.asarray(kp, dtype=float)
     if kp.ndim != 5 or kp.shape[-2:] != (N_JOINTS, 3):
@@ -124,6 +128,10 @@ def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS, features=None) -> tupl
         features = np.asarray(features, dtype=float)
         if features.shape[:3] != (S, C, T) or features.ndim != 4:
             raise ValueError(f"features: expected ({S}, {C}, {T}, F) like kp, got {features.shape}")
+    if unmatched is not None:
+        unmatched = np.asarray(unmatched, dtype=bool)
+        if unmatched.shape != (S, C, T):
+            raise ValueError(f"unmatched: expected ({S}, {C}, {T}) like kp, got {unmatched.shape}")
     dets, ids, feats = [], [], []
     for c in range(C):
         dc, ic, fc = [], [], []
@@ -131,7 +139,7 @@ def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS, features=None) -> tupl
             s = np.flatnonzero(keep[:, c, t])
             s = s[rng.permutation(len(s))]
             dc.append(kp[s, c, t].copy())
-            ic.append(s.astype(np.int64))
+            ic.append(s.astype(np.int64) if unmatched is None else np.where(unmatched[s, c, t], -1, s).astype(np.int64))
             if features is not None:
                 fc.append(features[s, c, t].copy())
         dets.append(dc)
@@ -403,7 +411,9 @@ def identity_metrics(assigned, true_id) -> dict:
     The ground-truth objects of frame t are the detected people ``true_id[t]`` (a person
     :func:`shuffle_people` dropped is not an object: this measures the association of the
     detections, not detection recall); the hypotheses are the tracks with a detection at
-    t, and a track matches exactly the true identity of the detection it took.
+    t, and a track matches exactly the true identity of the detection it took. A detection
+    of true id -1 (a false detection, :func:`shuffle_people`'s ``unmatched``) is no object:
+    the track that took it scores a false positive, no identity's switch.
 
     Args:
         assigned: (n_tracks, T) int from :func:`track_view` (-1: none).
@@ -436,10 +446,11 @@ def identity_metrics(assigned, true_id) -> dict:
         hyps = np.flatnonzero(assigned[:, t] >= 0)
         if np.any(assigned[hyps, t] >= len(ids)):
             raise ValueError(f"assigned[:, {t}] refers to a detection beyond the {len(ids)} of true_id[{t}]")
-        gts = np.unique(ids)
+        gts = np.unique(ids[ids >= 0])
         dist = np.full((len(gts), len(hyps)), np.nan)
         for h, k in enumerate(hyps):
-            dist[np.searchsorted(gts, ids[assigned[k, t]]), h] = 0.0
+            if ids[assigned[k, t]] >= 0:
+                dist[np.searchsorted(gts, ids[assigned[k, t]]), h] = 0.0
         acc.update(gts.tolist(), hyps.tolist(), dist)
     mh = mm.metrics.create()
     with warnings.catch_warnings():

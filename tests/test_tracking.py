@@ -144,6 +144,36 @@ def test_identity_metrics_hand_made_case():
     assert m["mota"] == pytest.approx(1 - (1 + 0 + 3) / 11)
 
 
+def test_false_detection_is_a_false_positive_not_two_switches():
+    # one view, 6 frames: subject 1 at x = 100 (track 0), subject 0 at x = 300 (track 1);
+    # at t = 3 both are missed and the only detection is a "person" at x = 160 made of
+    # parts of both, which the detector labelled subject 0 (BlazePose's tracked boxes are
+    # labelled by pose, every detection gets a label); the nearest-pose rule gives it to
+    # track 0 (60 px from its last pose, 140 from track 1's)
+    from eval.detection_error import matches_person
+    xs = np.array([[[300.0] * 6], [[100.0] * 6]])
+    j2 = _people(xs)[..., :2]  # (2, 1, 6, 17, 2) the truth
+    kp = _people(xs)
+    kp[:, 0, 3] = (np.nan, np.nan, 0.0)
+    kp[0, 0, 3] = _people(np.array([[[160.0]]]))[0, 0, 0]
+    kp[1, 0, 2, :, 0] += 16.0  # 16 px off (0.1 body sizes): a real, if poor, detection
+    ok = matches_person(kp, j2)
+    # body size: the template's diagonal, hypot(44, 155) = 161 px; gate 0.2 x 161 = 32 px:
+    # the false detection is 140 px from subject 0's joints, the poor one 16 px from its own
+    assert ok[:, 0, [0, 1, 2, 4, 5]].all() and not ok[0, 0, 3] and not ok[1, 0, 3]
+    for unmatched, switches, fp in ((None, 2, 0), (~ok, 0, 1)):
+        dets, ids = shuffle_people(kp, np.random.default_rng(0), unmatched=unmatched)
+        assert ids[0][3].tolist() == ([0] if unmatched is None else [-1])
+        _, asg = track_view(dets[0], n_tracks=2)
+        assert asg[:, 3].tolist() == [0, -1]  # track 0 takes the false detection
+        m = identity_metrics(asg, ids[0])
+        # scored as subject 0: subject 0 moves to track 0 at t = 3 and back at t = 4 (2
+        # switches, none real); scored as nobody: one false positive, no switch
+        assert m["id_switches"] == switches and m["num_false_positives"] == fp
+    with pytest.raises(ValueError, match="unmatched"):
+        shuffle_people(kp, 0, unmatched=np.zeros((2, 1, 5), bool))
+
+
 def _views_with_offsets(C, T=6):
     """Per-subject true tracks: subject s sits at y = 100 + 150 s in every view."""
     x = np.arange(C * 2 * T, dtype=float).reshape(2, C, T) % 50 + 100
