@@ -221,7 +221,8 @@ class RobustTracking:
     """Settings of :func:`track_view_robust`, chosen on the validation namespace (the
     detector-calibration set, specs/detector_calibration.yaml, mediapipe tracked boxes:
     32 settings of appearance weight 0-2, gates and motion on/off; ID switches over its 6
-    sequences x 4 views: naive rule 14, worst view 10; these defaults 8, worst view 4).
+    sequences x 4 views: naive rule 14, worst view 10; these defaults 8, worst view 4; scored
+    as since 2026-12-18, false detections as false positives: naive 8 / 4, robust 4 / 4).
 
     Costs are relative: pose distance (px) over the track's 2D body size (its median
     joint-to-centroid distance x 4, ~ the body's height), appearance as the Hellinger

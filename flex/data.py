@@ -17,7 +17,8 @@ from tqdm import tqdm
 from geometry.camera import camera_to_subject, subject_frame_rotation
 from geometry.rotations import matrix_to_quat, quat_to_matrix
 
-from synth.detector_sim import DetectorNoise, detector_profile, oracle_detections, simulate_detections
+from synth.detector_sim import (DetectorNoise, detector_profile, keypoint_offsets, oracle_detections, simulate_detections,
+                                simulate_sequence)
 from synth.motion.bvh import bvh_to_h36m, retarget
 from synth.motion.library import SCENES, Scene, make_scene, scene_rng
 from synth.seeds import train_seed
@@ -144,7 +145,7 @@ def _unit2(rng):
 
 def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_views: int,
                   detector: str = "sim", noise_scale: float = 1.0, subject: int | None = None,
-                  start: int | None = None, views=None, noise=None) -> dict:
+                  start: int | None = None, views=None, noise=None, offsets=None) -> dict:
     """One training example (numpy), from a random subject / window / view subset.
 
     Returns kp (V, W, 17, 3) px + confidence; joints_cam (V, W, 17, 3) root-relative metres
@@ -157,7 +158,12 @@ def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_vie
     rotations (W, 20, 4); bones (10,); contact (W, 2).
 
     ``noise``: the simulated detector's DetectorNoise before ``noise_scale`` (default: the
-    ``ideal`` profile, the one the shipped weights were trained with).
+    ``ideal`` profile, the one the shipped weights were trained with). ``offsets``: where
+    the imitated detector aims (``synth.detector_sim.keypoint_offsets``, (17, 3) m), None:
+    at the rig's joints. With offsets or a shared 3D error (``noise.shared_3d_m``) the 2D
+    comes from ``simulate_sequence``, as in the evaluator: the network sees BlazePose-like
+    keypoints and learns the rig's joints from them; otherwise from
+    ``simulate_detections`` (the random stream of earlier versions).
     """
     S, C, T = ps.visibility.shape[:3]
     s = int(rng.integers(S)) if subject is None else subject
@@ -167,7 +173,13 @@ def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_vie
     j2 = ps.joints2d[:, v, sl]
     vis = ps.visibility[:, v, sl]
     if detector == "sim":
-        kp_all = simulate_detections(j2, vis, rng, (DetectorNoise() if noise is None else noise).scaled(noise_scale))
+        noise = (DetectorNoise() if noise is None else noise).scaled(noise_scale)
+        if offsets is not None or np.any(np.asarray(noise.shared_3d_m) > 0):
+            gt_w = {"rotations": ps.rotations[:, sl], "bone_lengths": ps.bones, "root_pos": ps.joints3d[:, sl, 0],
+                    "joints2d": j2, "visibility": vis}
+            kp_all = simulate_sequence(gt_w, {"K": ps.K[v, sl], "R": ps.R[v, sl], "t": ps.t[v, sl]}, rng, noise, offsets)
+        else:
+            kp_all = simulate_detections(j2, vis, rng, noise)
     else:
         kp_all = oracle_detections(j2, vis)
     kp = kp_all[s]
@@ -214,6 +226,7 @@ class Pool:
         self.p_second, self.min_frames = float(p_second), min_frames
         self.human_share = float(human_share)
         self.noise = detector_profile(noise_profile)
+        self.offsets = keypoint_offsets(noise_profile)
         self.bvh_files = [str(f) for f in bvh_files]
         listed = set(self.bvh_files)
         self.partners = {f: str(q) for f in self.bvh_files if (q := partner_of(f)) is not None and str(q) in listed}
@@ -257,7 +270,8 @@ class Pool:
             ps = self.items[int(self.rng.integers(len(self.items)))]
             det = "sim" if self.rng.random() < p_sim else "gt"
             out.append(sample_window(ps, self.rng, window, n_views, detector=det,
-                                     noise_scale=float(self.rng.uniform(0.5, 1.5)), noise=self.noise))
+                                     noise_scale=float(self.rng.uniform(0.5, 1.5)), noise=self.noise,
+                                     offsets=self.offsets))
         return {k: np.stack([o[k] for o in out]) for k in out[0]}
 
 

@@ -167,3 +167,30 @@ def test_roots_in_front_rejects_a_root_behind_a_camera(tmp_path):
     cam0 = -np.einsum("ji,j->i", ps.R[0, 10], ps.t[0, 10])   # camera centre, world
     ps.joints3d[0, 10, 0] = cam0
     assert not roots_in_front(ps)
+
+
+def test_training_windows_aim_where_the_calibrated_detector_does():
+    """flex.data.sample_window with the calibrated profile's keypoint offsets: the network's
+    input is BlazePose-like keypoints (the neck ~6 cm forward of the rig's, the ankles ~4 cm
+    up the shin), its targets stay the rig's joints; the ideal profile keeps exact joints."""
+    from dataclasses import replace
+
+    from synth.detector_sim import DetectorNoise, detector_keypoints_2d, detector_profile, keypoint_offsets
+    ps = generate("boxing", 3, 40, 4)
+    off = keypoint_offsets("calibrated")
+    exact = replace(detector_profile("calibrated"), shared_3d_m=0.0).scaled(0.0)  # no noise: only the aim
+    a = T.sample_window(ps, np.random.default_rng(0), 32, 4, subject=0, start=4, views=[0, 1, 2, 3], noise=exact,
+                        offsets=off)
+    b = T.sample_window(ps, np.random.default_rng(0), 32, 4, subject=0, start=4, views=[0, 1, 2, 3],
+                        noise=DetectorNoise().scaled(0.0))
+    gt = {"rotations": ps.rotations, "bone_lengths": ps.bones, "root_pos": ps.joints3d[:, :, 0], "joints2d": ps.joints2d}
+    want = detector_keypoints_2d(gt, {"K": ps.K, "R": ps.R, "t": ps.t}, off)[0][:, 4:36]
+    shown = a["kp"][..., 2] > 0
+    assert shown.mean() > 0.5
+    np.testing.assert_allclose(a["kp"][..., :2][shown], want[shown], atol=1e-3)
+    # ... which is not the rig's joints: the neck (9, 59 mm forward) and the ankles (3, 6: 37
+    # mm up the shin) move by ~4-5 px in this 640x480 rig (measured 5.5, 4.6, 4.3)
+    d = np.median(np.linalg.norm(want - ps.joints2d[0][:, 4:36], axis=-1), axis=(0, 1))
+    assert d[9] > 3.0 and d[3] > 3.0 and d[6] > 3.0
+    np.testing.assert_allclose(b["kp"][..., :2][b["kp"][..., 2] > 0], ps.joints2d[0][:, 4:36][b["kp"][..., 2] > 0], atol=1e-6)
+    np.testing.assert_array_equal(a["joints_subj"], b["joints_subj"])  # same targets
