@@ -24,7 +24,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DETECTORS = ("mediapipe", "sim", "gt")
-METHODS = {"flex": "FLEX", "flex_fit": "FLEX + fit", "triangulation_exact": "tri exact"}
+METHODS = {"flex": "FLEX", "flex_fit": "FLEX + fit", "triangulation_exact": "tri exact",
+           "triangulation_exact_ransac": "tri exact RANSAC"}
 
 
 def run_eval(root: Path, out: Path, extra) -> dict:
@@ -56,11 +57,12 @@ def rows_of(reps: dict) -> list[dict]:
 
 
 def markdown(rows) -> str:
-    head = ["sequence", "2D", "FLEX", "FLEX + fit", "tri exact", "FLEX metric", "FLEX + fit metric",
+    head = ["sequence", "2D", "FLEX", "FLEX + fit", "tri exact", "tri exact RANSAC", "FLEX metric", "FLEX + fit metric",
             "ID sw. naive / robust (worst view)", "association"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         out.append(f"| {r['sequence']} | {r['detector']} | {r['flex']:.1f} | {r['flex_fit']:.1f} | {r['triangulation_exact']:.1f} | "
+                   f"{r['triangulation_exact_ransac']:.1f} | "
                    f"{r['flex_metric']:.1f} | {r['flex_fit_metric']:.1f} | "
                    f"{r['idsw_naive_max_view']} / {r['idsw_robust_max_view']} | {r['association']:.2f} |")
     return "\n".join(out)

@@ -74,8 +74,9 @@ def subject_frames(root_world, R, t):
     return subject_frame_rotation(world_to_cam(root_world[:, None], R, t)[..., 0, :])
 
 
-def triangulated_joints(kp, cams, rel_sigma: float, rng):
-    """DLT triangulation with exact (rel_sigma = 0) or perturbed extrinsics, expressed in
-    each (true) camera frame, root-relative. Returns (C, T, 17, 3) and valid (T, 17)."""
-    X, valid = triangulation_baseline(kp, cams, rel_sigma=rel_sigma, rng=rng)
+def triangulated_joints(kp, cams, rel_sigma: float, rng, robust: bool = False):
+    """DLT triangulation (``robust``: two-view RANSAC, then DLT of the inliers) with exact
+    (rel_sigma = 0) or perturbed extrinsics, expressed in each (true) camera frame,
+    root-relative. Returns (C, T, 17, 3) and valid (T, 17)."""
+    X, valid = triangulation_baseline(kp, cams, rel_sigma=rel_sigma, rng=rng, robust=robust)
     return world_to_camera_root_relative(X, cams["R"], cams["t"]), valid

@@ -55,9 +55,9 @@ def _flex_fit(x: MethodInput) -> np.ndarray:
     return _missing(x) if x.flex_output is None else x.model.reconstruct(x.kp, refine=True, fit=x.fit).joints3d
 
 
-def _triangulation(rel_sigma: float) -> Callable[[MethodInput], np.ndarray]:
+def _triangulation(rel_sigma: float, robust: bool = False) -> Callable[[MethodInput], np.ndarray]:
     def run(x: MethodInput) -> np.ndarray:
-        return camera_to_subject(triangulated_joints(x.kp, x.cameras, rel_sigma, x.rng)[0], x.R_subj)
+        return camera_to_subject(triangulated_joints(x.kp, x.cameras, rel_sigma, x.rng, robust=robust)[0], x.R_subj)
     return run
 
 
@@ -69,6 +69,8 @@ REGISTRY: tuple[Method, ...] = (
     Method("flex", "FLEX", _flex),
     Method("flex_fit", "FLEX + multi-view 2D fit", _flex_fit),
     Method("triangulation_exact", "triangulation (exact cameras)", _triangulation(0.0)),
+    # not the paper's: the same cameras, robust to one view's gross detection error
+    Method("triangulation_exact_ransac", "triangulation (exact cameras, RANSAC)", _triangulation(0.0, robust=True)),
     Method("triangulation_perturbed_3pct", "triangulation (3% perturbed)", _triangulation(0.03)),
     Method("triangulation_perturbed_4pct", "triangulation (4% perturbed)", _triangulation(0.04)),
     Method("flex_mono_avg", "averaged monocular", _mono_avg),

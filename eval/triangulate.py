@@ -5,6 +5,9 @@ extrinsics and given extrinsics perturbed by 3% and 4%. This module provides
 
 * :func:`triangulate_dlt` -- confidence-weighted linear DLT (no non-linear refinement),
   vectorised over frames and joints with one batched SVD;
+* :func:`triangulate_ransac` -- the same made robust to a view's gross detection error
+  (exhaustive two-view RANSAC, then DLT of the inliers): not the paper's baseline, the one a
+  real detector's outliers call for;
 * :func:`perturb_extrinsics` -- the perturbation protocol;
 * :func:`triangulation_baseline` -- both together, on arrays as read from ``cameras.npz``.
 
@@ -13,9 +16,13 @@ Conventions are those of ``geometry.camera`` / ``docs/format.md``: OpenCV pinhol
 """
 from __future__ import annotations
 
+import warnings
+
 import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from geometry.camera import project_points
 
 # Undistortion: iterate to convergence rather than OpenCV's default 5 iterations, which
 # leaves errors of ~1e-4 (normalised units) for strong distortion at the image border.
@@ -120,6 +127,63 @@ def triangulate_dlt(kp, K, R, t, dist=None, min_views: int = 2, min_conf: float 
     return X, valid
 
 
+#: a view is an inlier of a two-view hypothesis when the hypothesis reprojects within this
+#: share of the detected person's 2D size (the diagonal of its joints' extent in that view).
+#: Chosen on validation (BlazePose, true identities, the 8 sequences of
+#: specs/detector_calibration.yaml and specs/tracking_validation.yaml, mean MPJPE): 0.05 /
+#: 0.1 / 0.2 / 0.3 -> 52.4 / 51.1 / 54.1 / 55.8 mm; the plain DLT 95.6.
+RANSAC_INLIER_FRAC = 0.1
+
+
+def triangulate_ransac(kp, K, R, t, dist=None, inlier_frac: float = RANSAC_INLIER_FRAC, min_conf: float = 0.05):
+    """Outlier-robust triangulation: every pair of usable views proposes a point (DLT of
+    the two), the views whose detection it reprojects within ``inlier_frac`` of the
+    person's 2D size in that view are its inliers, the pair with the most inliers wins (ties:
+    the smaller summed reprojection error of its inliers), and the point is the
+    confidence-weighted DLT (:func:`triangulate_dlt`) of the winner's inliers. All C (C - 1)
+    / 2 pairs are tried (exhaustive RANSAC, deterministic). A detector's gross error in one
+    view (a limb of the other person, a flipped leg) then costs that view, not the point.
+
+    Args and returns as :func:`triangulate_dlt` (``kp`` (C, T, J, 3) px + confidence);
+    the person's 2D size per view and frame comes from ``kp`` itself.
+    """
+    kp = np.asarray(kp, dtype=float)
+    if kp.ndim != 4 or kp.shape[-1] != 3:
+        raise ValueError(f"triangulate_ransac: kp must be (C, T, J, 3), got {kp.shape}")
+    C, T, J, _ = kp.shape
+    Kf, Rf, tf = _per_frame(K, C, T, (3, 3)), _per_frame(R, C, T, (3, 3)), _per_frame(t, C, T, (3,))
+    usable = np.isfinite(kp).all(axis=-1) & (kp[..., 2] > min_conf)          # (C, T, J)
+    xy = np.where(usable[..., None], kp[..., :2], np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a view with no usable joint: size NaN
+        size = np.hypot(*np.moveaxis(np.nanmax(xy, -2) - np.nanmin(xy, -2), -1, 0))  # (C, T)
+    gate = inlier_frac * size[..., None]                                      # (C, T, 1)
+    d = None if dist is None else np.asarray(dist, float)[:, None]
+    best_n = np.zeros((T, J), int)
+    best_err = np.full((T, J), np.inf)
+    best_in = np.zeros((C, T, J), bool)
+    for a in range(C):
+        for b in range(a + 1, C):
+            pair = kp.copy()
+            pair[[c for c in range(C) if c not in (a, b)], ..., 2] = 0.0
+            X, ok = triangulate_dlt(pair, Kf, Rf, tf, dist=dist, min_conf=min_conf)
+            uv, _ = project_points(np.nan_to_num(X)[None], Kf, Rf, tf, d)    # (C, T, J, 2)
+            err = np.linalg.norm(uv - kp[..., :2], axis=-1)
+            inl = usable & ok[None] & (err <= gate)
+            n = inl.sum(0)
+            e = np.where(inl, err, 0.0).sum(0)
+            better = (n > best_n) | ((n == best_n) & (n > 0) & (e < best_err))
+            best_n = np.where(better, n, best_n)
+            best_err = np.where(better, e, best_err)
+            best_in = np.where(better[None], inl, best_in)
+    final = kp.copy()
+    final[..., 2] = np.where(best_in, kp[..., 2], 0.0)
+    X, valid = triangulate_dlt(final, Kf, Rf, tf, dist=dist, min_conf=min_conf)
+    valid &= best_n >= 2
+    X[~valid] = np.nan
+    return X, valid
+
+
 def perturb_extrinsics(R, t, rel_sigma: float, rng):
     """Perturb camera extrinsics by a relative Gaussian, FLEX's protocol for Iskakov et al.
 
@@ -178,11 +242,13 @@ def perturb_extrinsics(R, t, rel_sigma: float, rng):
     return R_p, t_p
 
 
-def triangulation_baseline(kp, cams: dict, rel_sigma: float = 0.0, rng=None):
+def triangulation_baseline(kp, cams: dict, rel_sigma: float = 0.0, rng=None, robust: bool = False):
     """Triangulate ``kp`` (C, T, J, 3) with the cameras of ``cams`` (K, R, t, dist as in
     ``cameras.npz``), perturbing the extrinsics first when ``rel_sigma > 0`` (seeded by
-    ``rng``). Returns (X (T, J, 3) world metres, valid (T, J))."""
+    ``rng``); ``robust``: :func:`triangulate_ransac` instead of the plain DLT. Returns
+    (X (T, J, 3) world metres, valid (T, J))."""
     R, t = np.asarray(cams["R"], float), np.asarray(cams["t"], float)
     if rel_sigma > 0:
         R, t = perturb_extrinsics(R, t, rel_sigma, rng)
-    return triangulate_dlt(kp, cams["K"], R, t, dist=cams["dist"] if "dist" in cams else None)
+    solve = triangulate_ransac if robust else triangulate_dlt
+    return solve(kp, cams["K"], R, t, dist=cams["dist"] if "dist" in cams else None)

@@ -199,3 +199,27 @@ def test_batched_mixed_distortion_exact():
     kp[0] = _observe(X, K[:1], R[:1], t[:1], dist[:1])[0]
     Xh, valid = triangulate_dlt(kp, K, R, t, dist)
     assert valid.all() and np.abs(Xh - X).max() < 1e-5
+
+
+def test_ransac_rejects_one_views_gross_error():
+    # 4 cameras, 17 points spread like a body (~1.6 m extent, ~300-500 px on these images);
+    # view 2's detection of every joint is 150 px off (a limb of the other person): the
+    # confidence-weighted DLT is pulled centimetres away, RANSAC drops that view and is exact
+    from eval.triangulate import triangulate_ransac
+    K, R, t = _rig(4, T=3, seed=7)
+    X = _points(3, 17, seed=7)
+    kp = _observe(X, K, R, t)
+    exact, ok = triangulate_ransac(kp, K, R, t)
+    assert ok.all() and np.abs(exact - X).max() < 1e-6  # no outlier: the DLT of all views
+    bad = kp.copy()
+    bad[2, :, :, 0] += 150.0
+    dlt, _ = triangulate_dlt(bad, K, R, t)
+    robust, ok = triangulate_ransac(bad, K, R, t)
+    assert np.linalg.norm(dlt - X, axis=-1).min() > 0.01
+    assert ok.all() and np.abs(robust - X).max() < 1e-6
+    # two views left: no pair has a third view to agree with; the pair is used as it is
+    two = kp[:2].copy()
+    X2, ok2 = triangulate_ransac(two, K[:2], R[:2], t[:2])
+    assert ok2.all() and np.abs(X2 - X).max() < 1e-6
+    with pytest.raises(ValueError, match="triangulate_ransac"):
+        triangulate_ransac(kp[..., :2], K, R, t)
