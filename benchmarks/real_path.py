@@ -7,10 +7,11 @@ Each ROOT is a rendered sequence or a folder of them (test seeds: synth.seeds.TE
 --detector mediapipe,sim,gt`` (mediapipe with tracked boxes: the real path; sim with the
 calibrated profile; detections are cached, a second run only rescores) and prints, per
 sequence and 2D source: MPJPE (bone-rescaled, the paper's protocol, and metric) of FLEX,
-FLEX + fit and exact-camera triangulation, the ID switches of the naive and the robust
+FLEX + fit and exact-camera triangulation (the paper's DLT, and the outlier-robust
+RANSAC one with exact and 3%-perturbed cameras), the ID switches of the naive and the robust
 tracker (worst view) and the cross-view association accuracy, then checks the issue's
 goals: on mediapipe association 1.0, ID switches <= 4 in every view, FLEX + fit <= 60 mm,
-FLEX <= 80 mm, triangulation <= 80 mm; calibrated sim FLEX and FLEX + fit within 15% of
+FLEX <= 80 mm, triangulation (the paper's DLT) <= 80 mm; calibrated sim FLEX and FLEX + fit within 15% of
 mediapipe's.
 """
 from __future__ import annotations
@@ -25,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DETECTORS = ("mediapipe", "sim", "gt")
 METHODS = {"flex": "FLEX", "flex_fit": "FLEX + fit", "triangulation_exact": "tri exact",
-           "triangulation_exact_ransac": "tri exact RANSAC"}
+           "triangulation_exact_ransac": "tri exact RANSAC", "triangulation_perturbed_3pct_ransac": "tri 3% RANSAC"}
 
 
 def run_eval(root: Path, out: Path, extra) -> dict:
@@ -57,12 +58,12 @@ def rows_of(reps: dict) -> list[dict]:
 
 
 def markdown(rows) -> str:
-    head = ["sequence", "2D", "FLEX", "FLEX + fit", "tri exact", "tri exact RANSAC", "FLEX metric", "FLEX + fit metric",
+    head = ["sequence", "2D", "FLEX", "FLEX + fit", "tri exact", "tri exact RANSAC", "tri 3% RANSAC", "FLEX metric", "FLEX + fit metric",
             "ID sw. naive / robust (worst view)", "association"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         out.append(f"| {r['sequence']} | {r['detector']} | {r['flex']:.1f} | {r['flex_fit']:.1f} | {r['triangulation_exact']:.1f} | "
-                   f"{r['triangulation_exact_ransac']:.1f} | "
+                   f"{r['triangulation_exact_ransac']:.1f} | {r['triangulation_perturbed_3pct_ransac']:.1f} | "
                    f"{r['flex_metric']:.1f} | {r['flex_fit_metric']:.1f} | "
                    f"{r['idsw_naive_max_view']} / {r['idsw_robust_max_view']} | {r['association']:.2f} |")
     return "\n".join(out)

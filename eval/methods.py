@@ -73,6 +73,8 @@ REGISTRY: tuple[Method, ...] = (
     Method("triangulation_exact_ransac", "triangulation (exact cameras, RANSAC)", _triangulation(0.0, robust=True)),
     Method("triangulation_perturbed_3pct", "triangulation (3% perturbed)", _triangulation(0.03)),
     Method("triangulation_perturbed_4pct", "triangulation (4% perturbed)", _triangulation(0.04)),
+    # after the paper's entries: they draw their perturbations first, their numbers unchanged
+    Method("triangulation_perturbed_3pct_ransac", "triangulation (3% perturbed, RANSAC)", _triangulation(0.03, robust=True)),
     Method("flex_mono_avg", "averaged monocular", _mono_avg),
 )
 
