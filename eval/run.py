@@ -239,8 +239,9 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     t1 = rep["table1_mpjpe_mm"]
     print(f"evaluated {len(results)} sequence(s) in {time.perf_counter() - t0:.1f} s"
           + (f" ({len(skipped)} skipped)" if skipped else "") + f"; detector {rep['detector']['label']}; MPJPE (mm), mean over scenes:")
+    width = max(len(METHODS[m]) for m in t1) if t1 else 0
     for m in t1:
-        print(f"  {METHODS[m]:32s} {t1[m]['mean']:7.1f}")
+        print(f"  {METHODS[m]:{width}s} {t1[m]['mean']:7.1f}")
     print(f"wrote {files[1]} and {len(files) - 1} more files in {out}/")
     if skipped and not many:
         print(f"{len(skipped)} sequence(s) skipped, their reasons are in report.json (config.skipped) and above; "
