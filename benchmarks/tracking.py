@@ -49,23 +49,6 @@ def parse_variant(text: str):
     return replace(base, **kw)
 
 
-def switch_frames(assigned: np.ndarray, true_id) -> list[tuple[int, int]]:
-    """(frame, true id) where a true identity is matched to a different track than the one
-    it was last matched to (the CLEAR-MOT switch ``identity_metrics`` counts)."""
-    last: dict[int, int] = {}
-    out = []
-    for t in range(assigned.shape[1]):
-        ids = np.asarray(true_id[t]).reshape(-1)
-        for k in np.flatnonzero(assigned[:, t] >= 0):
-            s = int(ids[assigned[k, t]])
-            if s < 0:
-                continue  # a false detection (true id -1): no identity to switch
-            if s in last and last[s] != k:
-                out.append((t, s))
-            last[s] = int(k)
-    return out
-
-
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("roots", nargs="+", help="sequence folders or folders of sequences (rendered)")
@@ -84,10 +67,9 @@ def main():
     for text in a.set:
         variants[text] = parse_variant(text)
 
-    from eval.detection_error import matches_person
     from eval.mediapipe_detector import NoViews
-    from eval.pipeline import EvalConfig, _seq_rng, run_detector
-    from eval.tracking import identity_metrics, shuffle_people, track_view, track_view_robust
+    from eval.pipeline import EvalConfig, hide_identities, run_detector
+    from eval.tracking import identity_metrics, switch_frames, track_views
     from synth.io import read_sequence
     from synth.seeds import namespace
 
@@ -111,20 +93,15 @@ def main():
             print(f"{q.name}: skipped ({e})")
             continue
         S = kp.shape[0]
-        dets, true_id, feats = shuffle_people(kp, _seq_rng(q.name, cfg.seed, "shuffle"), features=info.get("appearance"),
-                                              unmatched=None if a.labels_as_given else ~matches_person(kp, d.gt["joints2d"]))
+        dets, true_id, feats = hide_identities(d, kp, cfg, info.get("appearance"), score_false_detections=not a.labels_as_given)
         ns = namespace(int(d.meta.get("seed", -1))) if "seed" in d.meta else "?"
         print(f"{q.name} ({ns} seed, {len(dets)} views x {len(dets[0])} frames)")
         for name, rc in variants.items():
             per_view = []
-            for c in range(len(dets)):
-                if rc is None:
-                    _, asg = track_view(dets[c], n_tracks=S)
-                else:
-                    _, asg = track_view_robust(dets[c], feats[c] if feats else None, n_tracks=S, cfg=rc)
+            for c, (_, asg) in enumerate(track_views(dets, feats, n_tracks=S, robust=rc)):
                 m = identity_metrics(asg, true_id[c])
                 per_view.append({"id_switches": m["id_switches"], "idf1": m["idf1"],
-                                 "switch_frames": [t for t, _ in switch_frames(asg, true_id[c])]})
+                                 "switch_frames": switch_frames(asg, true_id[c])})
             result[name][q.name] = per_view
             sw = [v["id_switches"] for v in per_view]
             print(f"  {name:28s} ID switches per view {sw} (total {sum(sw)}), IDF1 "

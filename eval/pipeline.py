@@ -26,9 +26,9 @@ from .appearance import sequence_appearance
 from .baselines import subject_frames, world_to_camera_root_relative
 from .detection_error import joint_errors, matches_person
 from .methods import METHODS, MethodInput, run_methods  # noqa: F401 (METHODS re-exported)
-from .tracking import (appearance_disagreement, associate_views, association_accuracy, identity_metrics,
-                       motion_disagreement, oracle_association, shuffle_people, track_features, track_view,
-                       track_view_robust)
+from .tracking import (RobustTracking, appearance_disagreement, associate_views, association_accuracy,
+                       identity_metrics, motion_disagreement, oracle_association, shuffle_people, track_features,
+                       track_views)
 
 #: the 2D sources; mediapipe needs the optional extra (eval/mediapipe_detector.py)
 DETECTORS = ("sim", "gt", "mediapipe")
@@ -164,6 +164,19 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
     raise ValueError(f"unknown detector {cfg.detector!r}; choose one of: {', '.join(DETECTORS)}")
 
 
+def hide_identities(d: SequenceData, kp_true, cfg: EvalConfig, appearance=None, score_false_detections: bool = True):
+    """The detections without their identities, as the trackers get them
+    (``tracking.shuffle_people``, seeded per sequence): ``(dets, true_id, feats)``, feats
+    None without ``appearance``. Identities are scored on real detections only: a detection
+    that is nobody (mediapipe's labels are attached by pose, every detection gets one;
+    ``detection_error.matches_person``) gets true id -1, a false positive, not a switch
+    (``score_false_detections=False``: scored as its label, as before 2026-12-18)."""
+    unmatched = ~matches_person(kp_true, d.gt["joints2d"]) if score_false_detections else None
+    dets, true_id, *feats = shuffle_people(kp_true, _seq_rng(d.path.name, cfg.seed, "shuffle"), features=appearance,
+                                           unmatched=unmatched)
+    return dets, true_id, (feats[0] if feats else None)
+
+
 def consistency_score(model, kp):
     """How well one FLEX reconstruction explains every view it was built from: each view's
     3D output projected with a weak-perspective camera fitted to that view's 2D (scale and
@@ -214,23 +227,14 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
     if not cfg.appearance:
         appearance = None
     det_err = joint_errors(kp_true, gt["joints2d"], gt["visibility"])
-    # identities are scored on real detections only: a detection that is nobody (mediapipe's
-    # labels are attached by pose, every detection gets one) is a false positive, not a switch
-    dets, true_id, *feats = shuffle_people(kp_true, _seq_rng(d.path.name, cfg.seed, "shuffle"), features=appearance,
-                                           unmatched=~matches_person(kp_true, gt["joints2d"]))
-    feats = feats[0] if feats else None
+    dets, true_id, feats = hide_identities(d, kp_true, cfg, appearance)
     # both trackers run and are scored; cfg.tracker's tracks feed everything downstream
     tracks, assigned, ident = [], [], {"per_view": [], "tracker": cfg.tracker, "appearance": feats is not None,
                                        "trackers": {}}
     per_tracker = {}
     for name in TRACKERS:
-        per_tracker[name] = []
-        for c in range(C):
-            if name == "naive":
-                tr, asg = track_view(dets[c], n_tracks=S)
-            else:
-                tr, asg = track_view_robust(dets[c], None if feats is None else feats[c], n_tracks=S)
-            per_tracker[name].append((tr, asg, identity_metrics(asg, true_id[c])))
+        views = track_views(dets, feats, n_tracks=S, robust=None if name == "naive" else RobustTracking())
+        per_tracker[name] = [(tr, asg, identity_metrics(asg, true_id[c])) for c, (tr, asg) in enumerate(views)]
         m = [x[2] for x in per_tracker[name]]
         ident["trackers"][name] = {"idsw": int(sum(v["id_switches"] for v in m)),
                                    "idsw_max_view": int(max(v["id_switches"] for v in m)),

@@ -406,6 +406,50 @@ _MM_METRICS = {
 }
 
 
+def track_views(dets, feats=None, n_tracks: int = 2, robust: "RobustTracking | None" = None) -> list[tuple]:
+    """Every view tracked alone: ``[(tracks, assigned)]`` per view (``dets[c]``, ``feats[c]``
+    of :func:`shuffle_people`) by :func:`track_view_robust` with ``robust``'s settings, or by
+    the naive :func:`track_view` where ``robust`` is None."""
+    if robust is None:
+        return [track_view(d, n_tracks=n_tracks) for d in dets]
+    return [track_view_robust(d, None if feats is None else feats[c], n_tracks=n_tracks, cfg=robust)
+            for c, d in enumerate(dets)]
+
+
+def _accumulate(assigned, true_id):
+    """motmetrics accumulator of one view's tracking (:func:`identity_metrics`)."""
+    # lazy: motmetrics pulls in pandas, ~1 s on top of eval.run's imports (-X importtime), which
+    # `eval.run --help`, its input errors and flex.video (it never scores identities) do not need
+    import motmetrics as mm
+
+    assigned = np.asarray(assigned)
+    if assigned.ndim != 2:
+        raise ValueError(f"assigned: expected (n_tracks, T), got {assigned.shape}")
+    n_tracks, T = assigned.shape
+    if len(true_id) != T:
+        raise ValueError(f"true_id: expected {T} frames (assigned's T), got {len(true_id)}")
+    acc = mm.MOTAccumulator(auto_id=True)
+    for t in range(T):
+        ids = np.asarray(true_id[t], dtype=np.int64).reshape(-1)
+        hyps = np.flatnonzero(assigned[:, t] >= 0)
+        if np.any(assigned[hyps, t] >= len(ids)):
+            raise ValueError(f"assigned[:, {t}] refers to a detection beyond the {len(ids)} of true_id[{t}]")
+        gts = np.unique(ids[ids >= 0])
+        dist = np.full((len(gts), len(hyps)), np.nan)
+        for h, k in enumerate(hyps):
+            if ids[assigned[k, t]] >= 0:
+                dist[np.searchsorted(gts, ids[assigned[k, t]]), h] = 0.0
+        acc.update(gts.tolist(), hyps.tolist(), dist)
+    return acc
+
+
+def switch_frames(assigned, true_id) -> list[int]:
+    """The frames of the ID switches :func:`identity_metrics` counts (one entry per switch,
+    motmetrics' SWITCH events), to look them up in the overlay videos."""
+    ev = _accumulate(assigned, true_id).mot_events
+    return [int(f) for f in ev[ev["Type"] == "SWITCH"].index.get_level_values("FrameId")]
+
+
 def identity_metrics(assigned, true_id) -> dict:
     """Identity metrics of one view's tracking against the hidden true ids (``motmetrics``).
 
@@ -431,28 +475,9 @@ def identity_metrics(assigned, true_id) -> dict:
         ``num_objects - num_misses``), ``num_misses``, ``num_false_positives``,
         ``num_fragmentations``.
     """
-    # lazy: motmetrics pulls in pandas, ~1 s on top of eval.run's imports (-X importtime), which
-    # `eval.run --help`, its input errors and flex.video (it never scores identities) do not need
-    import motmetrics as mm
+    import motmetrics as mm  # lazy, as in _accumulate
 
-    assigned = np.asarray(assigned)
-    if assigned.ndim != 2:
-        raise ValueError(f"assigned: expected (n_tracks, T), got {assigned.shape}")
-    n_tracks, T = assigned.shape
-    if len(true_id) != T:
-        raise ValueError(f"true_id: expected {T} frames (assigned's T), got {len(true_id)}")
-    acc = mm.MOTAccumulator(auto_id=True)
-    for t in range(T):
-        ids = np.asarray(true_id[t], dtype=np.int64).reshape(-1)
-        hyps = np.flatnonzero(assigned[:, t] >= 0)
-        if np.any(assigned[hyps, t] >= len(ids)):
-            raise ValueError(f"assigned[:, {t}] refers to a detection beyond the {len(ids)} of true_id[{t}]")
-        gts = np.unique(ids[ids >= 0])
-        dist = np.full((len(gts), len(hyps)), np.nan)
-        for h, k in enumerate(hyps):
-            if ids[assigned[k, t]] >= 0:
-                dist[np.searchsorted(gts, ids[assigned[k, t]]), h] = 0.0
-        acc.update(gts.tolist(), hyps.tolist(), dist)
+    acc = _accumulate(assigned, true_id)
     mh = mm.metrics.create()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # pandas deprecation chatter

@@ -16,13 +16,12 @@ Conventions are those of ``geometry.camera`` / ``docs/format.md``: OpenCV pinhol
 """
 from __future__ import annotations
 
-import warnings
-
 import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from geometry.camera import project_points
+from synth.detector_sim import body_size_px
 
 # Undistortion: iterate to convergence rather than OpenCV's default 5 iterations, which
 # leaves errors of ~1e-4 (normalised units) for strong distortion at the image border.
@@ -153,10 +152,7 @@ def triangulate_ransac(kp, K, R, t, dist=None, inlier_frac: float = RANSAC_INLIE
     C, T, J, _ = kp.shape
     Kf, Rf, tf = _per_frame(K, C, T, (3, 3)), _per_frame(R, C, T, (3, 3)), _per_frame(t, C, T, (3,))
     usable = np.isfinite(kp).all(axis=-1) & (kp[..., 2] > min_conf)          # (C, T, J)
-    xy = np.where(usable[..., None], kp[..., :2], np.nan)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # a view with no usable joint: size NaN
-        size = np.hypot(*np.moveaxis(np.nanmax(xy, -2) - np.nanmin(xy, -2), -1, 0))  # (C, T)
+    size = body_size_px(np.where(usable[..., None], kp[..., :2], np.nan))    # (C, T)
     gate = inlier_frac * size[..., None]                                      # (C, T, 1)
     d = None if dist is None else np.asarray(dist, float)[:, None]
     best_n = np.zeros((T, J), int)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from eval.tracking import (association_accuracy, associate_views, identity_metrics, motion_disagreement,
-                           oracle_association, pose_distance, shuffle_people, track_view, track_view_robust)
+                           oracle_association, pose_distance, shuffle_people, switch_frames, track_view,
+                           track_view_robust)
 from synth.detector_sim import simulate_detections
 
 # a standing pose in px around its pelvis (x right, y down), 17 H36M joints
@@ -170,6 +171,7 @@ def test_false_detection_is_a_false_positive_not_two_switches():
         # scored as subject 0: subject 0 moves to track 0 at t = 3 and back at t = 4 (2
         # switches, none real); scored as nobody: one false positive, no switch
         assert m["id_switches"] == switches and m["num_false_positives"] == fp
+        assert switch_frames(asg, ids[0]) == ([3, 4] if switches else [])  # the detour and the return
     with pytest.raises(ValueError, match="unmatched"):
         shuffle_people(kp, 0, unmatched=np.zeros((2, 1, 5), bool))
 
