@@ -22,8 +22,10 @@ on this generator's data, 1-3 mm with the distance known) and a rough ``f_k`` ca
 of it.
 
 Loss: confidence-weighted Geman-McClure on the 2D residual (robust to detector outliers:
-swaps, snaps to the other person), in units of the view's 2D body size; squared joint
-acceleration; small pulls toward the network's rotations, bone lengths and the focal guess.
+swaps, snaps to the other person), in units of the view's 2D body size; joint acceleration
+(with 2+ views robust, Charbonnier, so that fast true motion is not smoothed away, then a
+few quadratic polishing steps that remove the jitter it leaves; one view: quadratic); small
+pulls toward the network's rotations, bone lengths and the focal guess.
 Adam on the 6D rotation representation.
 """
 from __future__ import annotations
@@ -43,13 +45,31 @@ from .model import PRED_JOINTS, FlexRaw
 @dataclass
 class FitConfig:
     """Settings of the fit (defaults chosen among 7 tried on the benchmark's held-out seeds
-    20000-20003 and confirmed on 30000-30001; see the model card)."""
+    20000-20003 and confirmed on 30000-30001; see the model card). The smoothness with 2+
+    views (``w_smooth``, ``smooth_scale``, ``polish_iters``, ``w_smooth_polish``) was chosen
+    again on 2026-12-18 on the real path's validation sequences (BlazePose, true
+    identities, 8 sequences of seeds 21000-22001; docs/real_detector.md): a quadratic
+    acceleration term only trades jitter for lag (weight 0.03 / 0.1 / 0.3 / 1: 61.8 / 61.8 /
+    66.2 / 73.4 mm; dances want less, boxing more); a robust one alone fits fast motion
+    (60.0 mm) but leaves jitter (acceleration error 4.7 -> 7.7 mm / frame^2); robust, then
+    quadratic polishing steps: 60.3 mm and 4.4 mm / frame^2 (exact 2D 14.8 -> 11.0 mm,
+    3.2 -> 2.8; the quadratic term alone with the same 400 steps: 60.8 mm, 4.8)."""
 
-    iters: int = 300             #: Adam steps (600: ~2 mm better with exact 2D, no better with sim, twice the time)
+    iters: int = 300             #: Adam steps (+ polish_iters with 2+ views; 600 quadratic: ~2 mm better with exact 2D, no better with sim)
     lr: float = 0.02             #: Adam learning rate (6D rotations, log bones, log focal)
     robust_scale: float = 0.2    #: Geman-McClure scale, in units of the view's RMS 2D body size
-    w_smooth: float = 0.1        #: joint acceleration term (per view, (m / frame^2)^2 x 1e4), 2+ views
-    w_smooth_one_view: float = 0.3  #: the same for a single view, where nothing else constrains depth
+    #: joint acceleration term, 2+ views (per view, x 1e4, (m / frame^2)^2 for small accelerations):
+    #: Charbonnier, ``2 c^2 (sqrt(1 + a^2 / c^2) - 1)`` with ``c = smooth_scale`` m / frame^2, so
+    #: quadratic for jitter and linear for a punch or a spin (true accelerations reach
+    #: 0.03-0.06 m / frame^2 at 25 fps, p99 of the validation scenes): fast motion is not
+    #: smoothed away with the jitter; None: quadratic
+    w_smooth: float = 0.3
+    smooth_scale: float | None = 0.005
+    #: then, 2+ views, this many more steps with a quadratic acceleration term of weight
+    #: w_smooth_polish: the robust term leaves jitter in the slow parts; these remove it
+    polish_iters: int = 100
+    w_smooth_polish: float = 0.1
+    w_smooth_one_view: float = 0.3  #: a single view's quadratic term (all ``iters``), where nothing else constrains depth
     w_prior: float = 0.01        #: squared 6D distance from the network's local rotations
     w_bones: float = 0.1         #: squared log change of each bone length (proportions; the size is the network's)
     w_focal: float = 0.01        #: squared log change of each view's focal length from its guess
@@ -139,7 +159,9 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
     focal0 = None
     w_smooth = cfg.w_smooth if K > 1 else cfg.w_smooth_one_view
     sig2 = cfg.robust_scale ** 2
-    for _ in range(cfg.iters):
+    n_polish = cfg.polish_iters if K > 1 else 0
+    for it in range(cfg.iters + n_polish):
+        polishing = it >= cfg.iters
         X, X_kp, _, _ = pose()  # (K, T, 17, 3) metres, subject-centred frames: joints, keypoints
         _, a = align_scale_offset(X_kp[..., :2], xy, w)  # weak perspective first: a (K, T) units / metre
         a = a.detach().clamp_min(1e-3)
@@ -153,7 +175,11 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
         r2 = (res ** 2).sum(-1)
         loss_2d = 100.0 * (w * sig2 * r2 / (r2 + sig2)).sum() / w.sum().clamp_min(1e-6)
         acc = X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2]
-        loss = (loss_2d + w_smooth * 1e4 * (acc ** 2).sum(-1).mean()
+        a2 = (acc ** 2).sum(-1)  # (K, T - 2, 17) squared joint acceleration, (m / frame^2)^2
+        if K > 1 and cfg.smooth_scale is not None and not polishing:
+            c2 = float(cfg.smooth_scale) ** 2
+            a2 = 2 * c2 * (torch.sqrt(1 + a2 / c2) - 1)  # Charbonnier: ~a^2 below the scale, ~2 c |a| above
+        loss = (loss_2d + (cfg.w_smooth_polish if polishing else w_smooth) * 1e4 * a2.mean()
                 + cfg.w_prior * ((local6 - local0) ** 2).sum(-1).mean()
                 + cfg.w_bones * ((log_bones - log_bones.mean()) ** 2).sum() + cfg.w_focal * (log_focal ** 2).sum())
         opt.zero_grad()

@@ -93,13 +93,14 @@ def test_truth_is_a_fixed_point_of_the_fit():
     """Started at the true motion with exact 2D and no smoothness term, the fit stays there
     (< 5 mm; measured 2.7): its projection model (pinhole aimed at the root, fitted per-view
     focal length) explains perspective 2D; weak perspective misfits this 2D by 10-20 mm.
-    (With the default smoothness the truth drifts ~10 mm: boxing punches are fast.)"""
+    (With the default smoothness, robust then quadratic, the truth drifts 6.3 mm, as with the
+    quadratic term of before, 6.2: boxing punches are fast.)"""
     item = _held_out()
     gt = item["joints_subj"].astype(float)
     raw = _raw_from_truth(item)
     assert _mpjpe_mm(raw.joints3d[0], gt) < 1e-3 * 1000  # the FK of the truth is the truth (< 1 mm)
     nv = normalize_views(torch.from_numpy(item["kp"])[None])
-    fitted = fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=200, w_smooth=0.0))
+    fitted = fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=200, w_smooth=0.0, w_smooth_polish=0.0))
     assert _mpjpe_mm(fitted.joints3d[0], gt) < 5.0
 
 
@@ -156,9 +157,32 @@ def test_fit_with_keypoint_offsets_explains_offset_keypoints():
     uv = 1000.0 * X[..., :2] / (5.0 + X[..., 2:]) + 320.0
     kp = np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1).astype(np.float32)
     nv = normalize_views(torch.from_numpy(kp)[None])
-    told = fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=200, w_smooth=0.0, keypoint_offsets=off))
-    blind = fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=200, w_smooth=0.0))
+    told = fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=200, w_smooth=0.0, w_smooth_polish=0.0, keypoint_offsets=off))
+    blind = fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=200, w_smooth=0.0, w_smooth_polish=0.0))
     assert _mpjpe_mm(told.joints3d[0], gt) < 3.0
     assert _mpjpe_mm(blind.joints3d[0], gt) > 25.0
     with pytest.raises(ValueError, match=r"keypoint_offsets: expected \(17, 3\)"):
         fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(iters=1, keypoint_offsets=np.zeros(3)))
+
+
+@pytest.mark.slow  # ~12 s on the 2-core machine
+def test_robust_smoothness_then_polishing_keeps_fast_motion_without_jitter():
+    """With 2+ views the acceleration term is Charbonnier (fast true motion costs little),
+    then quadratic polishing steps remove the jitter that leaves. Boxing window, every local
+    rotation turned by 10 deg (76 mm, acceleration error 166 mm / frame^2), four exact views.
+    Measured: default 6.8 mm / 3.4 mm / frame^2; without the polishing steps 8.6 / 9.4 (the
+    robust term alone leaves jitter); the quadratic term of before 7.7 / 3.9."""
+    from eval import metrics as M
+    item = _held_out()
+    gt = item["joints_subj"].astype(float)
+    raw = _raw_from_truth(item, rot_noise_deg=10, seed=1)
+    nv = normalize_views(torch.from_numpy(item["kp"])[None])
+
+    def run(cfg):
+        j = fit_to_views(raw, nv["x"], nv["log_scale"], cfg).joints3d[0].numpy()
+        return _mpjpe_mm(j, gt), M.accel_error(j, gt)
+    default, unpolished, quadratic = run(FitConfig()), run(FitConfig(polish_iters=0)), \
+        run(FitConfig(smooth_scale=None, w_smooth=0.1, polish_iters=0))
+    assert default[0] < 7.5 and default[1] < 4.0
+    assert unpolished[1] > 2 * default[1]               # polishing is what removes the jitter
+    assert default[0] < quadratic[0] and default[1] < quadratic[1]  # better than the quadratic term on both

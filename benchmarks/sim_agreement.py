@@ -1,0 +1,144 @@
+"""Does the simulated detector cost FLEX what BlazePose costs it? Per sequence, true identities.
+
+    python benchmarks/sim_agreement.py ROOT [ROOT ...] [--variant NAME=FIELD*K,FIELD=V ...] [--json FILE]
+
+Each ROOT is a rendered sequence or a folder of them with mediapipe detections cached
+(``python -m eval.run ROOT --detector mediapipe`` or ``benchmarks/calibrate_detector.py``
+leave them beside each sequence). For every sequence: FLEX and FLEX + fit (bundled weights,
+4 views, BlazePose's keypoint offsets in the fit) on BlazePose's detections and on the
+calibrated simulated detector's, both with the true identities (tracking and association
+are left out: this measures the detector model, not the trackers), and the ratio sim /
+BlazePose. Prints per sequence and, per variant, the median over sequences of
+``|sim / BlazePose - 1|`` and how many are within 15% (issue 13's goal is stated on the
+evaluator's full pipeline, ``benchmarks/real_path.py``; this is the part of it the detector
+profile controls).
+
+``--variant`` adds simulated detectors derived from the calibrated profile, to ask what
+a change of the profile would do before refitting it: ``shared_3d_m*5`` multiplies a field
+(every value of a per-keypoint or per-class one), ``temporal_sigma_frames=2`` sets one;
+several changes are separated by commas, e.g. ``--variant shared5=shared_3d_m*5``. Choose
+settings on validation sequences only (``synth.seeds``: the calibration and tracking sets).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def parse_variant(text: str, base):
+    """``NAME=FIELD*K,FIELD=V`` -> (name, DetectorNoise). One clear error for a bad one."""
+    name, sep, changes = text.partition("=")
+    if not sep or not name or not changes:
+        raise ValueError(f"--variant {text!r}: expected NAME=FIELD*K or NAME=FIELD=V (comma-separated changes)")
+    known = {f.name for f in fields(base)}
+    prof = base
+    for change in changes.split(","):
+        op = "*" if "*" in change and ("=" not in change or change.index("*") < change.index("=")) else "="
+        field, _, value = change.partition(op)
+        if field not in known:
+            raise ValueError(f"--variant {text!r}: unknown profile field {field!r}; fields: {', '.join(sorted(known))}")
+        try:
+            v = float(value)
+        except ValueError:
+            raise ValueError(f"--variant {text!r}: {value!r} is not a number") from None
+        cur = getattr(prof, field)
+        if op == "*":
+            new = tuple(float(x) * v for x in cur) if isinstance(cur, tuple) else float(cur) * v
+        else:
+            new = v
+        prof = replace(prof, **{field: new})
+    return name, prof
+
+
+def sequence_errors(model, d, kp, fit) -> tuple[float, float]:
+    """Mean over subjects of FLEX and FLEX + fit MPJPE (mm, bone-rescaled), true identities."""
+    from eval import metrics as M
+    from eval.baselines import subject_frames, world_to_camera_root_relative
+    from geometry.camera import camera_to_subject
+    gt, cams = d.gt, d.cameras
+    out = []
+    for s in range(kp.shape[0]):
+        R = subject_frames(gt["joints3d_world"][s, :, 0], cams["R"], cams["t"])
+        g = camera_to_subject(world_to_camera_root_relative(gt["joints3d_world"][s], cams["R"], cams["t"]), R)
+        out.append([M.mpjpe(model.reconstruct(kp[s]).joints3d, g),
+                    M.mpjpe(model.reconstruct(kp[s], refine=True, fit=fit).joints3d, g)])
+    return tuple(float(v) for v in np.mean(out, 0))
+
+
+def summary(per_seq: dict, name: str) -> dict:
+    """Median |sim / mediapipe - 1| and the count within 15%, FLEX and FLEX + fit."""
+    rat = np.array([np.array(per_seq[name][q]) / np.array(per_seq["mediapipe"][q]) for q in per_seq["mediapipe"]])
+    dev = np.abs(rat - 1)
+    return {"median_dev": np.median(dev, 0).tolist(), "within_15pct": (dev <= 0.15).sum(0).tolist(),
+            "n": len(dev), "mean_ratio": rat.mean(0).tolist()}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("roots", nargs="+", help="rendered sequences, or folders of them, with mediapipe detections cached")
+    p.add_argument("--variant", action="append", default=[], help="NAME=FIELD*K,FIELD=V: a profile derived from the calibrated one")
+    p.add_argument("--json", default=None, help="write the per-sequence numbers and the summaries here")
+    a = p.parse_args()
+    import torch
+    from tqdm import tqdm
+
+    import flex
+    from eval.mediapipe_detector import detect_sequence, has_views
+    from eval.pipeline import _seq_rng, detector_offsets
+    from flex.fit import FitConfig
+    from synth.detector_sim import detector_profile, keypoint_offsets, simulate_sequence
+    from synth.io import read_sequence
+
+    base = detector_profile("calibrated")
+    try:
+        variants = [("sim", base)] + [parse_variant(v, base) for v in a.variant]
+    except ValueError as e:
+        sys.exit(f"error: {e}")
+    seqs = []
+    for r in map(Path, a.roots):
+        found = [r] if (r / "meta.json").is_file() else sorted(q for q in r.glob("*") if (q / "meta.json").is_file())
+        if not found:
+            sys.exit(f"error: no rendered sequence in {r} (a sequence folder has meta.json)")
+        seqs += found
+    torch.set_num_threads(1)  # the fit runs on one thread anyway (flex.fit)
+    model = flex.load()
+    fit = FitConfig(keypoint_offsets=detector_offsets("mediapipe"))
+    offsets = keypoint_offsets("calibrated")
+    per_seq = {"mediapipe": {}} | {n: {} for n, _ in variants}
+    for q in tqdm(seqs, desc="sequences", unit="sequence"):
+        d = read_sequence(q)
+        S, C, T = d.gt["visibility"].shape[:3]
+        if not has_views(q, C):
+            sys.exit(f"error: {q} has no rendered views; this benchmark needs BlazePose on the frames")
+        kp_mp = detect_sequence(q, S, C, T, boxes="tracks")[0]
+        per_seq["mediapipe"][q.name] = sequence_errors(model, d, kp_mp, fit)
+        for name, prof in variants:
+            kp = simulate_sequence(d.gt, d.cameras, _seq_rng(q.name, 0, "detector"), prof, offsets=offsets,
+                                   image_size=tuple(d.meta["image_size"]))
+            per_seq[name][q.name] = sequence_errors(model, d, kp, fit)
+    w = max(len(q.name) for q in seqs)
+    print(f"\n{'sequence':{w}s}  " + "  ".join(f"{n + ' FLEX / fit':>22s}" for n in per_seq))
+    for q in seqs:
+        print(f"{q.name:{w}s}  " + "  ".join(f"{v[q.name][0]:10.1f} / {v[q.name][1]:9.1f}" for v in per_seq.values()))
+    sums = {n: summary(per_seq, n) for n, _ in variants}
+    print("\nmedian |sim / BlazePose - 1| (FLEX / FLEX + fit), within 15%, mean ratio:")
+    for n, s in sums.items():
+        print(f"  {n:16s} {s['median_dev'][0]:.2f} / {s['median_dev'][1]:.2f}   "
+              f"{s['within_15pct'][0]}/{s['n']}, {s['within_15pct'][1]}/{s['n']}   {s['mean_ratio'][0]:.2f} / {s['mean_ratio'][1]:.2f}")
+    if a.json:
+        Path(a.json).write_text(json.dumps({"per_sequence_mm": per_seq, "summary": sums,
+                                            "variants": {n: a.variant[i - 1] if i else "calibrated"
+                                                         for i, (n, _) in enumerate(variants)}}, indent=1))
+        print(f"wrote {a.json}")
+
+
+if __name__ == "__main__":
+    main()
