@@ -5,10 +5,10 @@ re-projects onto the input. This optional second stage does, still without any c
 parameter: it optimises the network's own output (shared local rotations, one skeleton,
 each view's root rotation) so that, in every view, the skeleton projects onto that view's
 2D joints, while staying smooth in time. With two or more views the views' depth
-ambiguities cancel and the fit removes most of the network's error (4 held-out views:
-44.1 -> 11.1 mm with exact 2D, 53.4 -> 29.9 mm with the simulated detector;
-``benchmarks/flex_quality.py``, the model card); with one view it only sharpens the 2D
-alignment (51.0 -> 39.2, 66.1 -> 59.9 mm).
+ambiguities cancel and the fit removes most of the network's error (4 held-out views, the
+bundled weights: 48.7 -> 9.2 mm with exact 2D, 58.5 -> 28.7 mm with the ``ideal`` simulated
+detector; ``benchmarks/flex_quality.py``, the model card); with one view it only sharpens
+the 2D alignment (57.0 -> 41.5, 76.0 -> 66.4 mm).
 
 Projection model, per view and frame, in the view's subject-centred frame (the frame FLEX
 predicts in; see :func:`geometry.camera.subject_frame_rotation`): a pinhole looking at the
