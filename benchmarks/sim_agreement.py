@@ -61,13 +61,10 @@ def parse_variant(text: str, base):
 def sequence_errors(model, d, kp, fit) -> tuple[float, float]:
     """Mean over subjects of FLEX and FLEX + fit MPJPE (mm, bone-rescaled), true identities."""
     from eval import metrics as M
-    from eval.baselines import subject_frames, world_to_camera_root_relative
-    from geometry.camera import camera_to_subject
-    gt, cams = d.gt, d.cameras
+    from eval.baselines import subject_truth
     out = []
     for s in range(kp.shape[0]):
-        R = subject_frames(gt["joints3d_world"][s, :, 0], cams["R"], cams["t"])
-        g = camera_to_subject(world_to_camera_root_relative(gt["joints3d_world"][s], cams["R"], cams["t"]), R)
+        g, _ = subject_truth(d.gt["joints3d_world"][s], d.cameras["R"], d.cameras["t"])
         out.append([M.mpjpe(model.reconstruct(kp[s]).joints3d, g),
                     M.mpjpe(model.reconstruct(kp[s], refine=True, fit=fit).joints3d, g)])
     return tuple(float(v) for v in np.mean(out, 0))
@@ -93,6 +90,7 @@ def main():
     import flex
     from eval.mediapipe_detector import detect_sequence, has_views
     from eval.pipeline import _seq_rng, detector_offsets
+    from eval.run import EvalError, find_sequences
     from flex.fit import FitConfig
     from synth.detector_sim import detector_profile, keypoint_offsets, simulate_sequence
     from synth.io import read_sequence
@@ -102,12 +100,10 @@ def main():
         variants = [("sim", base)] + [parse_variant(v, base) for v in a.variant]
     except ValueError as e:
         sys.exit(f"error: {e}")
-    seqs = []
-    for r in map(Path, a.roots):
-        found = [r] if (r / "meta.json").is_file() else sorted(q for q in r.glob("*") if (q / "meta.json").is_file())
-        if not found:
-            sys.exit(f"error: no rendered sequence in {r} (a sequence folder has meta.json)")
-        seqs += found
+    try:
+        seqs = [q for r in a.roots for q in find_sequences(Path(r))]
+    except EvalError as e:
+        sys.exit(f"error: {e}")
     torch.set_num_threads(1)  # the fit runs on one thread anyway (flex.fit)
     model = flex.load()
     fit = FitConfig(keypoint_offsets=detector_offsets("mediapipe"))

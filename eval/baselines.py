@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from geometry.camera import subject_frame_rotation, world_to_cam
+from geometry.camera import camera_to_subject, subject_frame_rotation, world_to_cam
 from geometry.kinematics import forward_kinematics_matrices
 from geometry.rotations import quat_normalize, quat_to_matrix
 from geometry.skeleton import rig_to_h36m
@@ -72,6 +72,14 @@ def subject_frames(root_world, R, t):
     """Camera -> subject-centred rotations (C, T, 3, 3) of every camera for a root path
     (T, 3) world metres (:func:`geometry.camera.subject_frame_rotation`)."""
     return subject_frame_rotation(world_to_cam(root_world[:, None], R, t)[..., 0, :])
+
+
+def subject_truth(X_world, R, t):
+    """The ground truth as every method is scored: root-relative joints (C, T, 17, 3) in each
+    view's subject-centred frame, and those frames (C, T, 3, 3) (:func:`subject_frames` of
+    the true root). X_world (T, 17, 3) metres; R, t the cameras' per-frame extrinsics."""
+    R_subj = subject_frames(X_world[:, 0], R, t)
+    return camera_to_subject(world_to_camera_root_relative(X_world, R, t), R_subj), R_subj
 
 
 def triangulated_joints(kp, cams, rel_sigma: float, rng, robust: bool = False):

@@ -15,7 +15,6 @@ import torch
 from tqdm import tqdm
 
 from flex.fit import FitConfig, align_scale_offset
-from geometry.camera import camera_to_subject
 from synth.detector_sim import detector_profile, keypoint_offsets, oracle_detections, simulate_sequence
 from synth.io import SequenceData
 from synth.occlusion import band_of, occlusion_stats
@@ -23,7 +22,7 @@ from synth.occlusion import band_of, occlusion_stats
 from . import mediapipe_detector as MD
 from . import metrics as M
 from .appearance import sequence_appearance
-from .baselines import subject_frames, world_to_camera_root_relative
+from .baselines import subject_truth
 from .detection_error import joint_errors, matches_person
 from .methods import METHODS, MethodInput, run_methods  # noqa: F401 (METHODS re-exported)
 from .tracking import (RobustTracking, appearance_disagreement, associate_views, association_accuracy,
@@ -271,8 +270,7 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         # the ground-truth person behind this reconstructed subject
         votes = [track_truth[c, chosen_assign[c, i]] for c in range(C)]
         s_true = int(np.bincount(votes, minlength=S).argmax())
-        R_subj = subject_frames(gt["joints3d_world"][s_true, :, 0], cams["R"], cams["t"])
-        g = camera_to_subject(world_to_camera_root_relative(gt["joints3d_world"][s_true], cams["R"], cams["t"]), R_subj)
+        g, R_subj = subject_truth(gt["joints3d_world"][s_true], cams["R"], cams["t"])
         # None: the detector never found this person in any view, FLEX reconstructs nothing
         out = model.reconstruct(kp) if present.any() else None
         preds = run_methods(MethodInput(model=model, kp=kp, cameras=cams, R_subj=R_subj, rng=rng, flex_output=out, fit=fit))

@@ -47,7 +47,6 @@ from tqdm import tqdm
 import flex
 from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
 from flex.fit import FitConfig
-from geometry.camera import camera_to_subject
 from geometry.files import atomic_folder
 from geometry.skeleton import H36M_PARENTS
 from synth.io import read_sequence
@@ -55,7 +54,7 @@ from synth.io import read_sequence
 from . import mediapipe_detector as MD
 from . import metrics as M
 from .appearance import N_FEATURES
-from .baselines import subject_frames, world_to_camera_root_relative
+from .baselines import subject_truth
 from .pipeline import association_cues, detector_offsets
 from .tracking import MIN_JOINTS, associate_views, track_features, track_view_robust
 
@@ -408,10 +407,7 @@ def score_against_sequence(out_dir, seq_dir) -> dict:
     S = X.shape[0]
     people = [np.load(p) for p in sorted(Path(out_dir).glob("person*.npz"))]
     T = people[0]["joints3d"].shape[1]
-    gts = []
-    for s in range(S):
-        R_subj = subject_frames(X[s, :T, 0], cams["R"][:, :T], cams["t"][:, :T])
-        gts.append(camera_to_subject(world_to_camera_root_relative(X[s, :T], cams["R"][:, :T], cams["t"][:, :T]), R_subj))
+    gts = [subject_truth(X[s, :T], cams["R"][:, :T], cams["t"][:, :T])[0] for s in range(S)]
     err = np.array([[M.mpjpe(p["joints3d"], g, valid=p["view_mask"]) for g in gts] for p in people])
     best = min(itertools.permutations(range(S), len(people)), key=lambda perm: sum(err[k, s] for k, s in enumerate(perm)))
     return {"per_person_mpjpe_mm": [round(float(err[k, s]), 1) for k, s in enumerate(best)],

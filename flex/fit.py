@@ -160,6 +160,7 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
     w_smooth = cfg.w_smooth if K > 1 else cfg.w_smooth_one_view
     sig2 = cfg.robust_scale ** 2
     n_polish = cfg.polish_iters if K > 1 else 0
+    robust_c2 = float(cfg.smooth_scale) ** 2 if K > 1 and cfg.smooth_scale is not None else None
     for it in range(cfg.iters + n_polish):
         polishing = it >= cfg.iters
         X, X_kp, _, _ = pose()  # (K, T, 17, 3) metres, subject-centred frames: joints, keypoints
@@ -176,9 +177,8 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
         loss_2d = 100.0 * (w * sig2 * r2 / (r2 + sig2)).sum() / w.sum().clamp_min(1e-6)
         acc = X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2]
         a2 = (acc ** 2).sum(-1)  # (K, T - 2, 17) squared joint acceleration, (m / frame^2)^2
-        if K > 1 and cfg.smooth_scale is not None and not polishing:
-            c2 = float(cfg.smooth_scale) ** 2
-            a2 = 2 * c2 * (torch.sqrt(1 + a2 / c2) - 1)  # Charbonnier: ~a^2 below the scale, ~2 c |a| above
+        if robust_c2 is not None and not polishing:
+            a2 = 2 * robust_c2 * (torch.sqrt(1 + a2 / robust_c2) - 1)  # Charbonnier: ~a^2 below the scale, ~2 c |a| above
         loss = (loss_2d + (cfg.w_smooth_polish if polishing else w_smooth) * 1e4 * a2.mean()
                 + cfg.w_prior * ((local6 - local0) ** 2).sum(-1).mean()
                 + cfg.w_bones * ((log_bones - log_bones.mean()) ** 2).sum() + cfg.w_focal * (log_focal ** 2).sum())
