@@ -1,0 +1,144 @@
+"""Which part of a detector's 2D error costs FLEX + fit? Rearranged errors, refitted.
+
+Per sequence (true identities, no tracking in the way), the detector's error is taken from
+where it aims (its keypoints, ``synth.detector_sim.detector_keypoints_2d`` with the
+calibrated offsets), in units of the person's 2D body size per view and frame, and split
+into its **per-series mean** (one 2D vector per subject, view and keypoint over the
+sequence) and the **residual** around it. Each variant puts a rearranged error back on the
+aim (missed detections stay missed, confidences travel with their errors) and reruns FLEX
+and FLEX + fit:
+
+- ``as-is``: the detector's output itself (rebuilt: identical up to rounding);
+- ``no-mean``: the per-series means removed, the residual kept;
+- ``mean-only``: every detection replaced by its series' mean error (time-varying part gone);
+- ``mean-clip``: the per-series means longer than ``--clip`` body sizes shortened to it
+  (the tail of the means gone, the bulk and the residual kept);
+- ``mean-sign``: each series mean given a random sign (magnitudes kept, the coherence of
+  neighbouring joints' means gone);
+- ``shift``: every view's error moved half the sequence in time (the errors keep their
+  statistics and their agreement across views, but no longer belong to the pose shown).
+
+Measured on the validation sequences (``docs/real_detector.md``, "What the sim still
+lacks"): BlazePose's fit cost is in its per-series means, not in their direction or
+coherence, while the simulated detector's means cost it nothing: the question a better
+simulated detector has to answer. ``--source sim`` runs the same on the calibrated sim.
+
+    python benchmarks/error_anatomy.py datasets/detector_calibration datasets/tracking_validation
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+VARIANTS = ("as-is", "no-mean", "mean-only", "mean-clip", "mean-sign", "shift")
+
+
+def series_means(err) -> np.ndarray:
+    """(S, C, 1, J, 2): the mean of ``err`` (S, C, T, J, 2; NaN where missed) over time, 0
+    for a series with no detection."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a series with no detection
+        m = np.nanmean(err, axis=2, keepdims=True)
+    return np.nan_to_num(m)
+
+
+def rearrange(err, conf, how: str, rng, clip: float = 0.03):
+    """A rearranged copy of the error ``err`` (S, C, T, J, 2, body sizes, NaN where missed) and
+    of the confidences ``conf`` (S, C, T, J): see the module docstring for ``how``."""
+    if how not in VARIANTS:
+        raise ValueError(f"unknown variant {how!r}; known: {', '.join(VARIANTS)}")
+    m = series_means(err)
+    missed = ~np.isfinite(err).all(-1, keepdims=True)
+    if how == "as-is":
+        return err.copy(), conf.copy()
+    if how == "no-mean":
+        return err - m, conf.copy()
+    if how == "mean-only":
+        return np.where(missed, np.nan, np.broadcast_to(m, err.shape)), conf.copy()
+    if how == "mean-clip":
+        norm = np.linalg.norm(m, axis=-1, keepdims=True)
+        return err - m + m * np.minimum(1.0, clip / np.maximum(norm, 1e-12)), conf.copy()
+    if how == "mean-sign":
+        sign = rng.choice([-1.0, 1.0], size=m.shape[:-1] + (1,))
+        return err - m + m * sign, conf.copy()
+    T = err.shape[2]
+    return np.roll(err, T // 2, axis=2), np.roll(conf, T // 2, axis=2)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("roots", nargs="+", help="rendered sequences, or folders of them, with mediapipe detections cached")
+    p.add_argument("--source", choices=("mediapipe", "sim"), default="mediapipe",
+                   help="whose error to take apart: BlazePose's, or the calibrated simulated detector's")
+    p.add_argument("--clip", type=float, default=0.03, help="mean-clip: longest series mean kept, body sizes")
+    p.add_argument("--json", default=None, help="write the per-sequence numbers here")
+    a = p.parse_args()
+    if not (np.isfinite(a.clip) and a.clip > 0):
+        sys.exit(f"error: --clip {a.clip}: expected a length > 0 in body sizes")
+    import torch
+    from tqdm import tqdm
+
+    import flex
+    from eval.mediapipe_detector import detect_sequence, has_views
+    from eval.pipeline import _seq_rng, detector_offsets
+    from eval.run import EvalError, find_sequences
+    from flex.fit import FitConfig
+    from sim_agreement import sequence_errors
+    from synth.detector_sim import body_size_px, detector_keypoints_2d, detector_profile, keypoint_offsets, simulate_sequence
+    from synth.io import read_sequence
+
+    try:
+        seqs = [q for r in a.roots for q in find_sequences(Path(r))]
+    except EvalError as e:
+        sys.exit(f"error: {e}")
+    torch.set_num_threads(1)
+    model = flex.load()
+    fit = FitConfig(keypoint_offsets=detector_offsets("mediapipe"))
+    offsets = keypoint_offsets("calibrated")
+    per_seq = {v: {} for v in VARIANTS}
+    for q in tqdm(seqs, desc="sequences", unit="sequence"):
+        d = read_sequence(q)
+        S, C, T = d.gt["visibility"].shape[:3]
+        if a.source == "mediapipe":
+            if not has_views(q, C):
+                sys.exit(f"error: {q} has no rendered views; --source mediapipe needs BlazePose on the frames")
+            kp = detect_sequence(q, S, C, T, boxes="tracks")[0]
+        else:
+            kp = simulate_sequence(d.gt, d.cameras, _seq_rng(q.name, 0, "detector"), detector_profile("calibrated"),
+                                   offsets=offsets, image_size=tuple(d.meta["image_size"]))
+        aim = detector_keypoints_2d(d.gt, d.cameras, offsets)
+        size = body_size_px(aim)[..., None, None]
+        detected = (np.nan_to_num(kp[..., 2]) > 0) & np.isfinite(kp[..., :2]).all(-1) & np.isfinite(aim).all(-1)
+        err = np.where(detected[..., None], (kp[..., :2] - aim) / size, np.nan)
+        conf = np.where(detected, kp[..., 2], 0.0)
+        rng = np.random.default_rng(0)
+        for how in VARIANTS:
+            e2, c2 = rearrange(err, conf, how, rng, a.clip)
+            ok = np.isfinite(e2).all(-1) & (c2 > 0)
+            k2 = np.concatenate([aim + np.nan_to_num(e2) * size, c2[..., None]], axis=-1)
+            k2[~ok] = (np.nan, np.nan, 0.0)
+            per_seq[how][q.name] = sequence_errors(model, d, k2, fit)
+    w = max(len(q.name) for q in seqs)
+    print(f"\n{a.source}: FLEX / FLEX + fit MPJPE (mm, bone-rescaled, true identities) with the error rearranged")
+    print(f"{'sequence':{w}s}  " + "  ".join(f"{v:>13s}" for v in VARIANTS))
+    for q in seqs:
+        print(f"{q.name:{w}s}  " + "  ".join(f"{per_seq[v][q.name][0]:5.1f} / {per_seq[v][q.name][1]:5.1f}" for v in VARIANTS))
+    means = {v: np.mean(list(per_seq[v].values()), axis=0).tolist() for v in VARIANTS}
+    print(f"{'mean':{w}s}  " + "  ".join(f"{means[v][0]:5.1f} / {means[v][1]:5.1f}" for v in VARIANTS))
+    if a.json:
+        Path(a.json).write_text(json.dumps({"source": a.source, "clip": a.clip, "per_sequence_mm": per_seq,
+                                            "mean_mm": means}, indent=1))
+        print(f"wrote {a.json}")
+
+
+if __name__ == "__main__":
+    main()
