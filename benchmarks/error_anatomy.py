@@ -88,12 +88,12 @@ def main():
     from tqdm import tqdm
 
     import flex
-    from eval.mediapipe_detector import detect_sequence, has_views
-    from eval.pipeline import _seq_rng, detector_offsets
+    from eval.mediapipe_detector import has_views
+    from eval.pipeline import EvalConfig, detector_offsets, run_detector
     from eval.run import EvalError, find_sequences
     from flex.fit import FitConfig
     from sim_agreement import sequence_errors
-    from synth.detector_sim import body_size_px, detector_keypoints_2d, detector_profile, keypoint_offsets, simulate_sequence
+    from synth.detector_sim import body_size_px, detector_keypoints_2d, keypoint_offsets
     from synth.io import read_sequence
 
     try:
@@ -104,17 +104,14 @@ def main():
     model = flex.load()
     fit = FitConfig(keypoint_offsets=detector_offsets("mediapipe"))
     offsets = keypoint_offsets("calibrated")
+    detector = EvalConfig(detector=a.source, appearance=False)  # the evaluator's detectors, true identities
     per_seq = {v: {} for v in VARIANTS}
     for q in tqdm(seqs, desc="sequences", unit="sequence"):
         d = read_sequence(q)
-        S, C, T = d.gt["visibility"].shape[:3]
-        if a.source == "mediapipe":
-            if not has_views(q, C):
-                sys.exit(f"error: {q} has no rendered views; --source mediapipe needs BlazePose on the frames")
-            kp = detect_sequence(q, S, C, T, boxes="tracks")[0]
-        else:
-            kp = simulate_sequence(d.gt, d.cameras, _seq_rng(q.name, 0, "detector"), detector_profile("calibrated"),
-                                   offsets=offsets, image_size=tuple(d.meta["image_size"]))
+        C = d.gt["visibility"].shape[1]
+        if a.source == "mediapipe" and not has_views(q, C):
+            sys.exit(f"error: {q} has no rendered views; --source mediapipe needs BlazePose on the frames")
+        kp = run_detector(d, detector)[0]
         aim = detector_keypoints_2d(d.gt, d.cameras, offsets)
         size = body_size_px(aim)[..., None, None]
         detected = (np.nan_to_num(kp[..., 2]) > 0) & np.isfinite(kp[..., :2]).all(-1) & np.isfinite(aim).all(-1)
