@@ -86,8 +86,9 @@ def triangulate_dlt(kp, K, R, t, dist=None, min_views: int = 2, min_conf: float 
     (2C, 4) system, computed for all (T, J) with one batched ``np.linalg.svd``.
 
     Returns:
-        X (T, J, 3) world metres, NaN where fewer than ``min_views`` usable views (or a
-        degenerate solution at infinity); valid (T, J) bool.
+        X (T, J, 3) world metres, NaN where fewer than ``min_views`` usable views, where
+        the solution is at infinity or behind a camera whose view was used (cheirality);
+        valid (T, J) bool.
     """
     kp = np.asarray(kp, dtype=float)
     if kp.ndim != 4 or kp.shape[-1] != 3:
@@ -122,6 +123,12 @@ def triangulate_dlt(kp, K, R, t, dist=None, min_views: int = 2, min_conf: float 
         X = Xh[..., :3] / Xh[..., 3:]
     valid = (n_views >= max(int(min_views), 2)) & (np.abs(Xh[..., 3]) > 1e-12) \
         & np.isfinite(X).all(axis=-1)
+    # cheirality: a point behind a camera that saw it is no solution (the DLT's algebraic
+    # error does not know which side of a camera is in front; two nearly parallel rays
+    # give such points kilometres away)
+    with np.errstate(invalid="ignore"):
+        depth = np.einsum("ctij,tkj->ctki", R[..., 2:3, :], np.nan_to_num(X))[..., 0] + t[..., None, 2]  # (C, T, J)
+    valid &= ~(usable & (depth <= 0)).any(axis=0)
     X[~valid] = np.nan
     return X, valid
 

@@ -223,3 +223,22 @@ def test_ransac_rejects_one_views_gross_error():
     assert ok2.all() and np.abs(X2 - X).max() < 1e-6
     with pytest.raises(ValueError, match="triangulate_ransac"):
         triangulate_ransac(kp[..., :2], K, R, t)
+
+
+def test_point_behind_cameras_is_invalid():
+    # two cameras 1 m apart, both looking along +z; view 0 sees the point on its optical
+    # axis, view 1 at normalised x = -0.1 (rays meet 10 m in front) or +0.1 (the same rays
+    # mirrored: they meet 10 m *behind* both cameras). The DLT's algebraic error is the same
+    # for both; only the point in front is a solution (cheirality, as on the rendered
+    # dance_s30000 test sequence where one 2-view joint landed 2.3 km behind a camera).
+    K = np.array([[[1000.0, 0, 320], [0, 1000.0, 240], [0, 0, 1]]] * 2)[:, None]   # (2, 1, 3, 3)
+    R = np.repeat(np.eye(3)[None, None], 2, axis=0)
+    t = np.array([[[0.0, 0, 0]], [[-1.0, 0, 0]]])                                    # camera 1 at x = 1 m
+    for x1, z, ok in ((-0.1, 10.0, True), (0.1, -10.0, False)):
+        kp = np.array([[[[320.0, 240.0, 1.0]]], [[[320.0 + 1000.0 * x1, 240.0, 1.0]]]])  # (2, 1, 1, 3)
+        Xh, valid = triangulate_dlt(kp, K, R, t)
+        assert bool(valid[0, 0]) is ok
+        if ok:
+            assert np.abs(Xh[0, 0] - [0.0, 0.0, z]).max() < 1e-9
+        else:
+            assert np.isnan(Xh[0, 0]).all()
