@@ -167,6 +167,13 @@ def measure(kp, j2d, vis) -> dict:
         series_mean = np.linalg.norm(np.nanmean(ev_in, axis=2), axis=-1)
     sm = series_mean[n_in >= BIAS_MIN_FRAMES]
     out["bias_median"] = float(np.median(sm)) if sm.size else float("nan")
+    # how unequal the bias is over person-views: per (person, view), the median over its
+    # keypoints of those series means; the 90th percentile over person-views over their median
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a person-view without enough frames
+        pv = np.nanmedian(np.where(n_in >= BIAS_MIN_FRAMES, series_mean, np.nan), axis=-1).ravel()
+    pv = pv[np.isfinite(pv)]
+    out["bias_spread_ratio"] = float(np.percentile(pv, 90) / np.median(pv)) if pv.size >= 5 else float("nan")
     # coherence: correlation of the (series-mean-removed) errors of neighbouring joints in one
     # detection, per coordinate, averaged over the skeleton's bones
     evc = np.where(inlier, ev, np.nan)
@@ -268,7 +275,7 @@ def pool(stats: list[dict], weights: list[int]) -> dict:
                                 for k in cs[0] if k != "n"}
         out["classes"][name]["n"] = int(cw.sum())
     for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate", "person_mean_share", "bias_median",
-              "joint_corr"):
+              "bias_spread_ratio", "joint_corr"):
         out[k] = float(avg([s[k] for s in stats]))
     out["person_miss_fit"] = [float(v) for v in avg([s["person_miss_fit"] for s in stats])]
     out["autocorr"] = {lag: float(avg([s["autocorr"][lag] for s in stats])) for lag in LAGS}
@@ -574,6 +581,7 @@ def table(rows: dict) -> str:
     for k in ("snap_rate", "lr_swap_rate", "limb_swap_rate", "person_miss_rate"):
         keys.append((k, lambda s, k=k: s[k]))
     keys.append(("visible: per-series bias, median |mean error|", lambda s: s["bias_median"]))
+    keys.append(("visible: per-series bias, person-view p90 / median", lambda s: s["bias_spread_ratio"]))
     keys.append(("visible: error correlation of neighbouring joints", lambda s: s["joint_corr"]))
     for lag in LAGS:
         keys.append((f"visible error autocorrelation, lag {lag}", lambda s, lag=lag: s["autocorr"][lag]))

@@ -135,6 +135,11 @@ class DetectorNoise:
     #: is such a per-series mean, white or smooth noise leaves ~12% over 100 frames). Views
     #: disagree on it and time cannot average it away, so it bends a multi-view fit.
     jitter_bias: float = 0.0
+    #: std of the log of a factor on ``jitter_bias`` drawn once per subject and view (median
+    #: 1): a real detector errs much more on some people seen from some sides than on
+    #: others (BlazePose, validation: the 90th percentile of a person-view's typical
+    #: per-series bias is 2.3 x the median; one factor for all views, 0, gives 1.3 x)
+    bias_spread: float = 0.0
     #: correlation of the jitter of two neighbouring joints (parent and child) in one
     #: detection, ``joint_corr ** hops`` along the skeleton for joints farther apart: a real
     #: detector returns a coherent pose, so its errors move whole limbs (BlazePose: 0.54
@@ -178,7 +183,8 @@ class DetectorNoise:
     shared_3d_m: float | tuple = 0.0
 
     def __post_init__(self):
-        for f in ("jitter_visible", "jitter_self", "jitter_other", "jitter_snap", "jitter_bias", "temporal_sigma_frames"):
+        for f in ("jitter_visible", "jitter_self", "jitter_other", "jitter_snap", "jitter_bias", "temporal_sigma_frames",
+                  "bias_spread"):
             v = getattr(self, f)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"DetectorNoise.{f}: expected a finite value >= 0, got {v}")
@@ -523,6 +529,8 @@ def simulate_detections(joints2d, visibility, rng, noise: DetectorNoise = Detect
         w = float(n.slow_share)
         z_err = np.sqrt(1.0 - w) * z_err + np.sqrt(w) * _smooth_normal(rng, (S, C, T, J, 2), float(n.slow_sigma_frames))
     z_bias = rng.standard_normal((S, C, 1, J, 2)) if n.jitter_bias > 0 else None
+    if z_bias is not None and n.bias_spread > 0:  # some person-views err much more than others
+        z_bias = z_bias * np.exp(n.bias_spread * rng.standard_normal((S, C, 1, 1, 1)))
     if n.joint_corr > 0:  # coherent across the skeleton (unit variance per joint kept)
         z_err = np.einsum("kj,...jd->...kd", _joint_mixing(float(n.joint_corr)), z_err)
 

@@ -114,6 +114,34 @@ def test_per_series_bias_is_constant_over_time_and_differs_per_view(seq):
         DetectorNoise(jitter_bias=-0.01)
 
 
+def test_bias_spread_varies_the_bias_per_person_view(seq):
+    """``bias_spread`` 1.0 on ``jitter_bias`` 0.02 (no jitter): every (subject, view) gets
+    one factor, so the log of a person-view's median bias over its 17 joints spreads with
+    std ~1.0 over 2 x 60 person-views (measured 1.07; without the spread 0.18, the sampling
+    of 17 joints alone: the bounds 0.8-1.25 and < 0.35 tell them apart), all joints of a
+    person-view share the factor (the spread of their biases relative to the person-view's
+    median is the spread-free sim's, to rounding), the errors stay constant in time, and 0
+    keeps the random stream."""
+    j = _static(seq.joints2d[0, 0, 0], 2, 60, 2)
+    v = np.zeros(j.shape[:-1], np.uint8)
+    size = body_size_px(j)[..., None, None]
+    quiet = replace(CLEAN, jitter_visible=0.0, jitter_bias=0.02)
+    spreads = {}
+    for sp in (1.0, 0.0):
+        kp = simulate_detections(j, v, np.random.default_rng(7), replace(quiet, bias_spread=sp))
+        e = (kp[..., :2] - j) / size                      # (2, 60, 2, 17, 2)
+        assert e.std(axis=2).max() < 1e-12
+        pv = np.median(np.linalg.norm(e[:, :, 0], axis=-1), axis=-1)   # (2, 60)
+        spreads[sp] = (np.log(pv).std(), (np.linalg.norm(e[:, :, 0], axis=-1).std(-1) / pv).mean())
+    assert 0.8 < spreads[1.0][0] < 1.25 and spreads[0.0][0] < 0.35, spreads
+    assert abs(spreads[1.0][1] - spreads[0.0][1]) < 1e-9, spreads
+    a = simulate_detections(j, v, np.random.default_rng(5), quiet)
+    b = simulate_detections(j, v, np.random.default_rng(5), replace(quiet, bias_spread=0.0))
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="bias_spread"):
+        DetectorNoise(bias_spread=-1.0)
+
+
 def test_joint_errors_are_coherent_along_the_skeleton(seq):
     """``joint_corr`` 0.5: the jitter of a joint and its parent correlates 0.5, of joints two
     bones apart 0.25 (rho ** hops; within 0.06 over 2 x 4 x 300 frames), and each joint keeps
