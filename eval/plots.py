@@ -73,17 +73,28 @@ def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
         if f is not None:
             files.append(f)
         fig, ax = plt.subplots(figsize=(9, 3.2))
-        for sr in r.subjects:
-            e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds["flex"], sr.gt, sr.present), sr.gt).mean(-1)  # (C, T)
-            e = np.where(sr.present, e, np.nan)
-            with np.errstate(all="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # frames no view detected: NaN, a gap in the line
-                ax.plot(np.nanmean(e, axis=0), label=f"subject {sr.true_subject}")
+        for k, sr in enumerate(r.subjects):
+            colour = f"C{k}"
+            top = 0.0
+            for m, style in (("flex", "-"), ("flex_fit", "--")):
+                if m not in sr.preds:
+                    continue
+                ok = sr.present & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
+                if not ok.any():
+                    continue
+                e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds[m], sr.gt, ok), sr.gt).mean(-1)  # (C, T)
+                e = np.where(ok, e, np.nan)
+                with np.errstate(all="ignore"), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # frames no view detected: NaN, a gap in the line
+                    line = np.nanmean(e, axis=0)  # (T,) mean over the views
+                    ax.plot(line, style, color=colour, label=f"subject {sr.true_subject}, {METHODS[m]}")
+                    top = max(top, float(np.nanmax(line)))
             occl = (sr.n_views_visible < r.n_cams).mean(-1)  # share of joints not seen by every camera
-            ax.fill_between(np.arange(len(occl)), 0, occl * np.nanmax(e), alpha=0.12, step="mid")
+            ax.fill_between(np.arange(len(occl)), 0, occl * top, alpha=0.12, step="mid", color=colour)
         ax.set_xlabel("frame")
-        ax.set_ylabel("FLEX MPJPE (mm)")
-        ax.set_title(f"{r.name}: error over time; shaded = share of joints occluded in some view")
+        ax.set_ylabel("MPJPE (mm)")
+        ax.set_title(f"{r.name}: error over time (solid FLEX, dashed FLEX + fit); shaded = share of joints occluded in some view",
+                     fontsize=9)
         ax.legend(fontsize=7)
         fig.tight_layout()
         f = out_dir / f"mpjpe_over_time_{r.name}.png"
