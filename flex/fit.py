@@ -58,6 +58,16 @@ class FitConfig:
     iters: int = 300             #: Adam steps (+ polish_iters with 2+ views; 600 quadratic: ~2 mm better with exact 2D, no better with sim)
     lr: float = 0.02             #: Adam learning rate (6D rotations, log bones, log focal)
     robust_scale: float = 0.2    #: Geman-McClure scale, in units of the view's RMS 2D body size
+    #: graduated non-convexity: the Geman-McClure scale starts at this many body sizes and
+    #: shrinks geometrically to ``robust_scale`` over the first ``anneal_iters`` steps, so
+    #: 2D that is far from the network's guess (a limb it put on the wrong side) first pulls
+    #: the pose, and only then are the residuals still large treated as outliers; None: the
+    #: scale is ``robust_scale`` from the start (before 2026-12-19). Chosen on validation
+    #: (start 0.6 / 1 / 2 / 4, and 2 over 250 steps; docs/real_detector.md): FLEX + fit,
+    #: true identities, the 6 calibration sequences, BlazePose 62.2 -> 61.6 mm, exact 2D
+    #: 11.4 -> 11.0; held-out real mocap (validation clips), exact 2D 28.7 -> 28.1, sim 44.6 -> 43.7
+    robust_scale_start: float | None = 2.0
+    anneal_iters: int = 150
     #: joint acceleration term, 2+ views (per view, x 1e4, (m / frame^2)^2 for small accelerations):
     #: Charbonnier, ``2 c^2 (sqrt(1 + a^2 / c^2) - 1)`` with ``c = smooth_scale`` m / frame^2, so
     #: quadratic for jitter and linear for a punch or a spin (true accelerations reach
@@ -158,7 +168,6 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
 
     focal0 = None
     w_smooth = cfg.w_smooth if K > 1 else cfg.w_smooth_one_view
-    sig2 = cfg.robust_scale ** 2
     n_polish = cfg.polish_iters if K > 1 else 0
     robust_c2 = float(cfg.smooth_scale) ** 2 if K > 1 and cfg.smooth_scale is not None else None
     for it in range(cfg.iters + n_polish):
@@ -174,6 +183,11 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
         persp = (1.0 + X_kp[..., 2] / depth[..., None]).clamp_min(0.2)
         res, _ = align_scale_offset(X_kp[..., :2] / persp[..., None], xy, w)
         r2 = (res ** 2).sum(-1)
+        if cfg.robust_scale_start is not None and it < cfg.anneal_iters:
+            frac = it / max(cfg.anneal_iters, 1)
+            sig2 = (cfg.robust_scale_start ** (1.0 - frac) * cfg.robust_scale ** frac) ** 2
+        else:
+            sig2 = cfg.robust_scale ** 2
         loss_2d = 100.0 * (w * sig2 * r2 / (r2 + sig2)).sum() / w.sum().clamp_min(1e-6)
         acc = X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2]
         a2 = (acc ** 2).sum(-1)  # (K, T - 2, 17) squared joint acceleration, (m / frame^2)^2

@@ -186,3 +186,21 @@ def test_robust_smoothness_then_polishing_keeps_fast_motion_without_jitter():
     assert default[0] < 7.5 and default[1] < 4.0
     assert unpolished[1] > 2 * default[1]               # polishing is what removes the jitter
     assert default[0] < quadratic[0] and default[1] < quadratic[1]  # better than the quadratic term on both
+
+
+@pytest.mark.slow  # ~10 s on the 2-core machine
+def test_graduated_robust_scale_recovers_a_bad_start():
+    """Every local rotation turned by 60 deg about a random axis (~390 mm MPJPE), four exact
+    views, the default fit: with the Geman-McClure scale annealed from 2 body sizes
+    (``robust_scale_start``, the default) the fit ends under 18 mm (measured 15.0 / 15.3 /
+    13.7 on seeds 1-3); started at its final scale, 2D far from the start counts as outliers
+    and the fit stays above 20 (28.1 / 23.1 / 24.0): at least 5 mm worse on each seed."""
+    item = _held_out()
+    gt = item["joints_subj"].astype(float)
+    nv = normalize_views(torch.from_numpy(item["kp"])[None])
+    raw = _raw_from_truth(item, rot_noise_deg=60.0, seed=1)
+    assert _mpjpe_mm(raw.joints3d[0], gt) > 300.0
+    annealed = _mpjpe_mm(fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig()).joints3d[0], gt)
+    fixed = _mpjpe_mm(fit_to_views(raw, nv["x"], nv["log_scale"], FitConfig(robust_scale_start=None)).joints3d[0], gt)
+    assert FitConfig().robust_scale_start == 2.0
+    assert annealed < 18.0 and fixed > 20.0 and fixed - annealed > 5.0, (annealed, fixed)
