@@ -77,8 +77,6 @@ def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
             colour = f"C{k}"
             top = 0.0
             for m, style in (("flex", "-"), ("flex_fit", "--")):
-                if m not in sr.preds:
-                    continue
                 ok = sr.present & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
                 if not ok.any():
                     continue

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from geometry.camera import project_points
+from geometry.camera import project_points, world_to_cam
 from synth.detector_sim import body_size_px
 
 # Undistortion: iterate to convergence rather than OpenCV's default 5 iterations, which
@@ -126,8 +126,7 @@ def triangulate_dlt(kp, K, R, t, dist=None, min_views: int = 2, min_conf: float 
     # cheirality: a point behind a camera that saw it is no solution (the DLT's algebraic
     # error does not know which side of a camera is in front; two nearly parallel rays
     # give such points kilometres away)
-    with np.errstate(invalid="ignore"):
-        depth = np.einsum("ctij,tkj->ctki", R[..., 2:3, :], np.nan_to_num(X))[..., 0] + t[..., None, 2]  # (C, T, J)
+    depth = world_to_cam(np.nan_to_num(X)[None], R, t)[..., 2]  # (C, T, J) metres along each optical axis
     valid &= ~(usable & (depth <= 0)).any(axis=0)
     X[~valid] = np.nan
     return X, valid

@@ -184,7 +184,7 @@ def _fit(raw: FlexRaw, x, log_scale, cfg: FitConfig) -> FlexRaw:
         res, _ = align_scale_offset(X_kp[..., :2] / persp[..., None], xy, w)
         r2 = (res ** 2).sum(-1)
         if cfg.robust_scale_start is not None and it < cfg.anneal_iters:
-            frac = it / max(cfg.anneal_iters, 1)
+            frac = it / cfg.anneal_iters
             sig2 = (cfg.robust_scale_start ** (1.0 - frac) * cfg.robust_scale ** frac) ** 2
         else:
             sig2 = cfg.robust_scale ** 2

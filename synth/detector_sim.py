@@ -137,8 +137,8 @@ class DetectorNoise:
     jitter_bias: float = 0.0
     #: std of the log of a factor on ``jitter_bias`` drawn once per subject and view (median
     #: 1): a real detector errs much more on some people seen from some sides than on
-    #: others (BlazePose, validation: the 90th percentile of a person-view's typical
-    #: per-series bias is 2.3 x the median; one factor for all views, 0, gives 1.3 x)
+    #: others (``benchmarks/calibrate_detector.py``'s "person-view p90 / median" of the
+    #: per-series bias on the calibration set: BlazePose 1.83, this sim with 0 1.21, 0.7 1.90)
     bias_spread: float = 0.0
     #: correlation of the jitter of two neighbouring joints (parent and child) in one
     #: detection, ``joint_corr ** hops`` along the skeleton for joints farther apart: a real
