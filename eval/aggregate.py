@@ -11,6 +11,7 @@ from synth.occlusion import BANDS
 
 from . import detection_error as DE
 from . import metrics as M
+from . import predictions as PR
 from .methods import METHODS
 from .pipeline import detector_label
 
@@ -34,8 +35,65 @@ def strict_json(obj):
     return obj
 
 
+def method_labels(results) -> dict[str, str]:
+    """The methods the results carry, in report order, with their labels: the registry's
+    (:data:`eval.methods.METHODS`), then any other key of the subjects' ``preds`` (a user's
+    predictions, ``pred:<name>``, eval.predictions) in the order first met. Without
+    predictions this is exactly METHODS."""
+    keys = list(METHODS)
+    for r in results:
+        for sr in r.subjects:
+            keys += [k for k in sr.preds if k not in keys]
+    return {k: METHODS[k] if k in METHODS else PR.label(k) for k in keys}
+
+
+def _nanmean(values) -> float:
+    """Mean of the finite values, NaN (and no warning) when there is none."""
+    v = np.asarray([np.nan if x is None else x for x in values], float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else float("nan")
+
+
+def true_identity_subjects(r) -> list:
+    """The SubjectResults of ``r`` reconstructed with the true identities (oracle per-view
+    tracking and cross-view association, one per ground-truth subject), [] where the result
+    has none (``subjects_true_identity`` missing or empty)."""
+    return list(getattr(r, "subjects_true_identity", None) or [])
+
+
+def _subjects_metrics(subjects, m: str, fps: float) -> dict:
+    """One method's metrics on one sequence: :func:`method_metrics` per subject, their
+    nanmean, and the per-subject dicts under ``per_subject``."""
+    subj = [method_metrics(sr.preds[m], sr.gt, PR.scored_frames(sr, m), fps) for sr in subjects]
+    keys = sorted({k for s in subj for k in s})
+    out = {k: _nanmean([s.get(k, np.nan) for s in subj]) for k in keys}
+    out["per_subject"] = subj
+    return out
+
+
+def _scene_table(per_seq: dict, labels, field: str) -> dict:
+    """Table-1 layout {method: {scene: mm, ..., "mean": mean over scenes}} of the per-sequence
+    ``per_seq[name][field][method]["mpjpe_mm"]`` (sequences without ``field`` left out)."""
+    scenes = sorted({e["scene"] for e in per_seq.values()})
+    table = {}
+    for m in labels:
+        table[m] = {s: _nanmean([e[field][m].get("mpjpe_mm", np.nan) for e in per_seq.values()
+                                 if e["scene"] == s and m in e.get(field, {})]) for s in scenes}
+        table[m]["mean"] = _nanmean([table[m][s] for s in scenes])
+    return table
+
+
 def aggregate(results, cfg_dict: dict) -> dict:
-    """Every number of the report (JSON-ready)."""
+    """Every number of the report (JSON-ready), for every method the results carry
+    (:func:`method_labels`); each is scored on its :func:`eval.predictions.scored_frames`.
+
+    Results that carry ``subjects_true_identity`` (every method rerun with the true
+    identities) add ``methods_true_identity`` and ``identity_cost_mpjpe_mm`` (pipeline minus
+    true identities) per sequence, ``summary.methods_true_identity``,
+    ``table1_true_identity_mpjpe_mm`` and ``table1_identity_cost_mm``; identity records with
+    a ``camera_free`` association add its low-confidence sequences and the mean frame
+    accuracies to ``summary.identity``. Without them the report has none of these keys."""
+    labels = method_labels(results)
     per_seq, per_scene = {}, defaultdict(lambda: defaultdict(list))
     per_joint = defaultdict(lambda: np.zeros((17, 2)))
     by_nvis = defaultdict(lambda: defaultdict(lambda: [0.0, 0]))
@@ -43,14 +101,14 @@ def aggregate(results, cfg_dict: dict) -> dict:
         entry = {"scene": r.scene, "n_cams": r.n_cams, "identity": {k: v for k, v in r.identity.items() if k != "per_view"},
                  "identity_per_view": r.identity.get("per_view", []), "views_ablation_mpjpe_mm": r.views_ablation,
                  "methods": {}}
-        for m in METHODS:
-            subj = [method_metrics(sr.preds[m], sr.gt, sr.present, r.fps) for sr in r.subjects]
+        for m in labels:
+            subj = [method_metrics(sr.preds[m], sr.gt, PR.scored_frames(sr, m), r.fps) for sr in r.subjects]
             keys = sorted({k for s in subj for k in s})
             entry["methods"][m] = {k: float(np.nanmean([s.get(k, np.nan) for s in subj])) for k in keys}
             entry["methods"][m]["per_subject"] = subj
             per_scene[r.scene][m].append(entry["methods"][m].get("mpjpe_mm", np.nan))
             for sr in r.subjects:
-                ok = sr.present & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
+                ok = PR.scored_frames(sr, m) & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
                 if not ok.any():
                     continue
                 e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds[m], sr.gt, ok), sr.gt)
@@ -62,27 +120,35 @@ def aggregate(results, cfg_dict: dict) -> dict:
                     sel = (nv == k) & np.isfinite(e)
                     by_nvis[m][k][0] += float(e[sel].sum())
                     by_nvis[m][k][1] += int(sel.sum())
+        ti = true_identity_subjects(r)
+        if ti:
+            # the same methods rerun on the same detections with the true identities; a
+            # method the true-identity subjects lack (a prediction attach did not fill) is left out
+            entry["methods_true_identity"] = {m: _subjects_metrics(ti, m, r.fps) for m in labels
+                                              if all(m in sr.preds for sr in ti)}
+            entry["identity_cost_mpjpe_mm"] = {m: entry["methods"][m].get("mpjpe_mm", np.nan) - v.get("mpjpe_mm", np.nan)
+                                               for m, v in entry["methods_true_identity"].items()}
         entry["occlusion"] = r.occlusion
         per_seq[r.name] = entry
     scenes = sorted(per_scene)
-    table = {m: {s: float(np.nanmean(per_scene[s][m])) for s in scenes} for m in METHODS}
-    for m in METHODS:
+    table = {m: {s: float(np.nanmean(per_scene[s][m])) for s in scenes} for m in labels}
+    for m in labels:
         table[m]["mean"] = float(np.nanmean([table[m][s] for s in scenes]))
     ablation = defaultdict(list)
     for e in per_seq.values():
         for k, v in e["views_ablation_mpjpe_mm"].items():
             ablation[int(k)].append(v)
     ident = {n: e["identity"] for n, e in per_seq.items()}
-    metric_keys = sorted({k for e in per_seq.values() for m in METHODS for k in e["methods"][m] if k != "per_subject"})
+    metric_keys = sorted({k for e in per_seq.values() for m in labels for k in e["methods"][m] if k != "per_subject"})
     summary = {m: {k: float(np.nanmean([e["methods"][m].get(k, np.nan) for e in per_seq.values()])) for k in metric_keys}
-               for m in METHODS}
+               for m in labels}
     det = cfg_dict.get("detector", "sim")
     boxes = cfg_dict.get("boxes", "tracks")
-    return {
+    rep = {
         "config": cfg_dict,
         "detector": detector_summary(results, det, boxes, cfg_dict.get("sim_profile", "calibrated")),
         "detection_2d_error": {det: DE.summarize([r.detection_2d for r in results if r.detection_2d])},
-        "summary": {"methods": summary, "method_labels": METHODS,
+        "summary": {"methods": summary, "method_labels": labels,
                     "identity": {k: float(np.nanmean([v[k] for v in ident.values()])) for k in ("idsw", "idf1", "cross_view_accuracy")},
                     "identity_by_tracker": {name: {k: float(np.nanmean([v["trackers"][name][k] for v in ident.values()]))
                                                    for k in ("idsw", "idsw_max_view", "idf1")}
@@ -91,19 +157,176 @@ def aggregate(results, cfg_dict: dict) -> dict:
         "table1_mpjpe_mm": table,
         "views_ablation_mpjpe_mm": {k: float(np.nanmean(v)) for k, v in sorted(ablation.items())},
         "per_joint_mpjpe_mm": {m: dict(zip(H36M_JOINTS, (per_joint[m][:, 0] / np.maximum(per_joint[m][:, 1], 1)).round(2).tolist()))
-                               for m in METHODS},
+                               for m in labels},
         "mpjpe_by_views_visible_mm": {m: {int(k): (v[0] / v[1] if v[1] else None) for k, v in sorted(by_nvis[m].items())}
-                                      for m in METHODS},
+                                      for m in labels},
         "joint_counts_by_views_visible": {int(k): v[1] for k, v in sorted(by_nvis["flex"].items())},
         "identity": ident,
-        "by_occlusion_band": by_band(results, per_seq),
+        "by_occlusion_band": by_band(results, per_seq, labels),
         "sequences": per_seq,
     }
+    rep["summary"]["identity"] |= association_summary(ident)
+    assoc = association_of_methods(ident, labels)
+    if assoc:
+        rep["summary"]["association_of_method"] = assoc
+    ti_seqs = [e for e in per_seq.values() if "methods_true_identity" in e]
+    if ti_seqs:
+        rep["summary"]["methods_true_identity"] = {
+            m: {k: _nanmean([e["methods_true_identity"][m].get(k, np.nan) for e in ti_seqs
+                             if m in e["methods_true_identity"]]) for k in metric_keys}
+            for m in labels}
+        rep["table1_true_identity_mpjpe_mm"] = _scene_table(per_seq, labels, "methods_true_identity")
+        rep["table1_identity_cost_mm"] = identity_cost_table(per_seq, labels)
+    if rep["by_occlusion_band"]:
+        rep["by_occlusion_band_and_scene"] = by_band_and_scene(results, per_seq, labels)
+        rep["breaking_point_le1_share"] = breaking_points(rep["by_occlusion_band"], labels)
+    # the new tables beside the ones they extend (report.json is read top-down; "sequences" is long)
+    after = {"table1_mpjpe_mm": ("table1_true_identity_mpjpe_mm", "table1_identity_cost_mm"),
+             "by_occlusion_band": ("by_occlusion_band_and_scene", "breaking_point_le1_share")}
+    moved = {k for ks in after.values() for k in ks}
+    ordered = {}
+    for k, v in rep.items():
+        if k in moved:
+            continue
+        ordered[k] = v
+        ordered |= {x: rep[x] for x in after.get(k, ()) if x in rep}
+    return ordered
 
 
-def by_band(results, per_seq: dict) -> dict:
-    """MPJPE of every method per occlusion band (the band each sequence landed in, from
-    its meta.json), with the number of sequences and their mean occlusion statistics."""
+def identity_cost_table(per_seq: dict, labels) -> dict:
+    """Table-1 layout of the identity cost (mm): per sequence the pipeline's MPJPE minus the
+    true-identity MPJPE, averaged over the scene's sequences where both are scored, then
+    over the scenes (the two tables' difference when every sequence is scored by both)."""
+    scenes = sorted({e["scene"] for e in per_seq.values()})
+    table = {}
+    for m in labels:
+        table[m] = {s: _nanmean([e["identity_cost_mpjpe_mm"].get(m, np.nan) for e in per_seq.values()
+                                 if e["scene"] == s and "identity_cost_mpjpe_mm" in e]) for s in scenes}
+        table[m]["mean"] = _nanmean([table[m][s] for s in scenes])
+    return table
+
+
+#: the associations a sequence's identity record may carry: report key -> (where, label)
+ASSOCIATIONS = {"camera_free": ("camera_free", None), "calibrated_exact": ("calibrated", "exact"),
+                "calibrated_perturbed_3pct": ("calibrated", "perturbed_3pct"),
+                "calibrated_perturbed_4pct": ("calibrated", "perturbed_4pct")}
+#: how the report names the association of a user's predictions (not the pipeline's)
+OWN_ASSOCIATION = "the method's own (file)"
+
+
+def association_record(identity: dict, which: str) -> dict | None:
+    """One association's record ({"frame_accuracy", "cross_view_accuracy", "confidence",
+    "low_confidence", "margins", "switches"}) of a sequence's identity dict, ``which`` a key
+    of :data:`ASSOCIATIONS`; None where the record does not carry it."""
+    where, sub = ASSOCIATIONS[which]
+    rec = identity.get(where)
+    if isinstance(rec, dict) and sub is not None:
+        rec = rec.get(sub)
+    return rec if isinstance(rec, dict) else None
+
+
+def association_summary(ident: dict) -> dict:
+    """summary.identity's association part ({} when no sequence has a camera-free
+    association record): ``low_confidence_sequences`` (the names whose camera-free
+    association has low confidence), ``n_sequences_camera_free`` and
+    ``mean_frame_accuracy`` / ``mean_cross_view_accuracy`` {association: mean over the
+    sequences carrying it}, plus the camera-free ``mean_confidence``."""
+    if not any(association_record(v, "camera_free") for v in ident.values()):
+        return {}
+    cf = {n: association_record(v, "camera_free") for n, v in ident.items()}
+    cf = {n: c for n, c in cf.items() if c is not None}
+    out = {"low_confidence_sequences": [n for n, c in cf.items() if c.get("low_confidence")],
+           "n_sequences_camera_free": len(cf)}
+    for k in ("frame_accuracy", "cross_view_accuracy"):
+        out[f"mean_{k}"] = {a: _nanmean([(association_record(v, a) or {}).get(k, np.nan) for v in ident.values()])
+                            for a in ASSOCIATIONS if any(association_record(v, a) for v in ident.values())}
+    out["mean_camera_free_confidence"] = _nanmean([c.get("confidence", np.nan) for c in cf.values()])
+    return out
+
+
+def association_of_methods(ident: dict, labels) -> dict:
+    """{method: which association its identities came from} over the sequences (distinct
+    labels joined by " / "); a user's predictions: :data:`OWN_ASSOCIATION`. {} when no
+    sequence's identity record says (``association_of_method``)."""
+    per = defaultdict(list)
+    for v in ident.values():
+        for m, a in (v.get("association_of_method") or {}).items():
+            if a not in per[m]:
+                per[m].append(a)
+    if not per:
+        return {}
+    return {m: OWN_ASSOCIATION if PR.is_prediction(m) else " / ".join(per[m]) for m in labels
+            if PR.is_prediction(m) or per.get(m)}
+
+
+def by_band_and_scene(results, per_seq: dict, methods) -> dict:
+    """{band: {scene: cell}} over the sequences whose occlusion band is one of
+    synth.occlusion.BANDS: cell = {"sequences", "names", "mean_occluded_share",
+    "mean_le1_share", "mpjpe_mm": {method: mean over the cell's sequences}} and, when any
+    sequence has true-identity results, "mpjpe_mm_true_identity" likewise."""
+    has_ti = any("methods_true_identity" in e for e in per_seq.values())
+    out = {}
+    for band in BANDS:
+        rs = [r for r in results if r.occlusion.get("band") == band]
+        if not rs:
+            continue
+        out[band] = {}
+        for scene in sorted({r.scene for r in rs}):
+            cell = [per_seq[r.name] for r in rs if r.scene == scene]
+            occ = [r.occlusion for r in rs if r.scene == scene]
+            out[band][scene] = {
+                "sequences": len(cell), "names": [r.name for r in rs if r.scene == scene],
+                "mean_occluded_share": _nanmean([o.get("occluded_share", np.nan) for o in occ]),
+                "mean_le1_share": _nanmean([o.get("le1_share", np.nan) for o in occ]),
+                "mpjpe_mm": {m: _nanmean([e["methods"][m].get("mpjpe_mm", np.nan) for e in cell]) for m in methods}}
+            if has_ti:
+                out[band][scene]["mpjpe_mm_true_identity"] = {
+                    m: _nanmean([e["methods_true_identity"][m].get("mpjpe_mm", np.nan) for e in cell
+                                 if m in e.get("methods_true_identity", {})]) for m in methods}
+    return out
+
+
+#: a method "breaks" where its MPJPE first exceeds this many times its lowest-band MPJPE
+BREAK_FACTOR = 2.0
+#: the lowest-band MPJPE the factor is applied to is at least this (mm): exact triangulation
+#: of exact 2D scores ~0 mm, and 2 x 0 would call any rounding a break
+BREAK_FLOOR_MM = 1.0
+
+
+def breaking_points(bands: dict, methods) -> dict:
+    """Where each method breaks along the share of joints seen by at most one camera: the
+    per-band mean MPJPE (``by_occlusion_band``) as a curve over the bands' mean le1_share,
+    ordered by le1_share; the threshold is :data:`BREAK_FACTOR` x the MPJPE of the lowest
+    (least occluded) band present; ``le1_share`` is where the curve first crosses it,
+    linearly interpolated between the two band means around the crossing (None: never within
+    the measured range, or not measurable)."""
+    order = list(bands)  # BANDS order: least occluded first
+    out = {}
+    for m in methods:
+        pts = sorted((bands[b]["mean_le1_share"], bands[b]["mpjpe_mm"].get(m, np.nan), b) for b in order)
+        pts = [p for p in pts if np.isfinite(p[0]) and np.isfinite(p[1])]
+        base_band = next((b for b in order if np.isfinite(bands[b]["mpjpe_mm"].get(m, np.nan))), None)
+        e = {"lowest_band": base_band, "lowest_band_mpjpe_mm": None, "threshold_mm": None, "le1_share": None,
+             "band_before": None, "band_after": None, "max_le1_share": max((p[0] for p in pts), default=None),
+             "max_ratio": None}
+        if base_band is not None:
+            base = bands[base_band]["mpjpe_mm"][m]
+            thr = BREAK_FACTOR * max(base, BREAK_FLOOR_MM)
+            e |= {"lowest_band_mpjpe_mm": base, "threshold_mm": thr,
+                  "max_ratio": max((p[1] for p in pts), default=np.nan) / max(base, BREAK_FLOOR_MM)}
+            for (x0, y0, b0), (x1, y1, b1) in zip([(np.nan, -np.inf, None)] + pts[:-1], pts):
+                if y1 > thr:
+                    x = x1 if b0 is None or y1 == y0 else x0 + (thr - y0) / (y1 - y0) * (x1 - x0)
+                    e |= {"le1_share": float(x), "band_before": b0, "band_after": b1}
+                    break
+        out[m] = e
+    return out
+
+
+def by_band(results, per_seq: dict, methods=METHODS) -> dict:
+    """MPJPE of every method (keys of ``methods``) per occlusion band (the band each
+    sequence landed in, from its meta.json), with the number of sequences and their mean
+    occlusion statistics."""
     out = {}
     for band in BANDS:
         rs = [r for r in results if r.occlusion.get("band") == band]
@@ -113,9 +336,13 @@ def by_band(results, per_seq: dict) -> dict:
                      **{f"mean_{k}": float(np.mean([r.occlusion[k] for r in rs]))
                         for k in ("occluded_share", "other_share", "self_share", "out_share", "le1_share")},
                      "mpjpe_mm": {m: float(np.nanmean([per_seq[r.name]["methods"][m].get("mpjpe_mm", np.nan) for r in rs]))
-                                  for m in METHODS},
+                                  for m in methods},
                      "pa_mpjpe_mm": {m: float(np.nanmean([per_seq[r.name]["methods"][m].get("pa_mpjpe_mm", np.nan) for r in rs]))
-                                     for m in METHODS}}
+                                     for m in methods}}
+        ti = [per_seq[r.name]["methods_true_identity"] for r in rs if "methods_true_identity" in per_seq[r.name]]
+        if any("methods_true_identity" in e for e in per_seq.values()):
+            out[band]["mpjpe_mm_true_identity"] = {m: _nanmean([e[m].get("mpjpe_mm", np.nan) for e in ti if m in e])
+                                                   for m in methods}
     return out
 
 

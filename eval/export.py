@@ -11,6 +11,7 @@ from geometry.camera import project_points, subject_to_camera, world_to_cam
 from synth.overlay import draw_skeletons
 
 from . import metrics as M
+from .predictions import method_folder, scored_frames
 
 
 def write_arrays(results, out_dir: Path) -> list[Path]:
@@ -20,9 +21,9 @@ def write_arrays(results, out_dir: Path) -> list[Path]:
     for r in results:
         for sr in r.subjects:
             for m, pred in sr.preds.items():
-                d = out_dir / r.name / m
+                d = out_dir / r.name / method_folder(m)  # a user's method: pred-<name>, never a path from its name
                 d.mkdir(parents=True, exist_ok=True)
-                ok = sr.present & np.isfinite(pred).all(axis=(-1, -2))
+                ok = scored_frames(sr, m) & np.isfinite(pred).all(axis=(-1, -2))
                 f = d / f"subject{sr.true_subject}.npz"
                 pred = np.where(ok[..., None, None], pred, np.nan)
                 np.savez_compressed(f, joints3d_subj=pred, joints3d_cam=subject_to_camera(pred, sr.R_subj),

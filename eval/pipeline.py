@@ -1,9 +1,14 @@
 """The evaluation of one sequence: detect -> track -> associate -> reconstruct -> score.
 
-Identity handling is the same for every method: the per-view tracks and the cross-view
-association chosen once (by FLEX consistency, or the oracle for ablation) feed FLEX, the
-triangulation baselines and the averaged-monocular variant alike. Each reconstructed
-subject is scored against the ground-truth person its tracks mostly belong to.
+Identities: every view is tracked alone (the robust tracker, or the paper's naive
+nearest-pose rule; both are scored). The methods that know no cameras (FLEX, FLEX + fit,
+averaged monocular) take the camera-free association over time (eval.association:
+FLEX's consistency and a self-calibrated epipolar cue, decided per frame so a tracker's
+swap is followed); each triangulation baseline takes the association a calibrated pipeline
+makes with the cameras it is given (epipolar distances under its exact or perturbed
+cameras). Each associated person is scored against the ground-truth person most of its
+detections belong to. Every method is also run on the detections with their true
+identities, so the report can say how much of each error is identity.
 """
 from __future__ import annotations
 
@@ -24,10 +29,11 @@ from . import metrics as M
 from .appearance import sequence_appearance
 from .baselines import subject_truth
 from .detection_error import joint_errors, matches_person
-from .methods import METHODS, MethodInput, run_methods  # noqa: F401 (METHODS re-exported)
-from .tracking import (RobustTracking, appearance_disagreement, associate_views, association_accuracy,
-                       identity_metrics, motion_disagreement, oracle_association, shuffle_people, track_features,
-                       track_views)
+from . import association as AS
+from .methods import ASSOCIATION_OF_METHOD, CAMERA_SETS, METHODS, REGISTRY, MethodInput, run_methods  # noqa: F401 (METHODS re-exported)
+from .tracking import (MIN_JOINTS, RobustTracking, appearance_disagreement, associate_views, identity_metrics,
+                       motion_disagreement, shuffle_people, track_features, track_views)
+from .triangulate import perturb_extrinsics
 
 #: the 2D sources; mediapipe needs the optional extra (eval/mediapipe_detector.py)
 DETECTORS = ("sim", "gt", "mediapipe")
@@ -90,6 +96,7 @@ class SubjectResult:
     centre_px: np.ndarray = None              # (C, T, 2) detected 2D pelvis
     gt_root_world: np.ndarray = None          # (T, 3) true pelvis trajectory
     R_subj: np.ndarray = None                 # (C, T, 3, 3) camera -> subject-centred frame
+    kp_by_cameras: dict = None                # camera set -> (C, T, 17, 3) the detections associated with those cameras
 
 
 @dataclass
@@ -106,6 +113,9 @@ class SequenceResult:
     detection_2d: dict = field(default_factory=dict)  # raw 2D errors by visibility class (eval.detection_error)
     detector_info: dict = field(default_factory=dict)  # timings, cache file (mediapipe)
     occlusion: dict = field(default_factory=dict)  # meta.json's occlusion statistics, band and request
+    #: every method on the detections with their true identities (perfect tracking and
+    #: association), one per ground-truth subject: how much of each error is identity
+    subjects_true_identity: list = field(default_factory=list)
 
 
 def detector_offsets(detector: str, sim_profile: str = "calibrated"):
@@ -214,9 +224,61 @@ def association_cues(model, subjects, subject_feats=None) -> tuple:
     return cues
 
 
+def _reuse(a: np.ndarray, b: np.ndarray) -> bool:
+    """The same detections (NaN equal to NaN): a true-identity method run can reuse the pipeline's."""
+    return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=True))
+
+
+def true_identity_detections(kp_true: np.ndarray, min_joints: int = MIN_JOINTS) -> np.ndarray:
+    """The detections with their true identities (perfect tracking and association),
+    (S, C, T, 17, 3): a person's detection with fewer than ``min_joints`` confident joints is
+    dropped, as :func:`tracking.shuffle_people` drops it for the trackers."""
+    kp = np.array(kp_true, dtype=float)
+    keep = ((np.nan_to_num(kp[..., 2]) > 0) & np.isfinite(kp[..., :2]).all(-1)).sum(-1) >= min_joints
+    kp[~keep] = np.nan
+    kp[~keep, ..., 2] = 0.0
+    return kp
+
+
+def camera_sets(d: SequenceData, cfg: EvalConfig) -> dict:
+    """The cameras each calibrated baseline is given (:data:`eval.methods.CAMERA_SETS`):
+    exact, and the extrinsics perturbed once per sequence and set (seeded by the sequence
+    name and ``cfg.seed``, drawn in the sets' order)."""
+    rng = _seq_rng(d.path.name, cfg.seed, "perturb")
+    out = {}
+    for name, sigma in CAMERA_SETS.items():
+        cams = dict(d.cameras)
+        if sigma > 0:
+            cams["R"], cams["t"] = perturb_extrinsics(d.cameras["R"], d.cameras["t"], sigma, rng)
+        out[name] = cams
+    return out
+
+
+def _over_time(tracks, evidence, cfg: AS.OverTime, truth) -> tuple[dict, list, dict]:
+    """One association over time: (the decision, the associated people, its identity record)."""
+    dec = AS.associate_over_time(tracks, AS.standardise(evidence), cfg)
+    sc = AS.score_over_time(dec["assign"], truth)
+    rec = {"frame_accuracy": sc["frame_accuracy"], "cross_view_accuracy": sc["cross_view_accuracy"],
+           "view_accuracy": sc["view_accuracy"].tolist(), "confidence": dec["confidence"],
+           "low_confidence": dec["low_confidence"], "margins": dec["margins"].tolist(),
+           "switches": dec["switches"].tolist(), "labels": sc["labels"]}
+    return dec, AS.stack_over_time(tracks, dec["assign"]), rec
+
+
+def _static(tracks, assignment, truth, C: int, T: int) -> tuple[list, dict]:
+    """A whole-sequence assignment (C, n) as an association over time, and its record."""
+    assign = np.broadcast_to(assignment[None], (T,) + assignment.shape).copy()
+    sc = AS.score_over_time(assign, truth)
+    rec = {"frame_accuracy": sc["frame_accuracy"], "cross_view_accuracy": sc["cross_view_accuracy"],
+           "view_accuracy": sc["view_accuracy"].tolist(), "confidence": float("nan"), "low_confidence": False,
+           "margins": [float("nan")] * C, "switches": [0] * C, "labels": sc["labels"]}
+    return AS.stack_over_time(tracks, assign), rec
+
+
 def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult:
     """One sequence through detection, tracking, association and every method of
-    :data:`eval.methods.REGISTRY` (the same tracked 2D for all)."""
+    :data:`eval.methods.REGISTRY`; every method is also run on the detections with their
+    true identities (``SequenceResult.subjects_true_identity``)."""
     if cfg.tracker not in TRACKERS:
         raise ValueError(f"unknown tracker {cfg.tracker!r}; choose one of: {', '.join(TRACKERS)}")
     gt, cams = d.gt, d.cameras
@@ -242,47 +304,86 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         tracks.append(tr)
         assigned.append(asg)
         ident["per_view"].append(m)
-    track_feats = None if feats is None else [track_features(assigned[c], feats[c]) for c in range(C)]
-    # the oracle: each view's tracks matched one-to-one to the true people (Hungarian on
-    # frame counts); oracle_assign[c, s] = track of view c that is true subject s
-    oracle, oracle_assign = oracle_association(tracks, assigned, true_id, n_subjects=S, return_assignment=True)
-    if cfg.association == "oracle" or C == 1:
-        chosen, chosen_assign = oracle, oracle_assign
-    else:
-        chosen, chosen_assign = associate_views(tracks, lambda *hyp: association_cues(model, *hyp), return_assignment=True,
-                                                features_per_view=track_feats)
-    ident["cross_view_accuracy"] = association_accuracy(chosen_assign, oracle_assign)
-    # true subject of each (view, track) and, per reconstructed subject, the majority over views
-    track_truth = np.zeros((C, S), int)
-    for c in range(C):
-        track_truth[c, oracle_assign[c]] = np.arange(S)
     ident["idsw"] = int(sum(v["id_switches"] for v in ident["per_view"]))
     ident["idf1"] = float(np.mean([v["idf1"] for v in ident["per_view"]]))
+    truth = AS.track_truth(assigned, true_id, S)  # (C, S, T) true person of each track's detection
 
-    rng = _seq_rng(d.path.name, cfg.seed, "perturb")
+    # camera-free association (FLEX, its fit, averaged monocular): per frame for two people
+    # (eval.association), the whole-sequence hypotheses of tracking.associate_views otherwise
+    if cfg.association == "oracle" or C == 1:
+        chosen = AS.stack_over_time(tracks, AS.oracle_over_time(truth, S))
+        free = {**AS.score_over_time(AS.oracle_over_time(truth, S), truth), "confidence": float("nan"),
+                "low_confidence": False}
+        free = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in free.items() if k != "truth_of_person"}
+        free["method"] = "oracle (true identities of the tracks' detections)"
+    elif S == 2:
+        _, chosen, free = _over_time(tracks, AS.camera_free_evidence(model, tracks), AS.CAMERA_FREE, truth)
+        free["method"] = "camera-free over time (FLEX consistency + self-calibrated epipolar), eval.association"
+    else:
+        track_feats = None if feats is None else [track_features(assigned[c], feats[c]) for c in range(C)]
+        _, assignment = associate_views(tracks, lambda *hyp: association_cues(model, *hyp), return_assignment=True,
+                                        features_per_view=track_feats)
+        chosen, free = _static(tracks, assignment, truth, C, T)
+        free["method"] = "camera-free whole-sequence hypotheses (FLEX consistency + motion), tracking.associate_views"
+    ident["camera_free"] = free
+    ident["cross_view_accuracy"] = free["cross_view_accuracy"]
+
+    # calibrated association: each camera set's own (the triangulation baselines)
+    cam_sets = camera_sets(d, cfg)
+    calibrated, ident["calibrated"] = {}, {}
+    for name, cs in cam_sets.items():
+        if cfg.association == "oracle" or C == 1 or S != 2:
+            calibrated[name], rec = (chosen, dict(free))
+        else:
+            _, calibrated[name], rec = _over_time(tracks, AS.epipolar_evidence(tracks, cs), AS.CALIBRATED, truth)
+            rec["method"] = f"calibrated over time (epipolar, {name} cameras), eval.association"
+        ident["calibrated"][name] = rec
+        calibrated[name] = (calibrated[name], rec["labels"])
+    ident["association_of_method"] = dict(ASSOCIATION_OF_METHOD)
+
     offsets = detector_offsets(cfg.detector, cfg.sim_profile) if cfg.keypoint_offsets else None
     fit = FitConfig(keypoint_offsets=offsets)
-    subjects = []
     vis = gt["visibility"]
-    for i in range(S):
-        kp = chosen[i]  # (C, T, 17, 3)
+    kp_ideal = true_identity_detections(kp_true)
+
+    def run_subject(s_true: int, kp: np.ndarray, kp_by_cameras: dict, reuse: "SubjectResult | None" = None):
+        """Every method on one person; with ``reuse``, a method whose detections are the
+        same as there (the association was right) takes its result instead of running again."""
         present = (np.nan_to_num(kp[..., 2]) > 0).sum(-1) >= 4
-        # the ground-truth person behind this reconstructed subject
-        votes = [track_truth[c, chosen_assign[c, i]] for c in range(C)]
-        s_true = int(np.bincount(votes, minlength=S).argmax())
         g, R_subj = subject_truth(gt["joints3d_world"][s_true], cams["R"], cams["t"])
-        # None: the detector never found this person in any view, FLEX reconstructs nothing
-        out = model.reconstruct(kp) if present.any() else None
-        preds = run_methods(MethodInput(model=model, kp=kp, cameras=cams, R_subj=R_subj, rng=rng, flex_output=out, fit=fit))
-        centre = kp[:, :, 0, :2]  # detected 2D pelvis per view (C, T, 2), for the trajectory plot
-        subjects.append(SubjectResult(true_subject=s_true, gt=g, preds=preds, present=present,
-                                      n_views_visible=(vis[s_true] == 0).sum(0), kp=kp, flex_output=out,
-                                      root_depth_over_focal=None if out is None else out.root_depth_over_focal,
-                                      centre_px=centre,
-                                      gt_root_world=gt["joints3d_world"][s_true, :, 0], R_subj=R_subj))
+        same_free = reuse is not None and _reuse(kp, reuse.kp)
+        if same_free:
+            out = reuse.flex_output
+        else:  # None: the detector never found this person in any view, FLEX reconstructs nothing
+            out = model.reconstruct(kp) if present.any() else None
+        x = MethodInput(model=model, kp=kp, cameras_by_set=cam_sets, kp_by_cameras=kp_by_cameras, R_subj=R_subj,
+                        flex_output=out, fit=fit)
+        preds = {}
+        for m in REGISTRY:
+            same = same_free if m.cameras is None else (
+                reuse is not None and _reuse(kp_by_cameras[m.cameras], reuse.kp_by_cameras[m.cameras]))
+            preds[m.key] = reuse.preds[m.key] if same else m.run(x)
+        return SubjectResult(true_subject=s_true, gt=g, preds=preds, present=present,
+                             n_views_visible=(vis[s_true] == 0).sum(0), kp=kp, flex_output=out,
+                             root_depth_over_focal=None if out is None else out.root_depth_over_focal,
+                             centre_px=kp[:, :, 0, :2],  # detected 2D pelvis per view (C, T, 2), for the trajectory plot
+                             gt_root_world=gt["joints3d_world"][s_true, :, 0], R_subj=R_subj, kp_by_cameras=kp_by_cameras)
+
+    def calibrated_person(name: str, s_true: int) -> np.ndarray:
+        people, labels = calibrated[name]
+        return people[labels.index(s_true)] if s_true in labels else np.full((C, T, 17, 3), np.nan)
+
+    subjects = []
+    labels = free["labels"]
+    for i in range(S):
+        s_true = int(labels[i])  # the ground-truth person behind this associated person
+        subjects.append(run_subject(s_true, chosen[i], {n: calibrated_person(n, s_true) for n in cam_sets}))
+    by_truth = {sr.true_subject: sr for sr in subjects}
+    true_subjects = [run_subject(s, kp_ideal[s], {n: kp_ideal[s] for n in cam_sets}, reuse=by_truth.get(s)) for s in range(S)]
     res = SequenceResult(name=d.path.name, scene=d.meta["scene"], fps=float(d.meta["fps"]), n_cams=C,
                          subjects=subjects, identity=ident, cameras=cams, seq_dir=d.path,
-                         detection_2d=det_err, detector_info=det_info, occlusion=sequence_occlusion(d))
+                         detection_2d=det_err, detector_info=det_info, occlusion=sequence_occlusion(d),
+                         subjects_true_identity=true_subjects)
     if cfg.views_ablation:
         for k in range(1, C + 1):
             errs = []

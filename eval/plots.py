@@ -11,7 +11,9 @@ from geometry.camera import camera_centre, world_to_cam
 from geometry.skeleton import H36M_JOINTS
 
 from . import metrics as M
+from .markdown import single_view_shares
 from .methods import METHODS
+from .predictions import is_prediction
 
 
 def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
@@ -23,10 +25,11 @@ def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     files = []
+    labels = rep["summary"].get("method_labels") or METHODS  # the registry's and any --predictions methods
     fig, ax = plt.subplots(figsize=(6, 4))
     for m, d in rep["mpjpe_by_views_visible_mm"].items():
         ks = [k for k, v in d.items() if v is not None]
-        ax.plot(ks, [d[k] for k in ks], marker="o", label=METHODS[m])
+        ax.plot(ks, [d[k] for k in ks], marker="o", label=labels[m])
     ax.set_xlabel("cameras in which the joint is visible")
     ax.set_ylabel("MPJPE (mm)")
     ax.legend(fontsize=7)
@@ -43,7 +46,7 @@ def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
         w = 0.8 / len(methods)
         for i, m in enumerate(methods):
             ax.bar(np.arange(len(bands)) + (i - (len(methods) - 1) / 2) * w, [bb[b]["mpjpe_mm"][m] for b in bands],
-                   w, label=METHODS[m])
+                   w, label=labels[m])
         ax.set_xticks(np.arange(len(bands)),
                       [f"{b}\n({bb[b]['sequences']} seq, {bb[b]['mean_occluded_share']:.0%} occluded)" for b in bands])
         ax.set_ylabel("MPJPE (mm)")
@@ -54,11 +57,15 @@ def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
         files.append(out_dir / "mpjpe_by_band.png")
         plt.close(fig)
 
+    f = single_view_share_plot(plt, rep, out_dir)
+    if f is not None:
+        files.append(f)
+
     fig, ax = plt.subplots(figsize=(9, 4))
-    w = 0.8 / len(METHODS)
-    for i, m in enumerate(METHODS):
+    w = 0.8 / len(labels)
+    for i, m in enumerate(labels):
         v = rep["per_joint_mpjpe_mm"][m]
-        ax.bar(np.arange(17) + i * w, [v[j] for j in H36M_JOINTS], width=w, label=METHODS[m])
+        ax.bar(np.arange(17) + i * w, [v[j] for j in H36M_JOINTS], width=w, label=labels[m])
     ax.set_xticks(np.arange(17) + 0.4)
     ax.set_xticklabels(H36M_JOINTS, rotation=60, fontsize=7)
     ax.set_ylabel("MPJPE (mm)")
@@ -100,6 +107,62 @@ def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
         files.append(f)
         plt.close(fig)
     return files
+
+
+#: the methods mpjpe_vs_single_view_share.png shows (with every user's prediction, pred:*)
+HEADLINE_METHODS = ("flex", "flex_fit", "triangulation_exact", "triangulation_exact_ransac")
+
+
+def single_view_share_plot(plt, rep: dict, out_dir: Path):
+    """``mpjpe_vs_single_view_share.png``: MPJPE (mm) of each sequence against its share of
+    joint-frames seen by at most one camera (le1_share, meta.json), one colour per headline
+    method (:data:`HEADLINE_METHODS` and every ``pred:*``), filled markers per sequence and a
+    line through the per-band means; with true-identity results a second panel, the same
+    with the true identities (hollow markers, dashed line). None (no file) when fewer than 2
+    sequences have occlusion statistics."""
+    shares = single_view_shares(rep)
+    if len(shares) < 2:
+        return None
+    labels = rep["summary"].get("method_labels") or METHODS
+    methods = [m for m in labels if m in HEADLINE_METHODS or is_prediction(m)]
+    seqs = rep["sequences"]
+    bb = rep.get("by_occlusion_band") or {}
+    has_ti = any("methods_true_identity" in seqs[n] for n in shares)
+    panels = [("methods", "mpjpe_mm", "identities from our tracking and association")]
+    if has_ti:
+        panels.append(("methods_true_identity", "mpjpe_mm_true_identity", "true identities (oracle association)"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 4.5), sharey=True, squeeze=False)
+    for ax, (field, band_field, title) in zip(axes[0], panels):
+        hollow = field == "methods_true_identity"
+        for i, m in enumerate(methods):
+            colour = f"C{i % 10}"
+            pts = [(x, seqs[n].get(field, {}).get(m, {}).get("mpjpe_mm")) for n, x in shares.items()]
+            pts = [(x, y) for x, y in pts if y is not None and np.isfinite(y)]
+            if pts:
+                xs, ys = zip(*pts)
+                ax.scatter(xs, ys, s=22, edgecolors=colour, facecolors="none" if hollow else colour,
+                           alpha=0.8, label=labels[m])
+            line = sorted((bb[b]["mean_le1_share"], bb[b].get(band_field, {}).get(m, np.nan)) for b in bb)
+            line = [(x, y) for x, y in line if np.isfinite(x) and np.isfinite(y)]
+            if len(line) >= 2:
+                ax.plot(*zip(*line), "--" if hollow else "-", color=colour, lw=1.5, marker="D", ms=4,
+                        mfc="none" if hollow else colour)  # the band means
+        for b in bb:  # where the bands sit along x
+            ax.axvline(bb[b]["mean_le1_share"], color="0.7", lw=0.8, ls=":")
+            ax.annotate(b, (bb[b]["mean_le1_share"], 0.99), xycoords=("data", "axes fraction"), fontsize=7,
+                        ha="center", va="top", color="0.4")
+        ax.set_xlabel("share of joint-frames seen by at most one camera (le1_share, per sequence)")
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("MPJPE (mm)")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("MPJPE vs single-view share: points = sequences, lines = per-band means"
+                 + (" (right: true identities, hollow)" if has_ti else ""), fontsize=10)
+    fig.tight_layout()
+    f = out_dir / "mpjpe_vs_single_view_share.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    return f
 
 
 def root_trajectory_world(sr, cams, view: int = 0):

@@ -17,6 +17,10 @@ OUT/report.json, OUT/report.md and plots, with a 2D error table of the detector.
 ``--detector sim,gt,mediapipe`` runs the whole evaluation once per detector (each full
 report in OUT/<detector>/) and writes OUT/report.md with one Table-1 block per detector and
 one 2D error table comparing them.
+
+``--predictions DIR`` (repeatable) scores a user's own method from files, DIR/<sequence>.npz
+(eval.predictions, docs/format.md), next to the built-in ones as ``pred:<name>``; every file
+is checked before any evaluation.
 """
 from __future__ import annotations
 
@@ -37,7 +41,7 @@ from synth.io import OutputError, check_sequence, check_writable, read_sequence
 
 from . import mediapipe_detector as MD
 from . import pipeline
-from .methods import METHODS
+from . import predictions as PR
 from .pipeline import DETECTORS, TRACKERS, EvalConfig
 from .report import aggregate, write_combined_report, write_report
 
@@ -108,6 +112,9 @@ def main(argv=None) -> int:
     p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled assets/flex_default.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated detector and the perturbations")
     p.add_argument("--no-views-ablation", action="store_true", help="skip rerunning FLEX with 1..C views")
+    p.add_argument("--predictions", action="append", default=[], metavar="DIR",
+                   help="score your own method from DIR/<sequence>.npz (joints3d_world (S, T, 17, 3) m, or joints3d_cam; "
+                        "docs/format.md); repeat to compare several, each reported as pred:<name>")
     try:
         a = p.parse_args(argv)
         a.detectors = [x.strip() for x in a.detector.split(",") if x.strip()]
@@ -132,6 +139,7 @@ def main(argv=None) -> int:
         if not str(a.out).strip():
             raise EvalError("--out is empty; name the report folder, e.g. --out eval_out")
         seqs = find_sequences(Path(a.root))
+        a.prediction_sets = _check_predictions(a, seqs)  # every file, before --out is created and any work
         try:  # before any work: a report that cannot be written is known now, not after an hour
             check_writable(Path(a.out))
         except OutputError as e:
@@ -147,6 +155,27 @@ def main(argv=None) -> int:
     except EvalError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+
+
+def _check_predictions(a, seqs) -> list:
+    """Every --predictions folder read and checked against ROOT's sequences before any
+    evaluation (a bad file is one line, exit 2); a folder covering only some sequences is a
+    warning. The report is never written into a predictions folder."""
+    out = Path(a.out).resolve()
+    for folder in a.predictions:
+        f = Path(folder).resolve()
+        if out == f or f in out.parents:
+            raise EvalError(f"--out {a.out} is inside --predictions {folder}; predictions folders are only read, "
+                            "pass another --out")
+    try:
+        sets = PR.read_predictions(a.predictions, seqs)
+    except PR.PredictionError as e:
+        raise EvalError(str(e)) from None
+    for ps in sets:
+        w = PR.missing_warning(ps, len(seqs))
+        if w:
+            print(w, file=sys.stderr)
+    return sets
 
 
 def _read(seqs, needs_views: bool):
@@ -210,9 +239,13 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     loaded, skipped = data if many else _read(seqs, needs_views=detector == "mediapipe")
     results = []
     skipped = list(skipped)
+    pred_sets = getattr(a, "prediction_sets", [])
+    pred_info = {}  # sequence name -> {pred:<name>: file and identity matching used}
     for d in tqdm(loaded, desc=f"evaluating ({detector})", unit="sequence"):
         try:
             res = pipeline.evaluate_sequence(d, model, cfg)  # looked up on the module: tests patch it
+            if pred_sets:  # the user's methods, in every subject's scoring frame, beside the built-in ones
+                pred_info[res.name] = PR.attach(res, d, pred_sets)
         except Exception as e:  # detection, tracking, reconstruction or scoring: this sequence only
             why = _why(e)
             skipped.append((d.path, why))
@@ -234,14 +267,23 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
         cfg_dict.pop("boxes")
     if detector != "sim":
         cfg_dict.pop("sim_profile")
+    if pred_sets:
+        cfg_dict["predictions"] = [str(ps.folder) for ps in pred_sets]
     rep = aggregate(results, cfg_dict)
+    if pred_sets:
+        PR.add_to_report(rep, pred_sets, pred_info)
     files = write_report(rep, out, results)
     t1 = rep["table1_mpjpe_mm"]
     print(f"evaluated {len(results)} sequence(s) in {time.perf_counter() - t0:.1f} s"
           + (f" ({len(skipped)} skipped)" if skipped else "") + f"; detector {rep['detector']['label']}; MPJPE (mm), mean over scenes:")
-    width = max(len(METHODS[m]) for m in t1) if t1 else 0
+    labels = rep["summary"]["method_labels"]
+    width = max(len(labels[m]) for m in t1) if t1 else 0
     for m in t1:
-        print(f"  {METHODS[m]:{width}s} {t1[m]['mean']:7.1f}")
+        print(f"  {labels[m]:{width}s} {t1[m]['mean']:7.1f}")
+    low = rep["summary"]["identity"].get("low_confidence_sequences") or []
+    if low:  # a warning only: the exit code stays what the skipped sequences make it
+        print(f"warning: camera-free association has low confidence on {len(low)} sequence(s): {', '.join(low)} "
+              "(identities may be wrong there; see report.md)", file=sys.stderr)
     print(f"wrote {files[1]} and {len(files) - 1} more files in {out}/")
     if skipped and not many:
         print(f"{len(skipped)} sequence(s) skipped, their reasons are in report.json (config.skipped) and above; "

@@ -1,9 +1,11 @@
-# Occlusion stress test: 3 scenes x 3 difficulty bands x 2 seeds, 4 moving cameras, labels only.
+# Occlusion stress test: 3 scenes x 3 difficulty bands x 2 test seeds (synth.seeds.TEST), 4 moving
+# cameras, labels only (no video: identities from the 2D alone). Its numbers are test numbers;
+# the validation twin is specs/occlusion_stress_validation.yaml.
 #   python -m synth.dataset specs/occlusion_stress.yaml --out datasets/occlusion_stress --workers 2
 #   python -m eval.run datasets/occlusion_stress --out eval_out/occlusion_stress
 name: occlusion-stress
 scenes: [boxing, dance, crossing]
-seeds: [0, 1]
+seeds: [31000, 31001]
 cams: 4
 occlusion: [low, medium, hard]
 engine: labels

@@ -1,0 +1,446 @@
+"""Who is who in every view and frame: cross-view association over time, with and without cameras.
+
+The per-view trackers (:mod:`eval.tracking`) give each view its tracks; without appearance
+(labels-only sequences) a tracker hands a person's track to the other person when they
+overlap, so one view-to-view assignment for the whole sequence cannot be right on both
+sides of such a swap. This module decides the assignment **per frame**: for two people
+each view's tracks are either kept or exchanged, a state of C bits (``2**C`` states); a
+frame's cost of a state is how badly the 2D of every view disagrees under it (the
+*evidence*, below), a change of a view's bit between frames costs ``switch_cost`` (the
+tracker swapped there), and the cheapest path over the sequence (Viterbi) is the
+association. Flipping every bit relabels the people and costs nothing in evidence, so the
+path starts with view 0's bit 0 and a swap of view 0's tracker is a change of its own bit.
+
+Two kinds of evidence, one per kind of method:
+
+* camera-free (FLEX and its fit, :func:`flex_evidence`): under each hypothesis FLEX is run
+  on the hypothesised people and each view's 2D is compared with that view's 3D output
+  under a fitted weak-perspective camera (per frame, relative to the 2D body size). FLEX's
+  temporal receptive field is 13 frames, so a hypothesis wrong in one part of the sequence
+  still explains the other parts.
+* calibrated (the triangulation baselines, :func:`epipolar_evidence`): the symmetric
+  distance of each joint to its epipolar line in the other view under the cameras the
+  method is given (exact or perturbed), relative to the body size, truncated so that a
+  detector's gross error costs a bounded amount.
+
+Each decision comes with its margin (:func:`path_margins`): how much more the evidence
+would cost with one view's identities flipped over a stretch between switches; the
+smallest, relative to the evidence's own spread, is the sequence's association confidence.
+For other numbers of people than two the whole-sequence assignment of
+:func:`eval.tracking.associate_views` is used (one hypothesis per view permutation).
+
+Arrays: ``tracks_per_view`` C arrays (n, T, 17, 3) px + confidence; an assignment over time
+``assign`` (T, C, n) int, ``assign[t, c, k]`` the track of view ``c`` that is person ``k`` at
+frame ``t``.
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from flex.fit import align_scale_offset
+from synth.detector_sim import body_size_px
+
+from .triangulate import _per_frame
+
+#: joints below this confidence are no evidence
+MIN_CONF = 0.05
+
+
+@dataclass(frozen=True)
+class OverTime:
+    """Settings of :func:`associate_over_time`, chosen on the validation namespace
+    (specs/association_validation.yaml, labels only, calibrated sim detector)."""
+
+    #: cost of one view's tracks changing hands between two frames, in standardised
+    #: evidence units (:func:`standardise`: ~1 per frame)
+    switch_cost: float = 100.0
+    #: a view-stretch whose flip margin (:func:`path_margins`) is below this is a
+    #: low-confidence decision
+    warn_margin: float = 300.0
+
+
+#: the camera-free association (FLEX and its fit)
+CAMERA_FREE = OverTime()
+#: the calibrated association (triangulation baselines): its evidence is sharper, a swap cheaper
+CALIBRATED = OverTime(switch_cost=30.0, warn_margin=30.0)
+
+
+def _states(C: int) -> np.ndarray:
+    """(2**C, C) bits, state index = sum(bit_c << c): view 0's bit is the lowest, so the
+    first half of the states keep view 0's tracks."""
+    idx = np.arange(2 ** C)
+    return (idx[:, None] >> np.arange(C)[None]) & 1
+
+
+def state_assignment(bits: np.ndarray) -> np.ndarray:
+    """(..., C) bits -> (..., C, 2) assignment: person k of view c is track k xor bit_c."""
+    bits = np.asarray(bits)
+    return np.stack([bits, 1 - bits], axis=-1)
+
+
+def hypotheses(C: int) -> np.ndarray:
+    """The 2**(C-1) relative hypotheses of two people, (H, C, 2) assignments with view 0
+    kept, in :func:`eval.tracking.associate_views`'s order (view 1 varies slowest)."""
+    out = [np.array([(0, 1)] + [p for p in perms]) for perms in itertools.product(((0, 1), (1, 0)), repeat=C - 1)]
+    return np.stack(out)
+
+
+def _hyp_of_state(C: int) -> np.ndarray:
+    """(2**C,) index into :func:`hypotheses` of each full state (a state and its
+    complement are the same hypothesis)."""
+    st = _states(C)
+    rel = st ^ st[:, :1]  # relative to view 0
+    H = hypotheses(C)
+    hb = H[:, :, 0]  # bit of each view in each hypothesis
+    return np.array([int(np.flatnonzero((hb == r).all(1))[0]) for r in rel])
+
+
+def viterbi(evidence: np.ndarray, switch_cost: float) -> tuple[np.ndarray, float]:
+    """Cheapest path through the states of C views' keep/exchange bits.
+
+    evidence: (H, T) cost of each relative hypothesis (:func:`hypotheses`) at each frame
+    (NaN: no evidence, cost 0 for every state). Returns ``(bits (T, C), total cost)``; the
+    path starts with view 0 kept."""
+    H, T = evidence.shape
+    C = int(round(np.log2(H))) + 1
+    if 2 ** (C - 1) != H:
+        raise ValueError(f"viterbi: expected 2**(C-1) hypotheses, got {H}")
+    st = _states(C)
+    e = np.nan_to_num(evidence, nan=0.0)[_hyp_of_state(C)]  # (2**C, T)
+    trans = switch_cost * (st[:, None, :] != st[None, :, :]).sum(-1)  # (from, to)
+    cost = np.where(st[:, 0] == 0, e[:, 0], np.inf)
+    back = np.zeros((T, len(st)), np.int64)
+    for t in range(1, T):
+        tot = cost[:, None] + trans
+        back[t] = np.argmin(tot, axis=0)
+        cost = tot[back[t], np.arange(len(st))] + e[:, t]
+    s = int(np.argmin(cost))
+    total = float(cost[s])
+    path = np.empty(T, np.int64)
+    for t in range(T - 1, -1, -1):
+        path[t] = s
+        s = back[t, s]
+    return st[path], total
+
+
+def path_margins(evidence: np.ndarray, bits: np.ndarray) -> np.ndarray:
+    """How clearly the evidence backs each view's identities on the chosen path: for view c
+    and each stretch of frames between two changes of the path, the evidence cost of the
+    same stretch with view c's bit flipped minus the path's own, divided by the evidence's
+    per-frame spread (its median absolute deviation over hypotheses and frames). Returns
+    (C,) the smallest over each view's stretches (view 0 included: flipping it is flipping
+    the rest); NaN for a view without evidence."""
+    H, T = evidence.shape
+    C = bits.shape[1]
+    hos = _hyp_of_state(C)
+    idx = (bits << np.arange(C)).sum(1)
+    e = np.nan_to_num(evidence, nan=0.0)
+    spread = np.nanmedian(np.abs(evidence - np.nanmedian(evidence, axis=0, keepdims=True)))
+    spread = spread if np.isfinite(spread) and spread > 0 else 1.0
+    own = e[hos[idx], np.arange(T)]
+    change = np.flatnonzero(np.any(bits[1:] != bits[:-1], axis=1)) + 1
+    bounds = np.concatenate([[0], change, [T]])
+    out = np.full(C, np.nan)
+    for c in range(C):
+        flipped = e[hos[idx ^ (1 << c)], np.arange(T)]
+        d = flipped - own
+        seg = [d[a:b].sum() for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        if np.any(d != 0):
+            out[c] = min(seg) / spread
+    return out
+
+
+def associate_over_time(tracks_per_view, evidence: np.ndarray, cfg: OverTime = OverTime()) -> dict:
+    """The per-frame association of two people's tracks from ``evidence`` (H, T)
+    (:func:`flex_evidence` or :func:`epipolar_evidence`). Returns a dict: ``assign`` (T, C, 2),
+    ``bits`` (T, C), ``switches`` (C,) how often each view's tracks change hands,
+    ``margins`` (C,) (:func:`path_margins`), ``confidence`` the smallest margin, and
+    ``low_confidence`` (bool: below ``cfg.warn_margin``)."""
+    bits, _ = viterbi(evidence, cfg.switch_cost)
+    margins = path_margins(evidence, bits)
+    conf = float(np.nanmin(margins)) if np.isfinite(margins).any() else float("nan")
+    return {"assign": state_assignment(bits), "bits": bits,
+            "switches": np.sum(bits[1:] != bits[:-1], axis=0), "margins": margins, "confidence": conf,
+            "low_confidence": bool(not np.isfinite(conf) or conf < cfg.warn_margin)}
+
+
+def stack_over_time(tracks_per_view, assign: np.ndarray) -> list[np.ndarray]:
+    """Per person k the (C, T, ...) stack of track ``assign[t, c, k]`` of each view at each
+    frame (tracks (n, T, ...) per view)."""
+    views = [np.asarray(v) for v in tracks_per_view]
+    T, C, n = assign.shape
+    t = np.arange(T)
+    return [np.stack([views[c][assign[:, c, k], t] for c in range(C)]) for k in range(n)]
+
+
+# --- evidence ------------------------------------------------------------------------------
+def _hyp_subjects(tracks_per_view, A) -> list[np.ndarray]:
+    views = [np.asarray(v, float) for v in tracks_per_view]
+    return [np.stack([views[c][A[c, k]] for c in range(len(views))]) for k in range(A.shape[1])]
+
+
+def standardise(evidence: np.ndarray) -> np.ndarray:
+    """Evidence (H, T) on a common scale: each frame's median over the hypotheses
+    subtracted, divided by the median absolute value over everything, so that cues of
+    different units add with equal weight and ``OverTime.switch_cost`` is in these units."""
+    e = evidence - np.nanmedian(evidence, axis=0, keepdims=True)
+    spread = np.nanmedian(np.abs(e))
+    return e / (spread if np.isfinite(spread) and spread > 0 else 1.0)
+
+
+def _pairs_to_hypotheses(D: np.ndarray) -> np.ndarray:
+    """Pairwise evidence D (C, C, 2, T) -- for views a < b, the cost with b's tracks kept
+    (x = 0) or exchanged (x = 1) relative to a's -- to the hypotheses' (H, T) mean over pairs."""
+    C = D.shape[0]
+    H = hypotheses(C)
+    ev = np.zeros((len(H), D.shape[-1]))
+    for h, A in enumerate(H):
+        bits = A[:, 0]
+        for a in range(C):
+            for b in range(a + 1, C):
+                ev[h] += D[a, b, bits[a] ^ bits[b]]
+    return ev / (C * (C - 1) / 2)
+
+
+def flex_frame_residual(model, kp: np.ndarray) -> np.ndarray:
+    """How well one FLEX reconstruction explains each view-frame it was built from, (C, T):
+    each view's 3D output under a weak-perspective camera fitted to that view's 2D (scale
+    and offset, least squares), the confidence-weighted summed joint residual over the 2D
+    body size (0 where the view-frame has no detection)."""
+    xy, w = np.nan_to_num(kp[..., :2]), np.nan_to_num(kp[..., 2])
+    if not (w > 0).any():
+        return np.zeros(kp.shape[:2])
+    out = model.reconstruct(kp)
+    res, _ = align_scale_offset(torch.from_numpy(out.joints3d[..., :2]), torch.from_numpy(xy.astype(float)),
+                                torch.from_numpy(w.astype(float)))
+    r = np.linalg.norm(res.numpy(), axis=-1)  # (C, T, 17)
+    wsum = np.maximum(w.sum(-1), 1e-9)
+    x0 = xy - (xy * w[..., None]).sum(-2, keepdims=True) / wsum[..., None, None]
+    size = np.sqrt((w * (x0 ** 2).sum(-1)).sum(-1) / wsum)  # (C, T) 2D body size
+    return (w * r).sum(-1) / np.maximum(size, 1e-6)
+
+
+def flex_evidence(model, tracks_per_view) -> np.ndarray:
+    """Camera-free evidence (H, T): per relative hypothesis (:func:`hypotheses`), FLEX's
+    per-frame residual (:func:`flex_frame_residual`) summed over the hypothesised people and
+    views, divided by the frame's total confidence (the same under every hypothesis). A
+    hypothesised person seen by one view only in a frame is explained by FLEX from that view
+    alone, whoever it is: such view-frames count the median residual of the view-frames
+    with company instead (otherwise a hypothesis that scatters one person's views over
+    two people would look consistent)."""
+    C = len(tracks_per_view)
+    H = hypotheses(C)
+    parts = []  # per hypothesis and person: (residual (C, T), confidence (C, T), views seen (T,))
+    for A in H:
+        for s in _hyp_subjects(tracks_per_view, A):
+            w = np.nan_to_num(s[..., 2]).sum(-1)
+            parts.append((flex_frame_residual(model, s), w, (w > 0).sum(0)))
+    q = np.concatenate([(r / np.maximum(w, 1e-9))[(w > 0) & (nv >= 2)[None]] for r, w, nv in parts])
+    neutral = float(np.median(q)) if q.size else 0.0
+    n = len(parts) // len(H)
+    out, den = [], None
+    for h in range(len(H)):
+        tot = 0.0
+        for r, w, nv in parts[h * n:(h + 1) * n]:
+            tot = tot + np.where((nv >= 2)[None], r, neutral * w).sum(0)
+        out.append(tot)
+        if den is None:
+            den = sum(w.sum(0) for _, w, _ in parts[:n])
+    ev = np.stack(out) / np.maximum(den, 1e-9)[None]
+    ev[:, den <= 0] = np.nan
+    return ev
+
+
+def _points(tracks_per_view, min_conf: float = MIN_CONF):
+    """Keypoints (n, C, T, J, 3) of every view's tracks and which are usable (n, C, T, J)."""
+    kp = np.stack([np.asarray(v, float) for v in tracks_per_view], axis=1)
+    ok = np.isfinite(kp[..., :2]).all(-1) & (np.nan_to_num(kp[..., 2]) > min_conf)
+    return kp, ok
+
+
+def _sampson(F: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Sampson distance of correspondences x1 <-> x2 (..., 2) under F (x2^T F x1 = 0); F
+    (3, 3) or (..., 3, 3) broadcasting over the points' leading axes."""
+    h1 = np.concatenate([x1, np.ones(x1.shape[:-1] + (1,))], -1)
+    h2 = np.concatenate([x2, np.ones(x2.shape[:-1] + (1,))], -1)
+    Fx1 = np.einsum("...ij,...j->...i", F, h1)
+    Ftx2 = np.einsum("...ji,...j->...i", F, h2)
+    num = (h2 * Fx1).sum(-1) ** 2
+    den = Fx1[..., 0] ** 2 + Fx1[..., 1] ** 2 + Ftx2[..., 0] ** 2 + Ftx2[..., 1] ** 2
+    return np.sqrt(num / np.maximum(den, 1e-300))
+
+
+def _pair_costs(kp, ok, size, a: int, b: int, F_of_frame, truncate: float) -> np.ndarray:
+    """(2, T) cost of view b's two tracks kept / exchanged against view a's: per person the
+    mean truncated Sampson distance of the shared joints over the pair's mean body size
+    (``truncate`` / 2 where a person shares fewer than 3 joints), averaged over the people.
+    ``F_of_frame`` (T, 3, 3) fundamental matrices (x_b^T F x_a = 0), NaN where unknown."""
+    T = kp.shape[2]
+    out = np.full((2, T), truncate / 2)
+    Fb = np.broadcast_to(F_of_frame[:, None], (T, kp.shape[3], 3, 3))
+    for x in (0, 1):
+        per = []
+        for k in range(2):
+            both = ok[k, a] & ok[k ^ x, b]                                   # (T, J)
+            d = _sampson(Fb, np.nan_to_num(kp[k, a, ..., :2]), np.nan_to_num(kp[k ^ x, b, ..., :2]))
+            sz = 0.5 * (size[k, a] + size[k ^ x, b])[:, None]
+            d = np.minimum(np.nan_to_num(d / sz, nan=truncate), truncate)
+            cnt = both.sum(-1)
+            m = np.where(both, d, 0.0).sum(-1) / np.maximum(cnt, 1)
+            per.append(np.where((cnt >= 3) & np.isfinite(F_of_frame).all((1, 2)), m, truncate / 2))
+        out[x] = np.mean(per, axis=0)
+    return out
+
+
+#: epipolar evidence: a joint's Sampson distance counts up to this many body sizes
+EPIPOLAR_TRUNCATE = 0.25
+
+
+def epipolar_evidence(tracks_per_view, cams: dict, truncate: float = EPIPOLAR_TRUNCATE) -> np.ndarray:
+    """Calibrated evidence (H, T): per relative hypothesis (:func:`hypotheses`), the mean
+    over view pairs and people of the joints' Sampson (first-order epipolar) distance over
+    the body size, truncated at ``truncate``, under the fundamental matrices of the cameras
+    ``cams`` (K, R, t per frame, as cameras.npz; lens distortion is ignored: it moves a
+    point by far less than the truncation)."""
+    kp, ok = _points(tracks_per_view)
+    C, T = kp.shape[1], kp.shape[2]
+    K = _per_frame(cams["K"], C, T, (3, 3))
+    R = _per_frame(cams["R"], C, T, (3, 3))
+    tt = _per_frame(cams["t"], C, T, (3,))
+    size = body_size_px(np.where(ok[..., None], kp[..., :2], np.nan))  # (n, C, T) px
+    D = np.zeros((C, C, 2, T))
+    for a in range(C):
+        for b in range(a + 1, C):
+            Rab = R[b] @ np.swapaxes(R[a], -1, -2)                        # X_b = Rab X_a + tab
+            tab = tt[b] - np.einsum("tij,tj->ti", Rab, tt[a])
+            tx = np.zeros((T, 3, 3))
+            tx[:, 0, 1], tx[:, 0, 2], tx[:, 1, 2] = -tab[:, 2], tab[:, 1], -tab[:, 0]
+            tx[:, 1, 0], tx[:, 2, 0], tx[:, 2, 1] = tab[:, 2], -tab[:, 1], tab[:, 0]
+            F = np.swapaxes(np.linalg.inv(K[b]), -1, -2) @ tx @ Rab @ np.linalg.inv(K[a])
+            D[a, b] = _pair_costs(kp, ok, size, a, b, F, truncate)
+    return _pairs_to_hypotheses(D)
+
+
+#: self-calibration: a fundamental matrix is fitted to the frames within this many of each
+#: fit centre (the cameras move: a short window), every SELFCAL_STRIDE frames
+SELFCAL_HALF_WINDOW = 12
+SELFCAL_STRIDE = 4
+
+
+def selfcal_evidence(tracks_per_view, truncate: float = EPIPOLAR_TRUNCATE, half_window: int = SELFCAL_HALF_WINDOW,
+                     stride: int = SELFCAL_STRIDE, min_conf: float = MIN_CONF, fit_conf: float = MIN_CONF,
+                     method: int = cv2.FM_LMEDS) -> np.ndarray:
+    """Camera-free epipolar evidence (H, T): the cameras are not known, but two views of
+    the same people obey one epipolar geometry. For each view pair and each way of pairing
+    its tracks (kept / exchanged), a fundamental matrix is fitted robustly (least median of
+    squares, ``cv2.findFundamentalMat``) to both people's joints over a short window of
+    frames, and each frame is scored by the Sampson distance of its joints as in
+    :func:`epipolar_evidence`. The wrong pairing has no single geometry that explains both
+    people unless their poses are mirror images of each other."""
+    kp, ok = _points(tracks_per_view, min_conf)
+    fit_ok = ok & (np.nan_to_num(kp[..., 2]) > fit_conf)
+    C, T = kp.shape[1], kp.shape[2]
+    size = body_size_px(np.where(ok[..., None], kp[..., :2], np.nan))
+    centres = np.arange(0, T, stride)
+    nearest = np.minimum(np.rint(np.arange(T) / stride).astype(int), len(centres) - 1)
+    D = np.zeros((C, C, 2, T))
+    for a in range(C):
+        for b in range(a + 1, C):
+            for x in (0, 1):
+                Fc = np.full((len(centres), 3, 3), np.nan)
+                for i, tc in enumerate(centres):
+                    lo, hi = max(0, tc - half_window), min(T, tc + half_window + 1)
+                    m = [fit_ok[k, a, lo:hi] & fit_ok[k ^ x, b, lo:hi] for k in range(2)]
+                    p1 = np.concatenate([kp[k, a, lo:hi][m[k]][:, :2] for k in range(2)])
+                    p2 = np.concatenate([kp[k ^ x, b, lo:hi][m[k]][:, :2] for k in range(2)])
+                    if len(p1) < 15:
+                        continue
+                    F, _ = cv2.findFundamentalMat(p1, p2, method)
+                    if F is not None and F.shape[0] >= 3:
+                        Fc[i] = F[:3]
+                D[a, b, x] = _pair_costs(kp, ok, size, a, b, Fc[nearest], truncate)[x]
+    return _pairs_to_hypotheses(D)
+
+
+#: weights of the standardised camera-free cues (chosen on specs/association_validation.yaml)
+CAMERA_FREE_WEIGHTS = {"flex": 1.0, "selfcal": 1.0}
+
+
+def camera_free_evidence(model, tracks_per_view, weights: dict = CAMERA_FREE_WEIGHTS) -> np.ndarray:
+    """The camera-free evidence FLEX's association uses: the standardised sum of FLEX's
+    consistency (:func:`flex_evidence`) and the self-calibrated epipolar cue
+    (:func:`selfcal_evidence`), each weighted by ``weights``."""
+    ev = 0.0
+    if weights.get("flex"):
+        ev = ev + weights["flex"] * standardise(flex_evidence(model, tracks_per_view))
+    if weights.get("selfcal"):
+        ev = ev + weights["selfcal"] * standardise(selfcal_evidence(tracks_per_view))
+    return ev
+
+
+# --- scoring against the truth ---------------------------------------------------------------
+def track_truth(assigned_per_view, true_id_per_view, n_tracks: int) -> np.ndarray:
+    """(C, n, T) the true person of the detection each track holds (-1: none or a false
+    detection), from the trackers' ``assigned`` and :func:`eval.tracking.shuffle_people`'s
+    true ids."""
+    C = len(assigned_per_view)
+    T = np.asarray(assigned_per_view[0]).shape[1]
+    out = np.full((C, n_tracks, T), -1, np.int64)
+    for c in range(C):
+        a = np.asarray(assigned_per_view[c])
+        for k, t in zip(*np.nonzero(a >= 0)):
+            out[c, k, t] = int(np.asarray(true_id_per_view[c][t]).reshape(-1)[a[k, t]])
+    return out
+
+
+def oracle_over_time(truth: np.ndarray, n_subjects: int) -> np.ndarray:
+    """The true association over time, (T, C, n): at each frame each view's tracks matched
+    to the true people they hold (a track holding nobody takes a person no track holds)."""
+    C, n, T = truth.shape
+    out = np.zeros((T, C, n_subjects), np.int64)
+    for t in range(T):
+        for c in range(C):
+            taken = {}
+            for k in range(n):
+                s = truth[c, k, t]
+                if 0 <= s < n_subjects and s not in taken:
+                    taken[s] = k
+            free_tracks = [k for k in range(n) if k not in taken.values()]
+            free_people = [s for s in range(n_subjects) if s not in taken]
+            taken.update(zip(free_people, free_tracks))
+            for s in range(n_subjects):
+                out[t, c, s] = taken.get(s, -1)
+    return out
+
+
+def score_over_time(assign: np.ndarray, truth: np.ndarray) -> dict:
+    """How right a per-frame association ``assign`` (T, C, n) is against the trackers' true
+    ids ``truth`` (C, n, T) (:func:`track_truth`). Its people are labelled arbitrarily, so
+    the labelling that agrees best over the sequence is used. Returns
+    ``frame_accuracy`` (share of the detected person-view-frames given to the right
+    person), ``view_accuracy`` (C,) the same per view, ``cross_view_accuracy`` (share of
+    views with at least ``VIEW_RIGHT`` of their person-view-frames right), ``labels`` (the
+    true person of each associated person) and ``truth_of_person`` (T, C, n)."""
+    T, C, n = assign.shape
+    t = np.arange(T)
+    got = np.stack([truth[c][assign[:, c], t[:, None]] for c in range(C)], axis=1)  # (T, C, n)
+    best, best_p = -1, None
+    for p in itertools.permutations(range(n)):
+        hit = int((got == np.array(p)[None, None]).sum())
+        if hit > best:
+            best, best_p = hit, p
+    valid = got >= 0
+    right = (got == np.array(best_p)[None, None]) & valid
+    per_view = right.sum((0, 2)) / np.maximum(valid.sum((0, 2)), 1)
+    return {"frame_accuracy": float(right.sum() / max(valid.sum(), 1)), "view_accuracy": per_view,
+            "cross_view_accuracy": float(np.mean(per_view >= VIEW_RIGHT)), "labels": list(best_p),
+            "truth_of_person": got}
+
+
+#: a view's association counts as right when this share of its person-view-frames is
+VIEW_RIGHT = 0.95
