@@ -41,10 +41,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import torch
+from scipy.ndimage import uniform_filter1d
 
 from flex.fit import align_scale_offset
 from synth.detector_sim import body_size_px
 
+from .appearance import distance as app_distance
 from .triangulate import _per_frame
 
 #: joints below this confidence are no evidence
@@ -57,16 +59,20 @@ class OverTime:
     (specs/association_validation.yaml, labels only, calibrated sim detector)."""
 
     #: cost of one view's tracks changing hands between two frames, in standardised
-    #: evidence units (:func:`standardise`: ~1 per frame)
+    #: evidence units (:func:`standardise`: ~1 per frame). Validation (30 sequences, 250
+    #: frames): 30 / 100 / 300 left 13 / 9 / 12 sequences with a view under 95% right
     switch_cost: float = 100.0
     #: a view-stretch whose flip margin (:func:`path_margins`) is below this is a
-    #: low-confidence decision
-    warn_margin: float = 300.0
+    #: low-confidence decision. Validation: the 9 wrong sequences had margins -6 to 198, the
+    #: right ones 53 to 1868 (5 of 21 under 250): 250 flags every wrong one there
+    warn_margin: float = 250.0
 
 
 #: the camera-free association (FLEX and its fit)
 CAMERA_FREE = OverTime()
-#: the calibrated association (triangulation baselines): its evidence is sharper, a swap cheaper
+#: the calibrated association (triangulation baselines): its evidence is sharper, a swap
+#: cheaper (validation: switch cost 30 / 100 / 300 left 0 / 2 / 10 sequences with a view
+#: under 95% right; the margin is informational, no sequence was wrong to calibrate it on)
 CALIBRATED = OverTime(switch_cost=30.0, warn_margin=30.0)
 
 
@@ -159,11 +165,13 @@ def associate_over_time(tracks_per_view, evidence: np.ndarray, cfg: OverTime = O
     """The per-frame association of two people's tracks from ``evidence`` (H, T)
     (:func:`flex_evidence` or :func:`epipolar_evidence`). Returns a dict: ``assign`` (T, C, 2),
     ``bits`` (T, C), ``switches`` (C,) how often each view's tracks change hands,
-    ``margins`` (C,) (:func:`path_margins`), ``confidence`` the smallest margin, and
+    ``margins`` (C,) (:func:`path_margins`), ``confidence`` the smallest margin (0 for a view
+    without evidence), and
     ``low_confidence`` (bool: below ``cfg.warn_margin``)."""
     bits, _ = viterbi(evidence, cfg.switch_cost)
     margins = path_margins(evidence, bits)
-    conf = float(np.nanmin(margins)) if np.isfinite(margins).any() else float("nan")
+    # a view no evidence decides (its margin NaN) is decided by nothing: confidence 0
+    conf = float(np.min(np.nan_to_num(margins, nan=0.0)))
     return {"assign": state_assignment(bits), "bits": bits,
             "switches": np.sum(bits[1:] != bits[:-1], axis=0), "margins": margins, "confidence": conf,
             "low_confidence": bool(not np.isfinite(conf) or conf < cfg.warn_margin)}
@@ -297,8 +305,12 @@ def _pair_costs(kp, ok, size, a: int, b: int, F_of_frame, truncate: float) -> np
     return out
 
 
-#: epipolar evidence: a joint's Sampson distance counts up to this many body sizes
-EPIPOLAR_TRUNCATE = 0.25
+#: epipolar evidence: a joint's Sampson distance counts up to this many body sizes (0.1,
+#: chosen on validation over 0.25: a detector's errors on hidden joints reach 0.15 body sizes)
+EPIPOLAR_TRUNCATE = 0.1
+#: self-calibration fits its fundamental matrices to joints at least this confident (the
+#: hidden ones, less confident and far less accurate, bias the fit; all usable joints are scored)
+SELFCAL_FIT_CONF = 0.9
 
 
 def epipolar_evidence(tracks_per_view, cams: dict, truncate: float = EPIPOLAR_TRUNCATE) -> np.ndarray:
@@ -333,7 +345,7 @@ SELFCAL_STRIDE = 4
 
 
 def selfcal_evidence(tracks_per_view, truncate: float = EPIPOLAR_TRUNCATE, half_window: int = SELFCAL_HALF_WINDOW,
-                     stride: int = SELFCAL_STRIDE, min_conf: float = MIN_CONF, fit_conf: float = MIN_CONF,
+                     stride: int = SELFCAL_STRIDE, min_conf: float = MIN_CONF, fit_conf: float = SELFCAL_FIT_CONF,
                      method: int = cv2.FM_LMEDS) -> np.ndarray:
     """Camera-free epipolar evidence (H, T): the cameras are not known, but two views of
     the same people obey one epipolar geometry. For each view pair and each way of pairing
@@ -367,19 +379,48 @@ def selfcal_evidence(tracks_per_view, truncate: float = EPIPOLAR_TRUNCATE, half_
     return _pairs_to_hypotheses(D)
 
 
-#: weights of the standardised camera-free cues (chosen on specs/association_validation.yaml)
-CAMERA_FREE_WEIGHTS = {"flex": 1.0, "selfcal": 1.0}
+#: appearance evidence: a pair's per-frame descriptor distance is smoothed over this many
+#: frames either side (one frame's clothing colours are noisy)
+APPEARANCE_HALF_WINDOW = 12
 
 
-def camera_free_evidence(model, tracks_per_view, weights: dict = CAMERA_FREE_WEIGHTS) -> np.ndarray:
-    """The camera-free evidence FLEX's association uses: the standardised sum of FLEX's
-    consistency (:func:`flex_evidence`) and the self-calibrated epipolar cue
-    (:func:`selfcal_evidence`), each weighted by ``weights``."""
+def appearance_evidence(feats_per_view) -> np.ndarray:
+    """Camera-free appearance evidence (H, T), where the detector read the pixels
+    (:mod:`eval.appearance` descriptors per track, C arrays (2, T, F)): per view pair and
+    pairing, the Hellinger distance of the paired tracks' descriptors in each frame,
+    averaged over the people and over a short window (clothes look alike from every side).
+    Frames without a descriptor count the sequence's median distance (no evidence)."""
+    f = np.stack([np.asarray(v, float) for v in feats_per_view], axis=1)  # (2, C, T, F)
+    C, T = f.shape[1], f.shape[2]
+    D = np.zeros((C, C, 2, T))
+    for a in range(C):
+        for b in range(a + 1, C):
+            for x in (0, 1):
+                D[a, b, x] = np.nanmean([app_distance(f[k, a], f[k ^ x, b]) for k in range(2)], axis=0) \
+                    if np.isfinite(f[:, a]).any() and np.isfinite(f[:, b]).any() else np.nan
+    med = np.nanmedian(D) if np.isfinite(D).any() else 0.5
+    D = np.where(np.isfinite(D), D, med)
+    D = uniform_filter1d(D, 2 * APPEARANCE_HALF_WINDOW + 1, axis=-1, mode="nearest")
+    return _pairs_to_hypotheses(D)
+
+
+#: weights of the standardised camera-free cues (chosen on specs/association_validation.yaml;
+#: appearance only where the detector read the rendered views)
+CAMERA_FREE_WEIGHTS = {"flex": 1.0, "selfcal": 1.0, "appearance": 1.0}
+
+
+def camera_free_evidence(model, tracks_per_view, feats_per_view=None, weights: dict = CAMERA_FREE_WEIGHTS) -> np.ndarray:
+    """The camera-free evidence FLEX's association uses: the standardised, weighted sum of
+    FLEX's consistency (:func:`flex_evidence`), the self-calibrated epipolar cue
+    (:func:`selfcal_evidence`) and, with ``feats_per_view`` (the tracks' appearance,
+    :func:`eval.tracking.track_features`), :func:`appearance_evidence`."""
     ev = 0.0
     if weights.get("flex"):
         ev = ev + weights["flex"] * standardise(flex_evidence(model, tracks_per_view))
     if weights.get("selfcal"):
         ev = ev + weights["selfcal"] * standardise(selfcal_evidence(tracks_per_view))
+    if weights.get("appearance") and feats_per_view is not None:
+        ev = ev + weights["appearance"] * standardise(appearance_evidence(feats_per_view))
     return ev
 
 

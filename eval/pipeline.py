@@ -317,8 +317,10 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         free = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in free.items() if k != "truth_of_person"}
         free["method"] = "oracle (true identities of the tracks' detections)"
     elif S == 2:
-        _, chosen, free = _over_time(tracks, AS.camera_free_evidence(model, tracks), AS.CAMERA_FREE, truth)
-        free["method"] = "camera-free over time (FLEX consistency + self-calibrated epipolar), eval.association"
+        track_feats = None if feats is None else [track_features(assigned[c], feats[c]) for c in range(C)]
+        _, chosen, free = _over_time(tracks, AS.camera_free_evidence(model, tracks, track_feats), AS.CAMERA_FREE, truth)
+        free["method"] = ("camera-free over time (FLEX consistency + self-calibrated epipolar"
+                          + (" + appearance" if track_feats is not None else "") + "), eval.association")
     else:
         track_feats = None if feats is None else [track_features(assigned[c], feats[c]) for c in range(C)]
         _, assignment = associate_views(tracks, lambda *hyp: association_cues(model, *hyp), return_assignment=True,

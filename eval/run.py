@@ -6,13 +6,15 @@ FLEX trains with, ``gt`` = exact 2D, ``mediapipe`` = MediaPipe BlazePose on the 
 views, optional extra, person boxes ``--boxes tracks`` or ``oracle`` from the renderer's
 masks), per-view tracking (``--tracker robust``: motion, gates and re-identification by
 appearance; ``naive``: the paper's nearest-pose rule; both are scored), cross-view
-association without cameras (``flex`` = keep the view-to-view assignment FLEX explains
-best, with the motion and, for mediapipe, appearance cues; ``oracle`` for ablation),
-FLEX reconstruction per subject (the network alone, and followed by the multi-view 2D fit
-of flex.fit), and the baselines on the same detections (DLT triangulation with exact / 3% /
-4% perturbed extrinsics, averaged monocular FLEX), all scored in each view's
-subject-centred frame (geometry.camera.subject_frame_rotation). Writes
-OUT/report.json, OUT/report.md and plots, with a 2D error table of the detector.
+association decided per frame (eval.association; ``flex``: without cameras for FLEX, from
+FLEX's consistency and a self-calibrated epipolar cue, with a confidence and a warning;
+``oracle``: the true identities, for ablation), FLEX reconstruction per subject (the network
+alone, and followed by the multi-view 2D fit of flex.fit), and the baselines on the same
+detections (DLT triangulation with exact / 3% / 4% perturbed extrinsics, each associating
+the people with its own cameras; averaged monocular FLEX), every method also on the
+detections with their true identities, all scored in each view's subject-centred frame
+(geometry.camera.subject_frame_rotation). Writes OUT/report.json, OUT/report.md and plots,
+with a 2D error table of the detector.
 
 ``--detector sim,gt,mediapipe`` runs the whole evaluation once per detector (each full
 report in OUT/<detector>/) and writes OUT/report.md with one Table-1 block per detector and
@@ -97,7 +99,8 @@ def main(argv=None) -> int:
                    help=f"2D source: {', '.join(DETECTORS)}, or a comma list to compare them, e.g. sim,gt,mediapipe (default sim)")
     p.add_argument("--boxes", default="tracks",
                    help="mediapipe person boxes: tracks (previous frame's detections) or oracle (the renderer's masks) (default tracks)")
-    p.add_argument("--association", default="flex", help=f"cross-view identity association: {', '.join(ASSOCIATIONS)} (default flex)")
+    p.add_argument("--association", default="flex", help=f"cross-view identity association of the camera-free methods: {', '.join(ASSOCIATIONS)} "
+                        "(flex: FLEX consistency + self-calibrated epipolar, per frame; oracle: true identities) (default flex)")
     p.add_argument("--tracker", default="robust",
                    help=f"per-view tracker whose tracks are used: {', '.join(TRACKERS)} (the paper's nearest-pose rule); "
                         "both are scored in the identity table (default robust)")

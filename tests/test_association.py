@@ -1,0 +1,150 @@
+"""eval.association: the per-frame cross-view association (Viterbi over keep/exchange bits),
+its epipolar evidence with and without cameras, and its scoring against the truth.
+
+A synthetic two-person scene (no Blender, no FLEX): 17 moving 3D points per person, 1.2 m
+apart, seen by 4 static cameras 5 m away, projected exactly. Its numbers are exact or have
+wide margins: the true pairing of tracks obeys the cameras' epipolar geometry to 1e-9 px,
+the exchanged one misses it by a sizeable share of the body.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eval import association as AS
+from geometry.camera import intrinsics, look_at, project_points
+
+C, T = 4, 60
+
+
+def _scene(seed: int = 0):
+    """Two people's 3D joints (2, T, 17, 3) world metres, cameras dict (per-frame K, R, t)
+    and their exact 2D (2, C, T, 17, 3) px + confidence 1."""
+    rng = np.random.default_rng(seed)
+    base = rng.uniform([-0.25, -0.15, 0.0], [0.25, 0.15, 1.7], size=(2, 17, 3))
+    phase = rng.uniform(0, 2 * np.pi, size=(2, 17, 1))
+    amp = rng.uniform(0.05, 0.25, size=(2, 17, 3))
+    t = np.arange(T)[None, :, None, None] / 25.0
+    X = base[:, None] + amp[:, None] * np.sin(2 * np.pi * 0.7 * t + phase[:, None])
+    X[0, ..., 0] -= 0.6
+    X[1, ..., 0] += 0.6
+    ang = np.deg2rad([10, 100, 190, 280])
+    eye = np.stack([5 * np.cos(ang), 5 * np.sin(ang), np.full(C, 1.6)], -1)
+    R, tt = look_at(eye, np.array([0.0, 0.0, 1.0]))
+    cams = {"K": np.broadcast_to(intrinsics(800.0, 640, 480), (C, T, 3, 3)).copy(),
+            "R": np.broadcast_to(R[:, None], (C, T, 3, 3)).copy(), "t": np.broadcast_to(tt[:, None], (C, T, 3)).copy()}
+    uv, _ = project_points(X[:, None], cams["K"][None], cams["R"][None], cams["t"][None])  # (2, C, T, 17, 2)
+    kp = np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1)
+    return X, cams, kp
+
+
+def _tracks(kp, swap_views=(), swap_from: int = 0):
+    """Per-view tracks (C arrays (2, T, 17, 3)): view c's tracks exchanged from frame
+    ``swap_from`` on for c in ``swap_views`` (what a tracker's identity switch does)."""
+    out = []
+    for c in range(kp.shape[1]):
+        tr = kp[:, c].copy()
+        if c in swap_views:
+            tr[:, swap_from:] = tr[::-1, swap_from:]
+        out.append(tr)
+    return out
+
+
+def _truth(swap_views=(), swap_from: int = 0) -> np.ndarray:
+    """(C, 2, T) the true person of each track's detection for :func:`_tracks`."""
+    tid = np.broadcast_to(np.arange(2)[None, :, None], (C, 2, T)).copy()
+    for c in swap_views:
+        tid[c, :, swap_from:] = tid[c, ::-1, swap_from:]
+    return tid
+
+
+def test_hypotheses_and_states_are_consistent():
+    """2**(C-1) hypotheses with view 0 kept; a full state and its complement map to the same one."""
+    H = AS.hypotheses(C)
+    assert H.shape == (8, C, 2) and (H[:, 0] == (0, 1)).all()
+    st = AS._states(C)
+    hos = AS._hyp_of_state(C)
+    assert (hos[st.dot(1 << np.arange(C))] == hos[(1 - st).dot(1 << np.arange(C))]).all()
+    for i, b in enumerate(st):  # the hypothesis of a state pairs the same tracks, relative to view 0
+        A = AS.state_assignment(b ^ b[0])
+        assert (A == H[hos[i]]).all()
+
+
+def test_viterbi_follows_a_tracker_swap_and_pays_for_it():
+    """Evidence that favours 'view 2 exchanged' from frame 30 on by 1 per frame: with a
+    switch cost of 5 the path switches once, at frame 30; with a cost above the 30 frames'
+    total gain it never switches."""
+    H = AS.hypotheses(C)
+    ev = np.ones((len(H), T))
+    keep = int(np.flatnonzero((H[:, :, 0] == 0).all(1))[0])
+    swap2 = int(np.flatnonzero((H[:, :, 0] == (0, 0, 1, 0)).all(1))[0])
+    ev[keep, :30] = 0.0
+    ev[swap2, 30:] = 0.0
+    bits, total = AS.viterbi(ev, switch_cost=5.0)
+    assert (bits[:30] == 0).all() and (bits[30:] == (0, 0, 1, 0)).all() and total == pytest.approx(5.0)
+    bits, total = AS.viterbi(ev, switch_cost=100.0)
+    assert (bits == 0).all() and total == pytest.approx(30.0)
+
+
+def test_calibrated_evidence_picks_the_true_pairing_every_frame():
+    """Exact 2D and exact cameras: the true pairing costs 0 (Sampson distance ~1e-9 px),
+    every other pairing costs more in every frame; a tracker swap in view 1 at frame 25 is
+    followed (frame accuracy 1.0, one switch)."""
+    _, cams, kp = _scene()
+    tracks = _tracks(kp)
+    ev = AS.epipolar_evidence(tracks, cams)
+    assert ev[0].max() < 1e-6 and (ev[1:].min(0) > 0.02).all()
+    tracks = _tracks(kp, swap_views=(1,), swap_from=25)
+    dec = AS.associate_over_time(tracks, AS.standardise(AS.epipolar_evidence(tracks, cams)), AS.CALIBRATED)
+    sc = AS.score_over_time(dec["assign"], _truth((1,), 25))
+    assert sc["frame_accuracy"] == 1.0 and list(dec["switches"]) == [0, 1, 0, 0] and not dec["low_confidence"]
+    people = AS.stack_over_time(tracks, dec["assign"])
+    assert np.allclose(people[0], kp[0]) and np.allclose(people[1], kp[1])
+
+
+def test_selfcal_evidence_needs_no_cameras():
+    """Without the cameras: a fundamental matrix fitted per window to the paired tracks
+    explains the true pairing (mean truncated Sampson distance < 0.01 body sizes) and not
+    an exchanged one (> 3x more) in every frame."""
+    _, _, kp = _scene(1)
+    ev = AS.selfcal_evidence(_tracks(kp))
+    assert ev[0].max() < 0.01 and (ev[1:].min(0) > 3 * ev[0]).all()
+
+
+def test_wrong_detector_positions_cost_at_most_the_truncation():
+    """A gross error (one view's detections thrown 200 px) costs the truncation, not its size."""
+    _, cams, kp = _scene(2)
+    bad = kp.copy()
+    bad[:, 3, 10:20, :, :2] += 200.0
+    ev = AS.epipolar_evidence(_tracks(bad), cams)
+    assert ev.max() <= AS.EPIPOLAR_TRUNCATE + 1e-12
+    # 3 of the 6 view pairs hold view 3: the true pairing then costs about half the truncation
+    # (a joint thrown along its epipolar line costs less)
+    assert 0.8 * AS.EPIPOLAR_TRUNCATE * 3 / 6 < ev[0, 10:20].min() <= AS.EPIPOLAR_TRUNCATE * 3 / 6 + 1e-12
+
+
+def test_score_over_time_counts_frames_and_views():
+    """One of 4 views given to the wrong person on 40 of 60 frames: frame accuracy
+    1 - 40 / 240, that view 1/3 right (below 0.95: the view is wrong), cross-view accuracy 0.75."""
+    assign = np.broadcast_to(np.array([0, 1])[None, None], (T, C, 2)).copy()
+    assign[20:, 2] = (1, 0)
+    sc = AS.score_over_time(assign, _truth())
+    assert sc["frame_accuracy"] == pytest.approx(1 - 40 / 240)
+    assert sc["view_accuracy"][2] == pytest.approx(1 / 3) and sc["cross_view_accuracy"] == 0.75
+    assert sc["labels"] == [0, 1]
+
+
+def test_oracle_over_time_is_right_everywhere():
+    truth = _truth((1, 3), 17)
+    sc = AS.score_over_time(AS.oracle_over_time(truth, 2), truth)
+    assert sc["frame_accuracy"] == 1.0 and sc["cross_view_accuracy"] == 1.0
+
+
+def test_path_margins_are_small_where_the_evidence_cannot_tell():
+    """Evidence identical for every hypothesis in view 3's bit (a view that sees nobody):
+    its margin is NaN or 0 and the decision is low-confidence; the other views' margins are large."""
+    H = AS.hypotheses(C)
+    ev = np.where((H[:, 1:3, 0] == 0).all(1)[:, None], 0.0, 1.0) * np.ones((1, T))
+    dec = AS.associate_over_time(None, ev, AS.OverTime(switch_cost=5.0, warn_margin=10.0))
+    m = dec["margins"]
+    assert not (m[3] > 0) and m[1] > 10 and m[2] > 10 and dec["low_confidence"]
