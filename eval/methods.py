@@ -56,9 +56,9 @@ class Method:
     def association(self) -> str:
         """Which association the method's identities come from (report.md says it)."""
         if self.cameras is None:
-            return "camera-free"
-        return "calibrated (" + ("exact cameras" if self.cameras == "exact"
-                                 else f"{CAMERA_SETS[self.cameras]:.0%} perturbed cameras") + ")"
+            return "camera-free (FLEX consistency + self-calibrated epipolar, per frame)"
+        return "calibrated (epipolar, " + ("exact cameras" if self.cameras == "exact"
+                                           else f"{CAMERA_SETS[self.cameras]:.0%} perturbed cameras") + ", per frame)"
 
 
 def _missing(x: MethodInput) -> np.ndarray:
