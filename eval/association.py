@@ -36,6 +36,7 @@ frame ``t``.
 from __future__ import annotations
 
 import itertools
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -146,7 +147,9 @@ def path_margins(evidence: np.ndarray, bits: np.ndarray) -> np.ndarray:
     hos = _hyp_of_state(C)
     idx = (bits << np.arange(C)).sum(1)
     e = np.nan_to_num(evidence, nan=0.0)
-    spread = np.nanmedian(np.abs(evidence - np.nanmedian(evidence, axis=0, keepdims=True)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames without evidence are all-NaN columns
+        spread = np.nanmedian(np.abs(evidence - np.nanmedian(evidence, axis=0, keepdims=True)))
     spread = spread if np.isfinite(spread) and spread > 0 else 1.0
     own = e[hos[idx], np.arange(T)]
     change = np.flatnonzero(np.any(bits[1:] != bits[:-1], axis=1)) + 1
@@ -196,8 +199,10 @@ def standardise(evidence: np.ndarray) -> np.ndarray:
     """Evidence (H, T) on a common scale: each frame's median over the hypotheses
     subtracted, divided by the median absolute value over everything, so that cues of
     different units add with equal weight and ``OverTime.switch_cost`` is in these units."""
-    e = evidence - np.nanmedian(evidence, axis=0, keepdims=True)
-    spread = np.nanmedian(np.abs(e))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames without evidence are all-NaN columns
+        e = evidence - np.nanmedian(evidence, axis=0, keepdims=True)
+        spread = np.nanmedian(np.abs(e))
     return e / (spread if np.isfinite(spread) and spread > 0 else 1.0)
 
 
