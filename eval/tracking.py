@@ -5,10 +5,11 @@ The simulated detector (:func:`synth.detector_sim.simulate_detections`) keeps id
 (``kp[s]`` is subject ``s``); a real detector does not. This module removes them
 (:func:`shuffle_people`), re-creates them the way the FLEX paper does (a naive
 nearest-pose tracker per view, :func:`track_view`), measures how well that worked against
-the hidden true ids (:func:`identity_metrics`) and decides which track of each view is
-which person (:func:`associate_views`, scored by caller-supplied cues such as FLEX's
-multi-view consistency and :func:`motion_disagreement`;
-:func:`oracle_association` is the ground-truth ablation).
+the hidden true ids (:func:`identity_metrics`) and, for other numbers of people than two,
+decides which track of each view is which person for the whole sequence
+(:func:`associate_views`, scored by caller-supplied cues such as FLEX's multi-view
+consistency and :func:`motion_disagreement`; :func:`oracle_association` is the
+ground-truth ablation). Two people are associated per frame by :mod:`eval.association`.
 
 Data layout (C cameras, T frames, 17 H36M joints, keypoints ``x px, y px, confidence``;
 a missing joint has x = y = NaN and confidence 0, as in the detector's output):
