@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import detection_error as DE
+from .aggregate import association_record
 from .methods import METHODS
 
 
@@ -114,7 +115,6 @@ def association_md(rep: dict) -> list[str]:
     cross-view accuracy and confidence, the calibrated associations' frame accuracy (exact /
     3% perturbed cameras), and a WARNING on rows whose camera-free association has low
     confidence, announced above the table."""
-    from .aggregate import association_record
     ident = rep.get("identity") or {}
     if not any(association_record(v, a) for v in ident.values() for a in ("camera_free", "calibrated_exact")):
         return []
