@@ -3,9 +3,12 @@
     python benchmarks/eval_speed.py [--weights PATH]
 
 A 250-frame, 4-camera boxing sequence (labels only), the simulated detector, tracking,
-FLEX-consistency association (2^3 hypotheses), FLEX, FLEX + the multi-view 2D fit, the
-three triangulation baselines, averaged monocular, the views ablation, and the report.
-Goal (issue 5): under 30 s on the 2-core machine. Prints the wall time of each stage.
+the per-frame associations (camera-free: FLEX consistency over 2^3 hypotheses and the
+self-calibrated epipolar cue; calibrated: one per camera set), FLEX, FLEX + the multi-view
+2D fit, the triangulation baselines, averaged monocular, the views ablation, every method
+again with the true identities, and the report; then the same without the true-identity
+reruns (``eval.run --no-true-identity``). Goal (issue 5): under 30 s on the 2-core machine.
+Prints the wall time of each stage.
 """
 from __future__ import annotations
 
@@ -35,11 +38,14 @@ def main():
         t3 = time.perf_counter()
         write_report(aggregate([res], {"detector": "sim", "association": "flex"}), Path(tmp) / "report", [res])
         t4 = time.perf_counter()
+        evaluate_sequence(d, model, EvalConfig(true_identity=False))
+        t5 = time.perf_counter()
     print(f"generate (labels only) {t1 - t0:5.1f} s")
     print(f"load model + sequence  {t2 - t1:5.1f} s")
     print(f"evaluate (all methods) {t3 - t2:5.1f} s")
     print(f"report + plots + files {t4 - t3:5.1f} s")
     print(f"scoring total          {t4 - t1:5.1f} s  (goal < 30 s)")
+    print(f"evaluate without the true-identity reruns {t5 - t4:5.1f} s (scoring total {t5 - t4 + t4 - t3 + t2 - t1:5.1f} s)")
 
 
 if __name__ == "__main__":

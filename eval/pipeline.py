@@ -67,6 +67,9 @@ class EvalConfig:
     #: fit with the detector's keypoint definition (geometry.keypoints): mediapipe and a sim
     #: profile that carries BlazePose's measured offsets; False: keypoints taken for joints
     keypoint_offsets: bool = True
+    #: also run every method on the detections with their true identities (the report's
+    #: "true ids" and identity-cost columns); False: faster, without them
+    true_identity: bool = True
 
 
 def detector_label(detector: str, boxes: str = "tracks", sim_profile: str = "calibrated") -> str:
@@ -381,7 +384,8 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         s_true = int(labels[i])  # the ground-truth person behind this associated person
         subjects.append(run_subject(s_true, chosen[i], {n: calibrated_person(n, s_true) for n in cam_sets}))
     by_truth = {sr.true_subject: sr for sr in subjects}
-    true_subjects = [run_subject(s, kp_ideal[s], {n: kp_ideal[s] for n in cam_sets}, reuse=by_truth.get(s)) for s in range(S)]
+    true_subjects = ([run_subject(s, kp_ideal[s], {n: kp_ideal[s] for n in cam_sets}, reuse=by_truth.get(s)) for s in range(S)]
+                     if cfg.true_identity else [])
     res = SequenceResult(name=d.path.name, scene=d.meta["scene"], fps=float(d.meta["fps"]), n_cams=C,
                          subjects=subjects, identity=ident, cameras=cams, seq_dir=d.path,
                          detection_2d=det_err, detector_info=det_info, occlusion=sequence_occlusion(d),

@@ -115,6 +115,9 @@ def main(argv=None) -> int:
     p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled assets/flex_default.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated detector and the perturbations")
     p.add_argument("--no-views-ablation", action="store_true", help="skip rerunning FLEX with 1..C views")
+    p.add_argument("--no-true-identity", action="store_true",
+                   help="skip rerunning every method with the true identities (faster; the report then has no "
+                        "true-identity and identity-cost columns)")
     p.add_argument("--predictions", action="append", default=[], metavar="DIR",
                    help="score your own method from DIR/<sequence>.npz (joints3d_world (S, T, 17, 3) m, or joints3d_cam; "
                         "docs/format.md); repeat to compare several, each reported as pred:<name>")
@@ -236,7 +239,7 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
     cfg = EvalConfig(detector=detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation,
                      boxes=a.boxes, cache_dir=str(Path(a.out)), tracker=a.tracker,
                      sim_profile=a.sim_profile, appearance=not a.no_appearance,
-                     keypoint_offsets=not a.no_keypoint_offsets)
+                     keypoint_offsets=not a.no_keypoint_offsets, true_identity=not a.no_true_identity)
     t0 = time.perf_counter()
     many = data is not None
     loaded, skipped = data if many else _read(seqs, needs_views=detector == "mediapipe")

@@ -196,3 +196,27 @@ def test_draw_skeletons_draws_bones_with_both_joints_ok():
     ok[16] = False
     part = draw_skeletons(np.zeros((100, 100, 3), np.uint8), [pose], (255, 255, 255), ok=[ok])
     assert part.sum() < img.sum() and H36M_PARENTS[16] >= 0
+
+
+def test_calibrated_association_and_true_identities(setup):
+    """Exact 2D: each triangulation's own calibrated association is right on every
+    person-view-frame and its triangulation exact (< 1 mm), with and without true
+    identities; the true-identity run is one result per ground-truth person and
+    ``true_identity=False`` skips it."""
+    import eval.pipeline as P
+    from eval.aggregate import method_metrics
+    from synth.io import read_sequence
+    root, w = setup
+    import flex
+    d, model = read_sequence(root / "boxing_s0"), flex.load(str(w))
+    res = P.evaluate_sequence(d, model, P.EvalConfig(detector="gt", views_ablation=False))
+    for name in ("exact", "perturbed_3pct", "perturbed_4pct"):
+        assert res.identity["calibrated"][name]["frame_accuracy"] == 1.0
+    assert sorted(sr.true_subject for sr in res.subjects_true_identity) == [0, 1]
+    for subjects in (res.subjects, res.subjects_true_identity):
+        for sr in subjects:
+            assert method_metrics(sr.preds["triangulation_exact"], sr.gt, sr.present, res.fps)["mpjpe_mm"] < 1.0
+    assert "camera-free" in res.identity["association_of_method"]["flex"]
+    assert "exact cameras" in res.identity["association_of_method"]["triangulation_exact_ransac"]
+    quick = P.evaluate_sequence(d, model, P.EvalConfig(detector="gt", views_ablation=False, true_identity=False))
+    assert quick.subjects_true_identity == []
