@@ -191,8 +191,9 @@ def stack_over_time(tracks_per_view, assign: np.ndarray) -> list[np.ndarray]:
 
 # --- evidence ------------------------------------------------------------------------------
 def _hyp_subjects(tracks_per_view, A) -> list[np.ndarray]:
-    views = [np.asarray(v, float) for v in tracks_per_view]
-    return [np.stack([views[c][A[c, k]] for c in range(len(views))]) for k in range(A.shape[1])]
+    """The people of a whole-sequence assignment A (C, n): :func:`stack_over_time` with A at every frame."""
+    T = np.shape(tracks_per_view[0])[1]
+    return stack_over_time(tracks_per_view, np.broadcast_to(A[None], (T,) + A.shape))
 
 
 def standardise(evidence: np.ndarray) -> np.ndarray:
@@ -288,26 +289,23 @@ def _sampson(F: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     return np.sqrt(num / np.maximum(den, 1e-300))
 
 
-def _pair_costs(kp, ok, size, a: int, b: int, F_of_frame, truncate: float) -> np.ndarray:
-    """(2, T) cost of view b's two tracks kept / exchanged against view a's: per person the
-    mean truncated Sampson distance of the shared joints over the pair's mean body size
-    (``truncate`` / 2 where a person shares fewer than 3 joints), averaged over the people.
-    ``F_of_frame`` (T, 3, 3) fundamental matrices (x_b^T F x_a = 0), NaN where unknown."""
+def _pair_cost(kp, ok, size, a: int, b: int, x: int, F_of_frame, truncate: float) -> np.ndarray:
+    """(T,) cost of view b's two tracks kept (x = 0) / exchanged (x = 1) against view a's:
+    per person the mean truncated Sampson distance of the shared joints over the pair's mean
+    body size (``truncate`` / 2 where a person shares fewer than 3 joints), averaged over the
+    people. ``F_of_frame`` (T, 3, 3) fundamental matrices (x_b^T F x_a = 0), NaN where unknown."""
     T = kp.shape[2]
-    out = np.full((2, T), truncate / 2)
     Fb = np.broadcast_to(F_of_frame[:, None], (T, kp.shape[3], 3, 3))
-    for x in (0, 1):
-        per = []
-        for k in range(2):
-            both = ok[k, a] & ok[k ^ x, b]                                   # (T, J)
-            d = _sampson(Fb, np.nan_to_num(kp[k, a, ..., :2]), np.nan_to_num(kp[k ^ x, b, ..., :2]))
-            sz = 0.5 * (size[k, a] + size[k ^ x, b])[:, None]
-            d = np.minimum(np.nan_to_num(d / sz, nan=truncate), truncate)
-            cnt = both.sum(-1)
-            m = np.where(both, d, 0.0).sum(-1) / np.maximum(cnt, 1)
-            per.append(np.where((cnt >= 3) & np.isfinite(F_of_frame).all((1, 2)), m, truncate / 2))
-        out[x] = np.mean(per, axis=0)
-    return out
+    per = []
+    for k in range(2):
+        both = ok[k, a] & ok[k ^ x, b]                                   # (T, J)
+        d = _sampson(Fb, np.nan_to_num(kp[k, a, ..., :2]), np.nan_to_num(kp[k ^ x, b, ..., :2]))
+        sz = 0.5 * (size[k, a] + size[k ^ x, b])[:, None]
+        d = np.minimum(np.nan_to_num(d / sz, nan=truncate), truncate)
+        cnt = both.sum(-1)
+        m = np.where(both, d, 0.0).sum(-1) / np.maximum(cnt, 1)
+        per.append(np.where((cnt >= 3) & np.isfinite(F_of_frame).all((1, 2)), m, truncate / 2))
+    return np.mean(per, axis=0)
 
 
 #: epipolar evidence: a joint's Sampson distance counts up to this many body sizes (0.1,
@@ -329,6 +327,7 @@ def epipolar_evidence(tracks_per_view, cams: dict, truncate: float = EPIPOLAR_TR
     K = _per_frame(cams["K"], C, T, (3, 3))
     R = _per_frame(cams["R"], C, T, (3, 3))
     tt = _per_frame(cams["t"], C, T, (3,))
+    Kinv = np.linalg.inv(K)
     size = body_size_px(np.where(ok[..., None], kp[..., :2], np.nan))  # (n, C, T) px
     D = np.zeros((C, C, 2, T))
     for a in range(C):
@@ -338,8 +337,9 @@ def epipolar_evidence(tracks_per_view, cams: dict, truncate: float = EPIPOLAR_TR
             tx = np.zeros((T, 3, 3))
             tx[:, 0, 1], tx[:, 0, 2], tx[:, 1, 2] = -tab[:, 2], tab[:, 1], -tab[:, 0]
             tx[:, 1, 0], tx[:, 2, 0], tx[:, 2, 1] = tab[:, 2], -tab[:, 1], tab[:, 0]
-            F = np.swapaxes(np.linalg.inv(K[b]), -1, -2) @ tx @ Rab @ np.linalg.inv(K[a])
-            D[a, b] = _pair_costs(kp, ok, size, a, b, F, truncate)
+            F = np.swapaxes(Kinv[b], -1, -2) @ tx @ Rab @ Kinv[a]
+            for x in (0, 1):
+                D[a, b, x] = _pair_cost(kp, ok, size, a, b, x, F, truncate)
     return _pairs_to_hypotheses(D)
 
 
@@ -380,7 +380,7 @@ def selfcal_evidence(tracks_per_view, truncate: float = EPIPOLAR_TRUNCATE, half_
                     F, _ = cv2.findFundamentalMat(p1, p2, method)
                     if F is not None and F.shape[0] >= 3:
                         Fc[i] = F[:3]
-                D[a, b, x] = _pair_costs(kp, ok, size, a, b, Fc[nearest], truncate)[x]
+                D[a, b, x] = _pair_cost(kp, ok, size, a, b, x, Fc[nearest], truncate)
     return _pairs_to_hypotheses(D)
 
 

@@ -16,10 +16,9 @@ import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
-from flex.fit import FitConfig, align_scale_offset
+from flex.fit import FitConfig
 from synth.detector_sim import detector_profile, keypoint_offsets, oracle_detections, simulate_sequence
 from synth.io import SequenceData
 from synth.occlusion import band_of, occlusion_stats
@@ -192,20 +191,14 @@ def hide_identities(d: SequenceData, kp_true, cfg: EvalConfig, appearance=None, 
 def consistency_score(model, kp):
     """How well one FLEX reconstruction explains every view it was built from: each view's
     3D output projected with a weak-perspective camera fitted to that view's 2D (scale and
-    offset, least squares), the confidence-weighted residual relative to the 2D size.
-    Lower is better; a wrong cross-view association cannot explain all views at once."""
-    xy, w = np.nan_to_num(kp[..., :2]), np.nan_to_num(kp[..., 2])
+    offset, least squares), the confidence-weighted residual relative to the 2D size
+    (:func:`eval.association.flex_frame_residual`, summed over the view-frames) over the
+    total confidence. Lower is better; a wrong cross-view association cannot explain all
+    views at once."""
+    w = np.nan_to_num(kp[..., 2])
     if not (w > 0).any():
         return 0.0  # a hypothesised subject nobody detected: nothing to explain
-    out = model.reconstruct(kp)
-    res, _ = align_scale_offset(torch.from_numpy(out.joints3d[..., :2]), torch.from_numpy(xy.astype(float)),
-                                torch.from_numpy(w.astype(float)))
-    r = np.linalg.norm(res.numpy(), axis=-1)  # (C, T, 17)
-    x0 = xy - (xy * w[..., None]).sum(-2, keepdims=True) / np.maximum(w.sum(-1), 1e-9)[..., None, None]
-    size = np.sqrt((w * (x0 ** 2).sum(-1)).sum(-1) / np.maximum(w.sum(-1), 1e-9))  # (C, T) 2D body size
-    num = float((w * r / np.maximum(size, 1e-6)[..., None]).sum())
-    den = float(w.sum())
-    return num / max(den, 1e-9)
+    return float(AS.flex_frame_residual(model, kp).sum()) / max(float(w.sum()), 1e-9)
 
 
 def association_cues(model, subjects, subject_feats=None) -> tuple:
@@ -257,25 +250,24 @@ def camera_sets(d: SequenceData, cfg: EvalConfig) -> dict:
     return out
 
 
-def _over_time(tracks, evidence, cfg: AS.OverTime, truth) -> tuple[dict, list, dict]:
-    """One association over time: (the decision, the associated people, its identity record)."""
-    dec = AS.associate_over_time(tracks, AS.standardise(evidence), cfg)
-    sc = AS.score_over_time(dec["assign"], truth)
-    rec = {"frame_accuracy": sc["frame_accuracy"], "cross_view_accuracy": sc["cross_view_accuracy"],
-           "view_accuracy": sc["view_accuracy"].tolist(), "confidence": dec["confidence"],
-           "low_confidence": dec["low_confidence"], "margins": dec["margins"].tolist(),
-           "switches": dec["switches"].tolist(), "labels": sc["labels"]}
-    return dec, AS.stack_over_time(tracks, dec["assign"]), rec
-
-
-def _static(tracks, assignment, truth, C: int, T: int) -> tuple[list, dict]:
-    """A whole-sequence assignment (C, n) as an association over time, and its record."""
-    assign = np.broadcast_to(assignment[None], (T,) + assignment.shape).copy()
+def _record(assign: np.ndarray, truth: np.ndarray, dec: dict | None = None) -> dict:
+    """An association's identity record (report.json ``identity.camera_free`` and
+    ``identity.calibrated.<set>``) for ``assign`` (T, C, n) scored against ``truth``; ``dec``
+    the decision of :func:`eval.association.associate_over_time` when there was one."""
     sc = AS.score_over_time(assign, truth)
-    rec = {"frame_accuracy": sc["frame_accuracy"], "cross_view_accuracy": sc["cross_view_accuracy"],
-           "view_accuracy": sc["view_accuracy"].tolist(), "confidence": float("nan"), "low_confidence": False,
-           "margins": [float("nan")] * C, "switches": [0] * C, "labels": sc["labels"]}
-    return AS.stack_over_time(tracks, assign), rec
+    C = assign.shape[1]
+    return {"frame_accuracy": sc["frame_accuracy"], "cross_view_accuracy": sc["cross_view_accuracy"],
+            "view_accuracy": sc["view_accuracy"].tolist(),
+            "confidence": float("nan") if dec is None else dec["confidence"],
+            "low_confidence": False if dec is None else dec["low_confidence"],
+            "margins": [float("nan")] * C if dec is None else dec["margins"].tolist(),
+            "switches": [0] * C if dec is None else dec["switches"].tolist(), "labels": sc["labels"]}
+
+
+def _over_time(tracks, evidence, cfg: AS.OverTime, truth) -> tuple[list, dict]:
+    """One association over time: (the associated people, its identity record)."""
+    dec = AS.associate_over_time(tracks, AS.standardise(evidence), cfg)
+    return AS.stack_over_time(tracks, dec["assign"]), _record(dec["assign"], truth, dec)
 
 
 def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult:
@@ -314,36 +306,36 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
     # camera-free association (FLEX, its fit, averaged monocular): per frame for two people
     # (eval.association), the whole-sequence hypotheses of tracking.associate_views otherwise
     if cfg.association == "oracle" or C == 1:
-        chosen = AS.stack_over_time(tracks, AS.oracle_over_time(truth, S))
-        free = {**AS.score_over_time(AS.oracle_over_time(truth, S), truth), "confidence": float("nan"),
-                "low_confidence": False}
-        free = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in free.items() if k != "truth_of_person"}
+        assign = AS.oracle_over_time(truth, S)
+        chosen, free = AS.stack_over_time(tracks, assign), _record(assign, truth)
         free["method"] = "oracle (true identities of the tracks' detections)"
     elif S == 2:
         track_feats = None if feats is None else [track_features(assigned[c], feats[c]) for c in range(C)]
-        _, chosen, free = _over_time(tracks, AS.camera_free_evidence(model, tracks, track_feats), AS.CAMERA_FREE, truth)
+        chosen, free = _over_time(tracks, AS.camera_free_evidence(model, tracks, track_feats), AS.CAMERA_FREE, truth)
         free["method"] = ("camera-free over time (FLEX consistency + self-calibrated epipolar"
                           + (" + appearance" if track_feats is not None else "") + "), eval.association")
     else:
         track_feats = None if feats is None else [track_features(assigned[c], feats[c]) for c in range(C)]
         _, assignment = associate_views(tracks, lambda *hyp: association_cues(model, *hyp), return_assignment=True,
                                         features_per_view=track_feats)
-        chosen, free = _static(tracks, assignment, truth, C, T)
+        assign = np.broadcast_to(assignment[None], (T,) + assignment.shape)
+        chosen, free = AS.stack_over_time(tracks, assign), _record(assign, truth)
         free["method"] = "camera-free whole-sequence hypotheses (FLEX consistency + motion), tracking.associate_views"
     ident["camera_free"] = free
     ident["cross_view_accuracy"] = free["cross_view_accuracy"]
 
-    # calibrated association: each camera set's own (the triangulation baselines)
+    # calibrated association: each camera set's own (the triangulation baselines); without
+    # a per-frame association (oracle, one view, not two people) they share the camera-free one
     cam_sets = camera_sets(d, cfg)
     calibrated, ident["calibrated"] = {}, {}
     for name, cs in cam_sets.items():
         if cfg.association == "oracle" or C == 1 or S != 2:
-            calibrated[name], rec = (chosen, dict(free))
+            people, rec = chosen, dict(free)
         else:
-            _, calibrated[name], rec = _over_time(tracks, AS.epipolar_evidence(tracks, cs), AS.CALIBRATED, truth)
+            people, rec = _over_time(tracks, AS.epipolar_evidence(tracks, cs), AS.CALIBRATED, truth)
             rec["method"] = f"calibrated over time (epipolar, {name} cameras), eval.association"
         ident["calibrated"][name] = rec
-        calibrated[name] = (calibrated[name], rec["labels"])
+        calibrated[name] = (people, rec["labels"])
     ident["association_of_method"] = dict(ASSOCIATION_OF_METHOD)
 
     offsets = detector_offsets(cfg.detector, cfg.sim_profile) if cfg.keypoint_offsets else None
