@@ -401,8 +401,10 @@ def appearance_evidence(feats_per_view) -> np.ndarray:
     for a in range(C):
         for b in range(a + 1, C):
             for x in (0, 1):
-                D[a, b, x] = np.nanmean([app_distance(f[k, a], f[k ^ x, b]) for k in range(2)], axis=0) \
-                    if np.isfinite(f[:, a]).any() and np.isfinite(f[:, b]).any() else np.nan
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # frames neither person has a descriptor in
+                    D[a, b, x] = np.nanmean([app_distance(f[k, a], f[k ^ x, b]) for k in range(2)], axis=0) \
+                        if np.isfinite(f[:, a]).any() and np.isfinite(f[:, b]).any() else np.nan
     med = np.nanmedian(D) if np.isfinite(D).any() else 0.5
     D = np.where(np.isfinite(D), D, med)
     D = uniform_filter1d(D, 2 * APPEARANCE_HALF_WINDOW + 1, axis=-1, mode="nearest")
