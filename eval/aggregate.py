@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,12 +40,80 @@ def method_labels(results) -> dict[str, str]:
     """The methods the results carry, in report order, with their labels: the registry's
     (:data:`eval.methods.METHODS`), then any other key of the subjects' ``preds`` (a user's
     predictions, ``pred:<name>``, eval.predictions) in the order first met. Without
-    predictions this is exactly METHODS."""
+    predictions this is exactly METHODS. ``results``: SequenceResults or SequenceScores."""
     keys = list(METHODS)
     for r in results:
-        for sr in r.subjects:
-            keys += [k for k in sr.preds if k not in keys]
+        own = r.method_keys if isinstance(r, SequenceScore) else [k for sr in r.subjects for k in sr.preds]
+        keys += [k for k in own if k not in keys]
     return {k: METHODS[k] if k in METHODS else PR.label(k) for k in keys}
+
+
+@dataclass
+class SequenceScore:
+    """One sequence's share of the report, small enough to keep thousands in memory and
+    to write to a file as it completes (eval.batch): everything :func:`aggregate` and the
+    report read of a SequenceResult, without the reconstructions themselves."""
+
+    name: str
+    scene: str
+    fps: float
+    n_cams: int
+    occlusion: dict
+    detector_info: dict
+    detection_2d: dict        # raw 2D errors by visibility class (eval.detection_error.joint_errors)
+    method_keys: list         # the methods its subjects carry, in order
+    entry: dict               # report.json's sequences.<name>
+    per_joint: dict           # method -> (17, 2) [sum of errors mm, count]
+    by_nvis: dict             # method -> {views visible k: [sum of errors mm, count]}
+    files: list = field(default_factory=list)       # the per-sequence files written (eval.export, plots)
+    predictions: dict = field(default_factory=dict)  # eval.predictions.attach's record
+
+
+def score_sequence(r) -> SequenceScore:
+    """A SequenceResult's :class:`SequenceScore`: each method's metrics per subject and
+    their mean (scored on :func:`eval.predictions.scored_frames`), the per-joint and
+    by-views-visible error sums, the true-identity reruns and the identity cost."""
+    keys = list(method_labels([r]))
+    entry = {"scene": r.scene, "n_cams": r.n_cams, "identity": {k: v for k, v in r.identity.items() if k != "per_view"},
+             "identity_per_view": r.identity.get("per_view", []), "views_ablation_mpjpe_mm": r.views_ablation,
+             "methods": {}}
+    per_joint = {m: np.zeros((17, 2)) for m in keys}
+    by_nvis = {m: defaultdict(lambda: [0.0, 0]) for m in keys}
+    for m in keys:
+        subj = [method_metrics(sr.preds[m], sr.gt, PR.scored_frames(sr, m), r.fps) for sr in r.subjects]
+        ks = sorted({k for s in subj for k in s})
+        entry["methods"][m] = {k: float(np.nanmean([s.get(k, np.nan) for s in subj])) for k in ks}
+        entry["methods"][m]["per_subject"] = subj
+        for sr in r.subjects:
+            ok = PR.scored_frames(sr, m) & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
+            if not ok.any():
+                continue
+            e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds[m], sr.gt, ok), sr.gt)
+            e = np.where(ok[..., None], e, np.nan)  # (C, T, 17)
+            per_joint[m][:, 0] += np.nansum(e, axis=(0, 1))
+            per_joint[m][:, 1] += np.sum(np.isfinite(e), axis=(0, 1))
+            nv = np.broadcast_to(sr.n_views_visible[None], e.shape)
+            for k in range(r.n_cams + 1):
+                sel = (nv == k) & np.isfinite(e)
+                by_nvis[m][k][0] += float(e[sel].sum())
+                by_nvis[m][k][1] += int(sel.sum())
+    ti = true_identity_subjects(r)
+    if ti:
+        # the same methods rerun on the same detections with the true identities; a
+        # method the true-identity subjects lack (a prediction attach did not fill) is left out
+        entry["methods_true_identity"] = {m: _subjects_metrics(ti, m, r.fps) for m in keys
+                                          if all(m in sr.preds for sr in ti)}
+        entry["identity_cost_mpjpe_mm"] = {m: entry["methods"][m].get("mpjpe_mm", np.nan) - v.get("mpjpe_mm", np.nan)
+                                           for m, v in entry["methods_true_identity"].items()}
+    entry["occlusion"] = r.occlusion
+    return SequenceScore(name=r.name, scene=r.scene, fps=r.fps, n_cams=r.n_cams, occlusion=r.occlusion,
+                         detector_info=r.detector_info, detection_2d=r.detection_2d, method_keys=keys, entry=entry,
+                         per_joint=per_joint, by_nvis={m: dict(v) for m, v in by_nvis.items()})
+
+
+def as_scores(results) -> list:
+    """SequenceResults (or SequenceScores, passed through) as SequenceScores."""
+    return [r if isinstance(r, SequenceScore) else score_sequence(r) for r in results]
 
 
 def _nanmean(values) -> float:
@@ -84,7 +153,8 @@ def _scene_table(per_seq: dict, labels, field: str) -> dict:
 
 
 def aggregate(results, cfg_dict: dict) -> dict:
-    """Every number of the report (JSON-ready), for every method the results carry
+    """Every number of the report (JSON-ready) from SequenceResults or their
+    :class:`SequenceScore` (the same numbers), for every method the results carry
     (:func:`method_labels`); each is scored on its :func:`eval.predictions.scored_frames`.
 
     Results that carry ``subjects_true_identity`` (every method rerun with the true
@@ -93,43 +163,21 @@ def aggregate(results, cfg_dict: dict) -> dict:
     ``table1_true_identity_mpjpe_mm`` and ``table1_identity_cost_mm``; identity records with
     a ``camera_free`` association add its low-confidence sequences and the mean frame
     accuracies to ``summary.identity``. Without them the report has none of these keys."""
+    results = as_scores(results)
     labels = method_labels(results)
     per_seq, per_scene = {}, defaultdict(lambda: defaultdict(list))
     per_joint = defaultdict(lambda: np.zeros((17, 2)))
     by_nvis = defaultdict(lambda: defaultdict(lambda: [0.0, 0]))
     for r in results:
-        entry = {"scene": r.scene, "n_cams": r.n_cams, "identity": {k: v for k, v in r.identity.items() if k != "per_view"},
-                 "identity_per_view": r.identity.get("per_view", []), "views_ablation_mpjpe_mm": r.views_ablation,
-                 "methods": {}}
+        per_seq[r.name] = r.entry
         for m in labels:
-            subj = [method_metrics(sr.preds[m], sr.gt, PR.scored_frames(sr, m), r.fps) for sr in r.subjects]
-            keys = sorted({k for s in subj for k in s})
-            entry["methods"][m] = {k: float(np.nanmean([s.get(k, np.nan) for s in subj])) for k in keys}
-            entry["methods"][m]["per_subject"] = subj
-            per_scene[r.scene][m].append(entry["methods"][m].get("mpjpe_mm", np.nan))
-            for sr in r.subjects:
-                ok = PR.scored_frames(sr, m) & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
-                if not ok.any():
-                    continue
-                e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds[m], sr.gt, ok), sr.gt)
-                e = np.where(ok[..., None], e, np.nan)  # (C, T, 17)
-                per_joint[m][:, 0] += np.nansum(e, axis=(0, 1))
-                per_joint[m][:, 1] += np.sum(np.isfinite(e), axis=(0, 1))
-                nv = np.broadcast_to(sr.n_views_visible[None], e.shape)
-                for k in range(r.n_cams + 1):
-                    sel = (nv == k) & np.isfinite(e)
-                    by_nvis[m][k][0] += float(e[sel].sum())
-                    by_nvis[m][k][1] += int(sel.sum())
-        ti = true_identity_subjects(r)
-        if ti:
-            # the same methods rerun on the same detections with the true identities; a
-            # method the true-identity subjects lack (a prediction attach did not fill) is left out
-            entry["methods_true_identity"] = {m: _subjects_metrics(ti, m, r.fps) for m in labels
-                                              if all(m in sr.preds for sr in ti)}
-            entry["identity_cost_mpjpe_mm"] = {m: entry["methods"][m].get("mpjpe_mm", np.nan) - v.get("mpjpe_mm", np.nan)
-                                               for m, v in entry["methods_true_identity"].items()}
-        entry["occlusion"] = r.occlusion
-        per_seq[r.name] = entry
+            per_scene[r.scene][m].append(r.entry["methods"][m].get("mpjpe_mm", np.nan))
+        for m, pj in r.per_joint.items():
+            per_joint[m] += pj
+        for m, d in r.by_nvis.items():
+            for k, (tot, n) in d.items():
+                by_nvis[m][k][0] += tot
+                by_nvis[m][k][1] += n
     scenes = sorted(per_scene)
     table = {m: {s: float(np.nanmean(per_scene[s][m])) for s in scenes} for m in labels}
     for m in labels:

@@ -16,14 +16,20 @@ from .methods import METHODS
 from .predictions import is_prediction
 
 
-def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
-    """The report's figures (report.md lists them) into ``out_dir``; returns their paths."""
+def _pyplot():
     # matplotlib imported here, not at the top: matplotlib.pyplot adds 1.2-1.8 s on top of
     # eval.run's other imports (-X importtime), which `eval.run --help` and the input
     # errors (they never plot) would pay
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    return plt
+
+
+def write_plots(rep: dict, out_dir: Path) -> list[Path]:
+    """The report's figures over all sequences (report.md lists them) into ``out_dir``;
+    returns their paths. Each sequence's own figures: :func:`write_sequence_plots`."""
+    plt = _pyplot()
     files = []
     labels = rep["summary"].get("method_labels") or METHODS  # the registry's and any --predictions methods
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -74,38 +80,44 @@ def write_plots(rep: dict, out_dir: Path, results) -> list[Path]:
     fig.savefig(out_dir / "per_joint.png", dpi=110)
     files.append(out_dir / "per_joint.png")
     plt.close(fig)
+    return files
 
-    for r in results:
-        f = _trajectory_plot(plt, r, out_dir)
-        if f is not None:
-            files.append(f)
-        fig, ax = plt.subplots(figsize=(9, 3.2))
-        for k, sr in enumerate(r.subjects):
-            colour = f"C{k}"
-            top = 0.0
-            for m, style in (("flex", "-"), ("flex_fit", "--")):
-                ok = sr.present & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
-                if not ok.any():
-                    continue
-                e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds[m], sr.gt, ok), sr.gt).mean(-1)  # (C, T)
-                e = np.where(ok, e, np.nan)
-                with np.errstate(all="ignore"), warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)  # frames no view detected: NaN, a gap in the line
-                    line = np.nanmean(e, axis=0)  # (T,) mean over the views
-                    ax.plot(line, style, color=colour, label=f"subject {sr.true_subject}, {METHODS[m]}")
-                    top = max(top, float(np.nanmax(line)))
-            occl = (sr.n_views_visible < r.n_cams).mean(-1)  # share of joints not seen by every camera
-            ax.fill_between(np.arange(len(occl)), 0, occl * top, alpha=0.12, step="mid", color=colour)
-        ax.set_xlabel("frame")
-        ax.set_ylabel("MPJPE (mm)")
-        ax.set_title(f"{r.name}: error over time (solid FLEX, dashed FLEX + fit); shaded = share of joints occluded in some view",
-                     fontsize=9)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        f = out_dir / f"mpjpe_over_time_{r.name}.png"
-        fig.savefig(f, dpi=100)
+
+def write_sequence_plots(r, out_dir: Path) -> list[Path]:
+    """One sequence's figures (a SequenceResult ``r``) into ``out_dir``: its root trajectory
+    (top view) and FLEX's error over time; returns their paths."""
+    plt = _pyplot()
+    files = []
+    f = _trajectory_plot(plt, r, out_dir)
+    if f is not None:
         files.append(f)
-        plt.close(fig)
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    for k, sr in enumerate(r.subjects):
+        colour = f"C{k}"
+        top = 0.0
+        for m, style in (("flex", "-"), ("flex_fit", "--")):
+            ok = sr.present & np.isfinite(sr.preds[m]).all(axis=(-1, -2))
+            if not ok.any():
+                continue
+            e = 1000 * M.per_joint_error(M.scale_to_gt_bones(sr.preds[m], sr.gt, ok), sr.gt).mean(-1)  # (C, T)
+            e = np.where(ok, e, np.nan)
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # frames no view detected: NaN, a gap in the line
+                line = np.nanmean(e, axis=0)  # (T,) mean over the views
+                ax.plot(line, style, color=colour, label=f"subject {sr.true_subject}, {METHODS[m]}")
+                top = max(top, float(np.nanmax(line)))
+        occl = (sr.n_views_visible < r.n_cams).mean(-1)  # share of joints not seen by every camera
+        ax.fill_between(np.arange(len(occl)), 0, occl * top, alpha=0.12, step="mid", color=colour)
+    ax.set_xlabel("frame")
+    ax.set_ylabel("MPJPE (mm)")
+    ax.set_title(f"{r.name}: error over time (solid FLEX, dashed FLEX + fit); shaded = share of joints occluded in some view",
+                 fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    f = out_dir / f"mpjpe_over_time_{r.name}.png"
+    fig.savefig(f, dpi=100)
+    files.append(f)
+    plt.close(fig)
     return files
 
 

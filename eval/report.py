@@ -9,10 +9,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .aggregate import aggregate, combine, strict_json  # noqa: F401 (aggregate re-exported)
+from .aggregate import SequenceScore, aggregate, combine, strict_json  # noqa: F401 (aggregate re-exported)
 from .export import write_arrays
 from .markdown import combined_md, report_md
-from .plots import write_plots
+from .plots import write_plots, write_sequence_plots
 
 
 def _write_json(obj: dict, path: Path) -> None:
@@ -20,14 +20,27 @@ def _write_json(obj: dict, path: Path) -> None:
         json.dump(strict_json(obj), f, indent=1, allow_nan=False)
 
 
+def write_sequence_files(r, out_dir: Path) -> list[Path]:
+    """One sequence's own files (a SequenceResult ``r``) into ``out_dir``: its figures and
+    its npz / BVH / overlay files (eval.export); returns their paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return write_sequence_plots(r, out_dir) + write_arrays([r], out_dir)
+
+
 def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     """One detector's report (``rep`` from :func:`eval.aggregate.aggregate`) into ``out_dir``:
-    report.json, report.md, the plots and the per-sequence npz / BVH / overlay files."""
+    report.json, report.md, the plots over all sequences, and each sequence's own files:
+    written now for a SequenceResult, listed for a SequenceScore (eval.batch wrote them
+    when the sequence was scored)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_json(rep, out_dir / "report.json")
     (out_dir / "report.md").write_text(report_md(rep, results))
-    return [out_dir / "report.json", out_dir / "report.md"] + write_plots(rep, out_dir, results) + write_arrays(results, out_dir)
+    files = [out_dir / "report.json", out_dir / "report.md"] + write_plots(rep, out_dir)
+    for r in results:
+        files += [Path(f) for f in r.files] if isinstance(r, SequenceScore) else write_sequence_files(r, out_dir)
+    return files
 
 
 def write_combined_report(reps: dict, out_dir: Path) -> list[Path]:

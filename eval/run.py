@@ -23,10 +23,17 @@ one 2D error table comparing them.
 ``--predictions DIR`` (repeatable) scores a user's own method from files, DIR/<sequence>.npz
 (eval.predictions, docs/format.md), next to the built-in ones as ``pred:<name>``; every file
 is checked before any evaluation.
+
+``--workers N`` / ``--dask local|tcp://HOST:PORT`` score one sequence per task in parallel
+(eval.batch, the same engine and options as ``synth.dataset``); each sequence's score goes
+to OUT/sequences/<name>.pkl as it completes, and a rerun with the same settings scores only
+the sequences whose score is missing or stale (``--fresh``: all of them). The numbers do not
+depend on the workers or the engine.
 """
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from dataclasses import asdict
@@ -34,15 +41,15 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from geometry import parallel as PAR
 from geometry.cli import OneLineParser
 
 import flex
-from flex.api import RECEPTIVE_FIELD
 from synth.detector_sim import PROFILE_NAMES
-from synth.io import OutputError, check_sequence, check_writable, read_sequence
+from synth.io import OutputError, check_writable
 
+from . import batch
 from . import mediapipe_detector as MD
-from . import pipeline
 from . import predictions as PR
 from .pipeline import DETECTORS, TRACKERS, EvalConfig
 from .report import aggregate, write_combined_report, write_report
@@ -121,8 +128,21 @@ def main(argv=None) -> int:
     p.add_argument("--predictions", action="append", default=[], metavar="DIR",
                    help="score your own method from DIR/<sequence>.npz (joints3d_world (S, T, 17, 3) m, or joints3d_cam; "
                         "docs/format.md); repeat to compare several, each reported as pred:<name>")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="sequences scored in parallel, one process each (with --dask local: workers of the local "
+                        "cluster); default: CPU count")
+    p.add_argument("--dask", default=None, metavar="local|tcp://HOST:PORT",
+                   help="score on Dask: a LocalCluster here, or the scheduler at that address (its workers need this "
+                        "project and the dataset at the same path, and write to --out)")
+    p.add_argument("--fresh", action="store_true",
+                   help="score every sequence again (default: reuse OUT/sequences/<name>.pkl where the sequence, the "
+                        "settings and the weights are unchanged)")
     try:
         a = p.parse_args(argv)
+        if a.workers < 1:
+            raise EvalError(f"--workers must be >= 1, got {a.workers}")
+        if PAR.check_dask_address(a.dask):
+            raise EvalError(PAR.check_dask_address(a.dask))
         a.detectors = [x.strip() for x in a.detector.split(",") if x.strip()]
         for det in a.detectors or [a.detector]:
             if det not in DETECTORS:
@@ -184,46 +204,18 @@ def _check_predictions(a, seqs) -> list:
     return sets
 
 
-def _read(seqs, needs_views: bool):
-    """Read every sequence; (data list, [(path, why skipped)])."""
-    data, skipped = [], []
-    for path in seqs:
-        try:
-            d = read_sequence(path)
-            check_sequence(d)
-        except Exception as e:  # a broken folder (truncated npz, missing key, bad meta) is reported and skipped
-            why = _why(e)
-            skipped.append((path, why))
-            tqdm.write(f"skipped {path}: {why}")
-            continue
-        if int(d.meta["n_frames"]) < RECEPTIVE_FIELD:
-            why = f"{d.meta['n_frames']} frames; FLEX needs at least {RECEPTIVE_FIELD} (its receptive field)"
-            skipped.append((path, why))
-            tqdm.write(f"skipped {path}: {why}")
-            continue
-        if needs_views and not MD.has_views(path, d.gt["visibility"].shape[1]):
-            why = ("no rendered views (labels only): --detector mediapipe needs views/cam*.mp4 and masks/cam*.npz; "
-                   "render without --labels-only")
-            skipped.append((path, why))
-            tqdm.write(f"skipped {path}: {why}")
-            continue
-        data.append(d)
-    return data, skipped
-
-
-def _why(e: BaseException) -> str:
-    """One line saying what went wrong."""
-    first = (str(e).strip().splitlines() or [""])[0][:200]
-    return f"{type(e).__name__}: {first}" if first else type(e).__name__
-
-
 def _run_many(a, seqs, model) -> int:
     """One full evaluation per detector (OUT/<detector>/), then the comparison report."""
-    data, skipped = _read(seqs, needs_views="mediapipe" in a.detectors)  # the same sequences for every detector
+    pre_skipped = []
+    if "mediapipe" in a.detectors:  # the same sequences for every detector: those mediapipe can score
+        pre_skipped = [(s, batch.NO_VIEWS) for s in seqs if not _has_views(s)]
+        for s, why in pre_skipped:
+            tqdm.write(f"skipped {s}: {why}")
+        seqs = [s for s in seqs if _has_views(s)]
     reps = {}
     for det in a.detectors:
         print(f"== detector {det}")
-        reps[det] = _run(a, seqs, model, det, Path(a.out) / det, data=(data, skipped))
+        reps[det] = _run(a, seqs, model, det, Path(a.out) / det, many=True, pre_skipped=pre_skipped)
     files = write_combined_report(reps, Path(a.out))
     print(f"wrote {files[1]} (one Table-1 block per detector and the 2D error table) in {Path(a.out)}/")
     n_skipped = max(len(r["config"]["skipped"]) for r in reps.values())
@@ -233,42 +225,46 @@ def _run_many(a, seqs, model) -> int:
     return 1 if n_skipped else 0
 
 
-def _run(a, seqs, model, detector: str, out: Path, data=None):
-    """Evaluate ``seqs`` with one detector and write its report to ``out``. Returns 0, or
-    the report dict when called by _run_many (``data`` given)."""
+def _has_views(path: Path) -> bool:
+    try:
+        n_cams = len(json.loads((path / "meta.json").read_text())["cameras"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return True  # unreadable: eval.batch says why when it scores it
+    return MD.has_views(path, n_cams)
+
+
+def _run(a, seqs, model, detector: str, out: Path, many: bool = False, pre_skipped=()):
+    """Evaluate ``seqs`` with one detector and write its report to ``out``. Returns 0 or 1
+    (sequences skipped), or the report dict when called by _run_many (``many``);
+    ``pre_skipped``: [(path, why)] left out before (listed with the skipped ones)."""
     cfg = EvalConfig(detector=detector, association=a.association, seed=a.seed, views_ablation=not a.no_views_ablation,
                      boxes=a.boxes, cache_dir=str(Path(a.out)), tracker=a.tracker,
                      sim_profile=a.sim_profile, appearance=not a.no_appearance,
                      keypoint_offsets=not a.no_keypoint_offsets, true_identity=not a.no_true_identity)
     t0 = time.perf_counter()
-    many = data is not None
-    loaded, skipped = data if many else _read(seqs, needs_views=detector == "mediapipe")
-    results = []
-    skipped = list(skipped)
     pred_sets = getattr(a, "prediction_sets", [])
-    pred_info = {}  # sequence name -> {pred:<name>: file and identity matching used}
-    for d in tqdm(loaded, desc=f"evaluating ({detector})", unit="sequence"):
-        try:
-            res = pipeline.evaluate_sequence(d, model, cfg)  # looked up on the module: tests patch it
-            if pred_sets:  # the user's methods, in every subject's scoring frame, beside the built-in ones
-                pred_info[res.name] = PR.attach(res, d, pred_sets)
-        except Exception as e:  # detection, tracking, reconstruction or scoring: this sequence only
-            why = _why(e)
-            skipped.append((d.path, why))
-            tqdm.write(f"skipped {d.path.name} ({detector}): {why}")
-            continue
-        info = res.detector_info
-        if detector == "mediapipe":
-            tqdm.write(f"{d.path.name}: mediapipe ({a.boxes} boxes) "
+
+    def said(r):
+        info = r.get("detector_info") or {}
+        if r["ok"] and detector == "mediapipe" and info:
+            tqdm.write(f"{r['name']}: mediapipe ({a.boxes} boxes) "
                        + (f"detections read from {info['cache']}" if info.get("cached") else
                           f"ran on {info['n_view_frames']} view-frames, {info['ms_per_view_frame']:.0f} ms each, "
                           f"{info['ms_per_crop']:.1f} ms per crop; cached in {info['cache']}"))
-        results.append(res)
+
+    try:
+        results, skipped, facts = batch.score_all(seqs, cfg, weights=a.weights, out=out, model=model, workers=a.workers,
+                                                  dask=a.dask, fresh=a.fresh, prediction_sets=pred_sets,
+                                                  desc=f"evaluating ({detector})", on_result=said)
+    except (PAR.DaskMissing, PAR.SchedulerUnreachable) as e:
+        raise EvalError(str(e)) from None
+    skipped = list(pre_skipped) + skipped
+    pred_info = {r.name: r.predictions for r in results}
     if not results:
         raise EvalError(f"no sequence could be scored ({len(skipped)} skipped; first: {skipped[0][1]})")
     cfg_dict = asdict(cfg) | {"root": str(a.root), "dataset": getattr(a, "dataset", None), "weights": a.weights or "bundled", "sequences": [r.name for r in results],
                               "skipped": {str(p): why for p, why in skipped},
-                              "command": "python -m eval.run " + " ".join(sys.argv[1:])}
+                              "command": "python -m eval.run " + " ".join(sys.argv[1:]), "run": facts}
     if detector != "mediapipe":
         cfg_dict.pop("boxes")
     if detector != "sim":
@@ -280,7 +276,8 @@ def _run(a, seqs, model, detector: str, out: Path, data=None):
         PR.add_to_report(rep, pred_sets, pred_info)
     files = write_report(rep, out, results)
     t1 = rep["table1_mpjpe_mm"]
-    print(f"evaluated {len(results)} sequence(s) in {time.perf_counter() - t0:.1f} s"
+    print(f"evaluated {len(results)} sequence(s) in {time.perf_counter() - t0:.1f} s "
+          f"({facts['scored']} scored, {facts['reused']} reused from {out / batch.SCORES_DIR}/)"
           + (f" ({len(skipped)} skipped)" if skipped else "") + f"; detector {rep['detector']['label']}; MPJPE (mm), mean over scenes:")
     labels = rep["summary"]["method_labels"]
     width = max(len(labels[m]) for m in t1) if t1 else 0

@@ -58,6 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from geometry.cli import OneLineParser
+from geometry import parallel as PAR
 from geometry.files import atomic_file
 
 from .generate import ENGINES, CliError, RenderConfig
@@ -271,28 +272,6 @@ def _drop_inherited_bpy_paths() -> None:
     sys.path[:] = [p for p in sys.path if not ("bpy" in Path(p).parts and "scripts" in Path(p).parts)]
 
 
-def _worker_init(parent_pid: int) -> None:
-    """In each local worker: exit when the main process dies (even by SIGKILL). Linux:
-    the kernel's parent-death signal; elsewhere a watcher thread polls the parent pid."""
-    import signal
-    import threading
-    try:
-        import ctypes
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent_pid:  # the parent died before prctl took effect
-        os._exit(1)
-
-    def watch():
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watch, daemon=True).start()
-
-
 class DatasetLock:
     """One run per dataset root: ``OUT/.synth-dataset.lock`` holds the pid and host of the
     run that writes there. A second run refuses with one line (SpecError) while that
@@ -480,46 +459,15 @@ def _generate(spec, out_root, workers, dask, command, progress, max_jobs) -> dic
 
 
 def _run_local(todo, workers, done):
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    renders = any(j["engine"] != "labels" for j in todo)
     # rendered jobs: a fresh process each (bpy keeps process-global state); labels only: reuse
-    kw = {"max_tasks_per_child": 1} if renders else {}
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                             initargs=(os.getpid(),), **kw) as ex:
-        futs = [ex.submit(run_job, j) for j in todo]
-        try:
-            for f in as_completed(futs):
-                done(f.result())
-        except KeyboardInterrupt:
-            for f in futs:
-                f.cancel()
-            raise
+    PAR.run_local(run_job, todo, workers, done, fresh_process=any(j["engine"] != "labels" for j in todo))
 
 
 def _run_dask(todo, address, workers, done):
     try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise SpecError("--dask needs Dask distributed: pip install 'dask[distributed]'") from None
-    cluster = None
-    if address == "local":
-        cluster = LocalCluster(n_workers=max(workers, 1), threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
-        client = Client(cluster)
-    else:
-        try:
-            client = Client(address, timeout="10s")
-        except (OSError, TimeoutError) as e:
-            raise SpecError(f"cannot reach the Dask scheduler at {address}: {e}") from None
-    try:
-        futs = client.map(run_job, todo, key=[f"synth-{j['name']}" for j in todo], pure=False)
-        for f in as_completed(futs):
-            done(f.result())
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        PAR.run_dask(run_job, todo, [f"synth-{j['name']}" for j in todo], address, workers, done)
+    except (PAR.DaskMissing, PAR.SchedulerUnreachable) as e:
+        raise SpecError(str(e)) from None
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -540,8 +488,8 @@ def main(argv=None) -> int:
         a = p.parse_args(argv)
         if a.workers < 1:
             raise SpecError(f"--workers must be >= 1, got {a.workers}")
-        if a.dask is not None and a.dask != "local" and not a.dask.startswith(("tcp://", "tls://")):
-            raise SpecError(f"--dask must be local or a scheduler address tcp://HOST:PORT, got {a.dask!r}")
+        if PAR.check_dask_address(a.dask):
+            raise SpecError(PAR.check_dask_address(a.dask))
         spec = load_spec(a.spec)
         max_jobs = None if a.yes else MAX_JOBS
         if a.dry_run:

@@ -166,7 +166,8 @@ def test_a_failure_while_evaluating_skips_that_sequence_only(good_seq, tmp_path,
             raise FloatingPointError("reconstruction diverged")
         return real(d, model, cfg)
     monkeypatch.setattr(P, "evaluate_sequence", flaky)
-    assert main([str(root), "--out", str(tmp_path / "rep"), "--detector", "gt", "--no-views-ablation"]) == 1
+    # --workers 1: the patched pipeline runs in this process (spawned workers would not see it)
+    assert main([str(root), "--out", str(tmp_path / "rep"), "--detector", "gt", "--no-views-ablation", "--workers", "1"]) == 1
     cap = capsys.readouterr()
     assert "skipped boxing_s9 (gt): FloatingPointError: reconstruction diverged" in cap.out + cap.err
     assert "1 sequence(s) skipped" in cap.err
