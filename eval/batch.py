@@ -196,6 +196,8 @@ def score_all(seqs: list[Path], cfg, *, weights, out: Path, model=None, workers:
     out = Path(out)
     cfg_dict = asdict(cfg)
     wsha = sha256_file(weights_file(weights))
+    for f in (out / SCORES_DIR).glob(".*.tmp"):  # a killed task's half-written score
+        f.unlink(missing_ok=True)
     tasks, scores = [], {}
     for path in seqs:
         key = score_key(path, cfg_dict, wsha, list(prediction_sets))
@@ -227,7 +229,10 @@ def score_all(seqs: list[Path], cfg, *, weights, out: Path, model=None, workers:
     if reused:
         bar.set_postfix(running_mean())
 
+    task_s = {}
+
     def done(r):
+        task_s[r["name"]] = r["seconds"]
         if r["ok"]:
             sc = read_score(out, r["name"])
             if sc is None:
@@ -255,6 +260,7 @@ def score_all(seqs: list[Path], cfg, *, weights, out: Path, model=None, workers:
         bar.close()
     by_path = {p.name: p for p in seqs}
     facts = {"scored": len(tasks) - len(skipped), "reused": reused, "failed": len(skipped), "workers": workers,
-             "dask": dask, "wall_s": round(time.perf_counter() - t0, 2)}
+             "dask": dask, "wall_s": round(time.perf_counter() - t0, 2),
+             "task_s": {n: round(s, 2) for n, s in sorted(task_s.items())}}
     return ([scores[p.name] for p in seqs if p.name in scores],
             [(by_path[n], why) for n, why in sorted(skipped.items(), key=lambda x: seqs.index(by_path[x[0]]))], facts)
