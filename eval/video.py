@@ -1,7 +1,7 @@
 """FLEX on your own videos: several uncalibrated videos of one or two people -> 3D motion.
 
     python -m flex.video cam0.mp4 cam1.mp4 [...] --out motion/ [--people 2] [--offsets 0 12 ...]
-                         [--no-refine] [--weights W.pt] [--overwrite]
+                         [--no-refine] [--weights W.pt] [--overwrite] [--calib CALIB]
 
 The evaluator's real-detector path without any ground truth: BlazePose in tracked crops
 per video (:mod:`eval.mediapipe_detector`, tracks mode, with appearance), the robust
@@ -47,10 +47,12 @@ from tqdm import tqdm
 import flex
 from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
 from flex.fit import FitConfig
+from geometry.calibration import CalibrationError, read_calibration
 from geometry.files import atomic_folder
 from geometry.skeleton import H36M_PARENTS
 from synth.io import read_sequence
 
+from . import calibrated as CAL
 from . import mediapipe_detector as MD
 from . import metrics as M
 from .appearance import N_FEATURES
@@ -376,8 +378,10 @@ def _overlay(res: VideoResult, path: Path, max_width: int = 1920) -> None:
         wr.release()
 
 
-def write_outputs(res: VideoResult, out: Path, command: str = "") -> Path:
-    """person{k}.bvh / .npz, overlay.mp4, summary.json into ``out`` (atomically)."""
+def write_outputs(res: VideoResult, out: Path, command: str = "", calibrated: dict | None = None) -> Path:
+    """person{k}.bvh / .npz, overlay.mp4, summary.json into ``out`` (atomically); with
+    ``calibrated`` (eval.calibrated.compare) also its section of summary.json, calibrated.md
+    and each person's reference as ``reference{k}.npz`` (joints3d_world (T, 17, 3) m)."""
     out = Path(out)
     with atomic_folder(out) as tmp:
         for k, o in enumerate(res.people):
@@ -392,6 +396,12 @@ def write_outputs(res: VideoResult, out: Path, command: str = "") -> Path:
                    "people": [{"found_share_per_view": [round(float(x), 3) for x in s]} for s in res.found_share],
                    "timings_s": res.timings,
                    "sizes": [[i.width, i.height] for i in res.infos]}
+        if calibrated is not None:
+            sec, refs = calibrated
+            summary["calibrated"] = sec
+            (tmp / "calibrated.md").write_text(CAL.report_md(sec))
+            for k, X in enumerate(refs):
+                np.savez_compressed(tmp / f"reference{k}.npz", joints3d_world=X)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=1))
     return out
 
@@ -427,6 +437,10 @@ def main(argv=None) -> int:
     p.add_argument("--no-refine", action="store_true", help="the network alone (no multi-view 2D fit)")
     p.add_argument("--weights", default=None, help="FLEX weights (default: the bundled ones)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder written by flex.video")
+    p.add_argument("--calib", default=None, metavar="CALIB",
+                   help="your cameras' calibration (Pose2Sim/anipose .toml, Qualisys .qca.txt, EasyMocap folder, "
+                        "cameras.npz): FLEX stays camera-free; adds a calibrated RANSAC triangulation of the same 2D, "
+                        "FLEX vs it per view and an identity check (summary.json, calibrated.md)")
     a = p.parse_args(argv)
     out = Path(a.out)
     try:
@@ -436,11 +450,24 @@ def main(argv=None) -> int:
             raise VideoError(f"{out} exists; choose another --out" + (
                 "" if not (out / "summary.json").is_file() else ", or pass --overwrite to replace it"))
         command = "python -m flex.video " + " ".join(shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:]))
+        cal = None
+        if a.calib is not None:  # read and checked before any work
+            cal = read_calibration(a.calib)
+            CAL.match_views([Path(v).stem for v in a.videos], cal)  # one video per camera
         t0 = time.perf_counter()
         res = reconstruct_videos(a.videos, n_people=a.people, offsets=a.offsets, refine=not a.no_refine,
                                  weights=a.weights, out_fps=a.fps)
+        calibrated = None
+        if cal is not None:
+            t1 = time.perf_counter()
+            calibrated = CAL.compare(res.people, res.kp, cal, [i.path.stem for i in res.infos],
+                                     [(i.width, i.height) for i in res.infos])
+            res.timings["calibrated_s"] = round(time.perf_counter() - t1, 2)
         res.timings["total_s"] = round(time.perf_counter() - t0, 2)
-        write_outputs(res, out, command)
+        write_outputs(res, out, command, calibrated=calibrated)
+    except CalibrationError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     except (VideoError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -456,6 +483,13 @@ def main(argv=None) -> int:
               f"{res.alignment['confidence']})")
     for k, s in enumerate(res.found_share):
         print(f"  person {k}: found in {', '.join(f'{100 * x:.0f}%' for x in s)} of the frames per view")
+    if calibrated is not None:
+        sec = calibrated[0]
+        for k, pr in enumerate(sec["people"]):
+            f = pr["flex_vs_reference"]
+            print(f"  person {k} against the calibration: reference reprojects at a median {pr['reprojection_median_px']} px; "
+                  f"FLEX vs it {f['mean_mpjpe_mm']} mm MPJPE, {f['mean_pa_mpjpe_mm']} mm PA-MPJPE (per view "
+                  f"{f['mpjpe_mm']}); {res.timings['calibrated_s']:.1f} s; calibrated.md")
     return 0
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from geometry.calibration import from_rig_frame, write_toml
 from geometry.skeleton import BONE_NAMES, H36M_JOINTS, H36M_PARENTS, RIG_JOINTS, RIG_PARENTS
 
 from .coco import write_coco
@@ -129,6 +130,22 @@ def check_replaceable(final: Path, overwrite: bool, rendering: bool):
                           "render without --labels-only, or choose another --out or --name")
 
 
+#: every sequence's cameras as a Pose2Sim / aniposelib calibration file (geometry.calibration)
+CALIBRATION_TOML = "calibration.toml"
+
+
+def write_calibration_toml(cam, path: Path) -> None:
+    """The rig's cameras at frame 0 as calibration.toml, for Pose2Sim / anipose users' own
+    tools; a moving rig says in its [metadata] that only frame 0 is there (cameras.npz has
+    every frame)."""
+    T = cam.R.shape[1]
+    moving = bool(np.ptp(cam.R, axis=1).max() > 0 or np.ptp(cam.t, axis=1).max() > 0 or np.ptp(cam.K, axis=1).max() > 0)
+    cal = from_rig_frame(cam.K, cam.R, cam.t, cam.dist, cam.image_size, frame=0)
+    note = (f"moving rig: the cameras at frame 0 of {T}; cameras.npz holds every frame" if moving
+            else f"static rig ({T} frames)")
+    write_toml(cal, path, metadata={"flexstudio": note})
+
+
 def write_sequence(seq, out_root: Path, command: str = "", extra_files=None, overwrite: bool = False) -> Path:
     """Write ``seq`` to ``out_root/<scene>_s<seed>/`` atomically.
 
@@ -160,6 +177,7 @@ def write_sequence(seq, out_root: Path, command: str = "", extra_files=None, ove
         cam = seq.cameras
         np.savez_compressed(tmp / "cameras.npz", K=cam.K, R=cam.R, t=cam.t, dist=cam.dist,
                             image_size=np.asarray(cam.image_size, dtype=np.int64))
+        write_calibration_toml(cam, tmp / CALIBRATION_TOML)
         if extra_files is not None:
             extra_files(tmp)
         write_coco(seq, tmp)  # after the views: its file_name names what was written
