@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .camera import camera_centre, project_points
+from .camera import camera_centre, look_at, project_points
 from .files import atomic_file
 
 #: the formats :func:`read_calibration` recognises, by how the path ends
@@ -451,6 +451,26 @@ def from_rig_frame(K, R, t, dist, image_size, frame: int = 0, names=None, source
     C = np.asarray(R).shape[0]
     return Calibration(names or [f"cam{c}" for c in range(C)], np.broadcast_to(np.asarray(image_size)[:2], (C, 2)),
                        np.asarray(K)[:, frame], dist, np.asarray(R)[:, frame], np.asarray(t)[:, frame], source=source)
+
+
+def ring_rig(n_cams: int = 3, seed: int = 0, radius_m: float = 4.0, size=(1280, 720)) -> Calibration:
+    """An example rig: ``n_cams`` cameras on a circle of ``radius_m`` around the origin, each
+    at its own height looking at (0, 0, 1), with its own intrinsics and a small distortion
+    with all five coefficients non-zero (seeded): what the round-trip tests and
+    benchmarks/rig.py write into every format."""
+    rng = np.random.default_rng(seed)
+    R, t, K, dist = [], [], [], []
+    w, h = size
+    for c in range(n_cams):
+        az = 2 * np.pi * c / n_cams + 0.3
+        eye = np.array([radius_m * np.cos(az), radius_m * np.sin(az), 1.5 + 0.3 * c])
+        Rc, tc = look_at(eye, np.array([0.0, 0.0, 1.0]))
+        R.append(Rc)
+        t.append(tc)
+        f = 0.7 * w + 0.08 * w * rng.random()
+        K.append([[f, 0, w / 2 + rng.normal(0, 5)], [0, f * 1.001, h / 2 + rng.normal(0, 5)], [0, 0, 1]])
+        dist.append(rng.normal(0, [0.05, 0.02, 0.001, 0.001, 0.005]))
+    return Calibration([f"cam_{c}" for c in range(n_cams)], [list(size)] * n_cams, K, dist, R, t, source="ring rig")
 
 
 def angle_deg(a, b) -> float:

@@ -16,6 +16,9 @@ import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+import numpy as np
+
+from geometry.calibration import CalibrationError, read_calibration
 from geometry.cli import CliError, OneLineParser
 
 from .blender.character_checks import character_spec  # checks only; needs no Blender
@@ -25,6 +28,7 @@ from .motion.bvh import load_bvh_map
 from .motion.library import BODIES, SCENES, make_scene
 from .occlusion import Difficulty
 from .overlay import overlay_sequence
+from .rig_twin import AXES, RigError, twin_rig
 from .seeds import USER_SEED_LIMIT
 
 __all__ = ["CliError", "ENGINES", "RenderConfig", "build_parser", "command_line", "generate", "parse_config",
@@ -96,13 +100,53 @@ class RenderConfig:
     #: None: not given, the "mixamo" bone map
     character_map: str | None = _flag(None, "bone map of --character: mixamo (default) or a JSON file "
                                             "{H36M joint: bone name}", metavar="mixamo|MAP.json")
+    rig: str = _flag("", "film with your own calibrated rig instead of moving cameras: a Pose2Sim/anipose .toml, "
+                         "Qualisys .qca.txt, EasyMocap folder or cameras.npz; static cameras exactly as the file says "
+                         "(they replace --cams and --res; a different value of either is refused); synth.rig_twin",
+                     metavar="CALIB")
+    up: str = _flag("", "with --rig: the file's up axis, x|y|z|-x|-y|-z (default: from the cameras' image-up)",
+                    metavar="AXIS")
+    stage: tuple = _flag((), "with --rig: where the people stand, X Y metres on the file's floor (default: below "
+                             "the point the cameras look at)", nargs=2, type=float, metavar=("X", "Y"))
     progress: bool = True  #: show the renderer's per-frame progress bar (not a flag)
 
     def __post_init__(self):
         self.res, self.bvh, self.character = tuple(self.res), tuple(self.bvh), tuple(self.character)
+        self.stage = tuple(float(v) for v in self.stage)
         self._check_request()
         self._check_inputs()
         self._check_outputs()
+        self._check_rig()
+
+    def _check_rig(self):
+        if not self.rig:
+            if self.up or self.stage:
+                raise CliError("--up and --stage need --rig")
+            return
+        cal = self.calibration()
+        defaults = RenderConfig.__dataclass_fields__
+        if self.cams != cal.n_cams and self.cams != defaults["cams"].default:
+            raise CliError(f"--rig {self.rig} has {cal.n_cams} cameras, --cams says {self.cams}: the rig decides; "
+                           "leave --cams out")
+        size = tuple(int(v) for v in cal.image_size[0])
+        if tuple(self.res) != size and tuple(self.res) != defaults["res"].default:
+            raise CliError(f"--rig {self.rig} films {size[0]}x{size[1]}, --res says {self.res[0]}x{self.res[1]}: "
+                           "the rig decides; leave --res out")
+        if self.distortion:
+            raise CliError("--distortion draws random lenses; with --rig the file's own distortion is used: drop it")
+        if self.occlusion:
+            raise CliError("--occlusion searches camera rigs, and --rig fixes the cameras: leave one out "
+                           "(python -m synth.coverage CALIB says how much the rig hides)")
+        if self.up and self.up not in AXES:
+            raise CliError(f"--up must be one of {', '.join(AXES)}, got {self.up!r}")
+        self.cams, self.res = cal.n_cams, size
+
+    def calibration(self):
+        """The checked geometry.calibration.Calibration of ``rig`` (CliError: one line)."""
+        try:
+            return read_calibration(self.rig)
+        except CalibrationError as e:
+            raise CliError(str(e)) from None
 
     def _check_request(self):
         if self.scene not in SCENES:
@@ -283,6 +327,18 @@ def generate(cfg: RenderConfig, command: str = "") -> Path:
         if cfg.progress:
             print(f"occlusion {cfg.occlusion}: {'landed' if got['landed'] else 'NOT reached'} after {len(got['tries'])} "
                   f"rig(s), occluded share {tried['occluded_share']:.3f} ({got['band']})", file=sys.stderr)
+    elif cfg.rig:
+        try:
+            roots = np.stack([c.joints3d()[:, 0] for c in scene.clips])  # (S, T, 3) the people's pelvis paths
+            rig, rig_info = twin_rig(cfg.calibration(), cfg.frames, up=cfg.up or None, stage=cfg.stage or None,
+                                     centre_xy=roots[..., :2].mean(axis=(0, 1)), keep_distortion=cfg.labels_only)
+        except RigError as e:
+            raise CliError(str(e)) from None
+        seq = build_sequence(scene, rig.n_cams, image_size=rig.image_size, rig=rig)
+        seq.rig_info = rig_info
+        if cfg.progress:
+            for n in rig_info["notes"]:
+                print(f"--rig: {n}", file=sys.stderr)
     else:
         seq = build_sequence(scene, cfg.cams, image_size=cfg.res, distortion=cfg.distortion)
     if cfg.name:

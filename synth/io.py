@@ -78,7 +78,7 @@ def sequence_meta(seq, command: str) -> dict:
         "scene_info": _jsonable(s.info),
         "occlusion": occlusion_meta(seq),
         "command": command,
-    }
+    } | ({"rig": _jsonable(seq.rig_info)} if getattr(seq, "rig_info", None) else {})
 
 
 def _human_meta(body) -> dict:

@@ -122,16 +122,20 @@ OVER_THE_SHOULDER = {"boxing"}
 
 
 def build_sequence(scene: Scene, n_cams: int, image_size=(640, 480), distortion: bool = False,
-                   rig_difficulty: float = 0.0, rig_axis_pull: float = 0.0, rig_stream=()) -> Sequence:
+                   rig_difficulty: float = 0.0, rig_axis_pull: float = 0.0, rig_stream=(),
+                   rig: CameraRig | None = None) -> Sequence:
     """Film ``scene`` with a seeded rig of ``n_cams`` moving cameras and compute labels.
 
     rig_difficulty, rig_axis_pull: the rig's occlusion knobs (``synth.cameras.make_rig``);
     rig_stream: extra words of the rig's random stream (a search attempt); both default to
-    the plain rig, so existing commands reproduce their files."""
+    the plain rig, so existing commands reproduce their files. ``rig``: film with these
+    cameras instead (a user's rig, synth.rig_twin); the other rig arguments are then unused."""
     joints = np.stack([c.joints3d() for c in scene.clips])  # (S, T, 17, 3)
-    rig = make_rig(n_cams, joints, scene.fps, image_size=image_size,
-                   rng=scene_rng(scene.name, scene.seed, "cameras", n_cams, *rig_stream), distortion=distortion,
-                   along_pair_axis=scene.name in OVER_THE_SHOULDER, difficulty=rig_difficulty, axis_pull=rig_axis_pull)
+    if rig is None:
+        rig = make_rig(n_cams, joints, scene.fps, image_size=image_size,
+                       rng=scene_rng(scene.name, scene.seed, "cameras", n_cams, *rig_stream), distortion=distortion,
+                       along_pair_axis=scene.name in OVER_THE_SHOULDER, difficulty=rig_difficulty,
+                       axis_pull=rig_axis_pull)
     uv, _ = rig.project(joints)  # (C, S, T, 17, 2)
     joints2d = np.moveaxis(uv, 0, 1)
     seq = Sequence(scene=scene, cameras=rig, joints3d_world=joints, joints2d=joints2d,

@@ -18,18 +18,9 @@ needs_footage = pytest.mark.skipif(not QCA.is_file(), reason=f"real footage not 
 def rig(n=3, seed=0) -> CB.Calibration:
     """n cameras on a 4 m circle looking at (0, 0, 1), each with its own intrinsics and a
     distortion with all five coefficients non-zero."""
-    rng = np.random.default_rng(seed)
-    R, t, K, dist = [], [], [], []
-    for c in range(n):
-        az = 2 * np.pi * c / n + 0.3
-        eye = np.array([4 * np.cos(az), 4 * np.sin(az), 1.5 + 0.3 * c])
-        Rc, tc = look_at(eye, np.array([0.0, 0.0, 1.0]))
-        R.append(Rc)
-        t.append(tc)
-        f = 900 + 100 * rng.random()
-        K.append([[f, 0, 640 + rng.normal(0, 5)], [0, f * 1.001, 360 + rng.normal(0, 5)], [0, 0, 1]])
-        dist.append(rng.normal(0, [0.05, 0.02, 0.001, 0.001, 0.005]))
-    return CB.Calibration([f"cam_{c}" for c in range(n)], [[1280, 720]] * n, K, dist, R, t, source="test rig")
+    cal = CB.ring_rig(n, seed)
+    cal.source = "test rig"  # what the error messages name
+    return cal
 
 
 def assert_same(a: CB.Calibration, b: CB.Calibration, tol=1e-9):
