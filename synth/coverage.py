@@ -128,7 +128,8 @@ def plot(rep: dict, draw: dict, path: Path) -> None:
                     alpha=0.7 - 0.3 * s, lw=1.2, label=f"{name}, person {s}")
     ax.set_aspect("equal")
     ax.set_title("the rig from above (our world: Z up, metres)", fontsize=9)
-    ax.legend(fontsize=7)
+    ax.margins(0.12)
+    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3)
     ax.grid(alpha=0.3)
     for ax, name in zip(axes[1:], names):
         pj = rep["scenes"][name]["per_joint_cameras_seeing"]

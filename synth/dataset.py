@@ -19,6 +19,10 @@ A spec (YAML) is the cross product of its list-valued axes; every entry becomes 
     distortion: false             # labels only
     occlusion_tries: 12
     body: human                   # human (realistic bodies) or capsule (the mannequin)
+    rig: Calib.qca.txt            # your calibrated rig (synth.render --rig; relative to the spec's
+                                  # folder): it fixes cams and resolution; no occlusion search
+    up: z                         # with rig: the file's up axis (default: from the cameras)
+    stage: [0.0, 0.0]             # with rig: where the people stand on the file's floor (m)
 
 The output root gets ``dataset.json`` (the resolved spec, the job list with each job's
 exact ``synth.render`` command, per-sequence occlusion statistics, a per-band summary,
@@ -59,6 +63,7 @@ import numpy as np
 
 from geometry.cli import OneLineParser
 from geometry import parallel as PAR
+from geometry.calibration import CalibrationError, read_calibration
 from geometry.files import atomic_file
 
 from .generate import ENGINES, CliError, RenderConfig
@@ -67,6 +72,7 @@ from .io import COMPLETE_MARKER, check_writable, verify_sequence
 from .limits import MAX_CAMS, MAX_FPS, MAX_RES_PX, MIN_CAMS, MIN_FPS, MIN_FRAMES, MIN_RES_PX
 from .motion.library import BODIES, SCENES
 from .occlusion import BANDS, Difficulty
+from .rig_twin import AXES
 from .seeds import USER_SEED_LIMIT
 
 DATASET_FILE = "dataset.json"
@@ -76,7 +82,7 @@ DATASET_FORMAT = 1
 MAX_JOBS = 10_000
 ENGINE_CHOICES = ("labels",) + ENGINES
 SPEC_KEYS = {"name", "scenes", "seeds", "cams", "occlusion", "engine", "frames", "fps", "resolution", "samples",
-             "distortion", "occlusion_tries", "body"}
+             "distortion", "occlusion_tries", "body", "rig", "up", "stage"}
 DEFAULTS = {"name": "", "cams": 4, "occlusion": None, "engine": "labels", "frames": 150, "fps": 25.0,
             "resolution": "640x480", "samples": 4, "distortion": False, "occlusion_tries": 12, "body": "human"}
 
@@ -181,9 +187,52 @@ def resolve_spec(raw, source: str = "spec") -> dict:
         raise SpecError(f"{source}: distortion must be true or false, got {s['distortion']!r}")
     if s["distortion"] and any(e != "labels" for e in engines):
         raise SpecError(f"{source}: distortion cannot be rendered; use engine: labels")
-    return {"name": str(s["name"]), "scenes": scenes, "seeds": seeds, "cams": cams, "occlusion": occl,
-            "engine": engines, "frames": s["frames"], "fps": fps, "resolution": f"{w}x{h}", "samples": s["samples"],
-            "distortion": s["distortion"], "occlusion_tries": s["occlusion_tries"], "body": s["body"]}
+    rig = _resolve_rig(raw, source)
+    if rig:
+        if "cams" in raw and cams != [rig["n_cams"]]:
+            raise SpecError(f"{source}: rig {rig['rig']} has {rig['n_cams']} cameras, cams says {cams}: the rig decides; "
+                            "leave cams out")
+        if "resolution" in raw and f"{w}x{h}" != rig["resolution"]:
+            raise SpecError(f"{source}: rig {rig['rig']} films {rig['resolution']}, resolution says {w}x{h}: the rig "
+                            "decides; leave resolution out")
+        if any(o is not None for o in occl) or s["distortion"]:
+            raise SpecError(f"{source}: occlusion searches camera rigs and distortion draws random lenses; with rig "
+                            "the cameras are the file's: leave them out")
+        cams, (w, h) = [rig["n_cams"]], (int(v) for v in rig["resolution"].split("x"))
+    out = {"name": str(s["name"]), "scenes": scenes, "seeds": seeds, "cams": cams, "occlusion": occl,
+           "engine": engines, "frames": s["frames"], "fps": fps, "resolution": f"{w}x{h}", "samples": s["samples"],
+           "distortion": s["distortion"], "occlusion_tries": s["occlusion_tries"], "body": s["body"]}
+    if rig:
+        out |= {k: rig[k] for k in ("rig", "up", "stage")}
+    return out
+
+
+def _resolve_rig(raw: dict, source: str) -> dict | None:
+    """The spec's rig (path resolved against the spec's folder, checked) with up / stage;
+    None without one."""
+    if "rig" not in raw:
+        if "up" in raw or "stage" in raw:
+            raise SpecError(f"{source}: up and stage need rig")
+        return None
+    f = Path(str(raw["rig"]))
+    if not f.is_absolute() and source != "spec" and (Path(source).parent / f).exists():
+        f = Path(source).parent / f
+    try:
+        cal = read_calibration(f)
+    except CalibrationError as e:
+        raise SpecError(f"{source}: rig: {e}") from None
+    up = str(raw.get("up") or "")
+    if up and up not in AXES:
+        raise SpecError(f"{source}: up must be one of {', '.join(AXES)}, got {up!r}")
+    stage = raw.get("stage") or []
+    try:
+        stage = [float(v) for v in stage]
+    except (TypeError, ValueError):
+        stage = None
+    if stage is None or len(stage) not in (0, 2):
+        raise SpecError(f"{source}: stage must be [X, Y] in metres, got {raw.get('stage')!r}")
+    w, h = (int(v) for v in cal.image_size[0])
+    return {"rig": str(f.resolve()), "up": up, "stage": stage, "n_cams": cal.n_cams, "resolution": f"{w}x{h}"}
 
 
 def job_name(scene, seed, cams, occlusion, engine, many_engines: bool) -> str:
@@ -207,6 +256,8 @@ def _job_config(spec: dict, scene, seed, cams, occl, eng, name, out_root) -> Ren
     if occl:
         extra["occlusion"], extra["occlusion_tries"] = occl, spec["occlusion_tries"]
     w, h = (int(v) for v in spec["resolution"].split("x"))
+    if spec.get("rig"):
+        extra |= {"rig": spec["rig"], "up": spec.get("up", ""), "stage": tuple(spec.get("stage") or ())}
     return RenderConfig(scene=scene, seed=seed, cams=cams, frames=spec["frames"], fps=spec["fps"], res=(w, h),
                         labels_only=eng == "labels", **({} if eng == "labels" else {"engine": eng}),
                         distortion=spec["distortion"], body=spec.get("body", "human"), name=name,

@@ -151,3 +151,20 @@ def test_videos_are_matched_to_cameras_and_sizes_checked():
         "camera 'cam_1': video 1272 x 720 px, calibration 1280 x 720: pixels used as they are"]
     with pytest.raises(ValueError, match="camera 'cam_0' is 1280 x 720 px, its video 640 x 360"):
         CAL.check_sizes([(640, 360)] * 3, cal, [0, 1, 2])
+
+
+def test_a_dataset_spec_with_a_rig(ring, tmp_path):
+    """synth.dataset's spec key rig (relative to the spec's folder): every job films with it,
+    cams and resolution come from it, and a conflicting cams is one line."""
+    from synth.dataset import SpecError, generate, load_spec
+    spec_f = ring.parent / "twin.yaml"
+    spec_f.write_text("name: twin\nscenes: [boxing]\nseeds: [3]\nframes: 30\nbody: capsule\nrig: ring.toml\n")
+    spec = load_spec(spec_f)
+    assert spec["cams"] == [4] and spec["resolution"] == "640x480" and spec["rig"] == str(ring.resolve())
+    ds = generate(spec, tmp_path / "ds", workers=1, progress=False)
+    assert ds["status"] == "complete"
+    meta = json.loads((tmp_path / "ds" / "boxing_s3_c4" / "meta.json").read_text())
+    assert meta["rig"]["file"] == str(ring.resolve()) and "--rig" in meta["command"]
+    spec_f.write_text("name: twin\nscenes: [boxing]\nseeds: [3]\ncams: 3\nrig: ring.toml\n")
+    with pytest.raises(SpecError, match="has 4 cameras, cams says \\[3\\]: the rig decides"):
+        load_spec(spec_f)
