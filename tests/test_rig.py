@@ -1,7 +1,6 @@
 """A user's rig in the studio: synth.render --rig (synth.rig_twin), synth.coverage, and the
 calibrated reference of flex.video --calib (eval.calibrated) on exact 2D."""
 import json
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
