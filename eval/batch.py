@@ -34,6 +34,7 @@ from pathlib import Path
 
 from geometry import parallel as PAR
 from geometry.files import atomic_file
+from geometry.progress import progress_bar
 
 import flex
 from flex.api import DEFAULT_WEIGHTS, RECEPTIVE_FIELD
@@ -214,7 +215,7 @@ def score_all(seqs: list[Path], cfg, *, weights, out: Path, model=None, workers:
     if reused:
         tqdm.write(f"reused {reused} of {len(seqs)} sequence score(s) from {out / SCORES_DIR}/ "
                    f"(unchanged sequence, settings and weights; --fresh scores them again)")
-    bar = tqdm(total=len(seqs), initial=reused, desc=desc, unit="seq")
+    bar = progress_bar(total=len(seqs), initial=reused, desc=desc, unit="seq")
     t0 = time.perf_counter()
 
     def running_mean():

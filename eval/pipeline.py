@@ -16,7 +16,8 @@ import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
-from tqdm import tqdm
+
+from geometry.progress import progress_bar
 
 from flex.fit import FitConfig
 from synth.detector_sim import detector_profile, keypoint_offsets, oracle_detections, simulate_sequence
@@ -164,12 +165,12 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
         if cfg.appearance and MD.has_views(d.path, vis.shape[1]):
             # rendered views: the same clothing-colour cue mediapipe's detections carry,
             # read under these detections, so every 2D source feeds the same tracker and association
-            with tqdm(total=vis.shape[1] * vis.shape[2], desc=f"appearance {d.path.name}", unit="view-frame", leave=False) as bar:
+            with progress_bar(total=vis.shape[1] * vis.shape[2], desc=f"appearance {d.path.name}", unit="view-frame", leave=False) as bar:
                 info["appearance"] = sequence_appearance(d.path, kp, progress=bar.update)
         return kp, info
     if cfg.detector == "mediapipe":
         S, C, T = vis.shape[:3]
-        with tqdm(total=C * T, desc=f"mediapipe {d.path.name}", unit="view-frame", leave=False) as bar:
+        with progress_bar(total=C * T, desc=f"mediapipe {d.path.name}", unit="view-frame", leave=False) as bar:
             kp, info = MD.detect_sequence(d.path, S, C, T, boxes=cfg.boxes, cache_dir=cfg.cache_dir, progress=bar.update)
         return kp, {k: v for k, v in info.items() if k != "landmarks"}  # keeps "appearance" (S, C, T, F)
     raise ValueError(f"unknown detector {cfg.detector!r}; choose one of: {', '.join(DETECTORS)}")

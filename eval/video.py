@@ -42,13 +42,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 import flex
 from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
 from flex.fit import FitConfig
 from geometry.calibration import CalibrationError, read_calibration
 from geometry.files import atomic_folder
+from geometry.progress import progress_bar
 from geometry.skeleton import H36M_PARENTS
 from synth.io import read_sequence
 
@@ -284,7 +284,7 @@ def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = Tr
         lengths = [i.n_frames for i in infos]
     else:  # native frames of each video covering the T output frames
         lengths = [min(i.n_frames - o, int(np.ceil((T - 1) * i.fps / fps - 1e-9)) + 1) for i, o in zip(infos, offsets)]
-    bar = tqdm(total=sum(lengths), desc="detecting people", unit="frame", disable=not progress)
+    bar = progress_bar(total=sum(lengths), desc="detecting people", unit="frame", disable=not progress)
     det_s = 0.0
     try:
         for info, off, n in zip(infos, offsets, lengths):

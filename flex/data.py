@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from geometry.camera import camera_to_subject, subject_frame_rotation
+from geometry.progress import progress_bar
 from geometry.rotations import matrix_to_quat, quat_to_matrix
 
 from synth.detector_sim import (DetectorNoise, detector_profile, keypoint_offsets, oracle_detections, simulate_detections,
@@ -232,7 +232,7 @@ class Pool:
         self.partners = {f: str(q) for f in self.bvh_files if (q := partner_of(f)) is not None and str(q) in listed}
         self.rng = np.random.default_rng(seed)
         self.train_index_range = train_index_range
-        self.items = [self._new() for _ in tqdm(range(size), desc="generating training pool", disable=not progress)]
+        self.items = [self._new() for _ in progress_bar(range(size), desc="generating training pool", disable=not progress)]
 
     def _new(self) -> PoolSequence:
         """A new sequence; one where a subject's root comes closer than ``MIN_DEPTH_M`` to

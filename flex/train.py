@@ -24,6 +24,7 @@ import torch
 from tqdm import tqdm
 
 from geometry.files import atomic_file
+from geometry.progress import progress_bar
 from geometry.skeleton import bone_rescale_factor
 from synth.motion.library import SCENES
 
@@ -259,7 +260,7 @@ def main(argv=None) -> int:
     val = build_val_set(args.window * 2, bvh_held=validation_clips(bvh_val))
     timing = {"data": 0.0, "model": 0.0, "refresh": 0.0, "steps": 0}
     t0 = time.time()
-    bar = tqdm(total=args.steps, initial=step, desc="training FLEX", unit="step")
+    bar = progress_bar(total=args.steps, initial=step, desc="training FLEX", unit="step")
     rng = np.random.default_rng(args.seed + 17 + step)
     out_dir.mkdir(parents=True, exist_ok=True)  # only once the run can start
     log = open(out_dir / "log.jsonl", "a")

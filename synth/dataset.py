@@ -61,10 +61,11 @@ from pathlib import Path
 
 import numpy as np
 
-from geometry.cli import OneLineParser
 from geometry import parallel as PAR
 from geometry.calibration import CalibrationError, read_calibration
+from geometry.cli import OneLineParser
 from geometry.files import atomic_file
+from geometry.progress import progress_bar
 
 from .generate import ENGINES, CliError, RenderConfig
 from .generate import generate as run  # one sequence; run_job calls it by this name (tests patch it)
@@ -472,7 +473,7 @@ def _generate(spec, out_root, workers, dask, command, progress, max_jobs) -> dic
             "n_sequences": len(jobs), "jobs": [{"name": j["name"], "command": j["command"]} for j in jobs]}
     _write_json_atomic(out_root / DATASET_FILE, {**base, "status": "running"})
     results = []
-    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="dataset", unit="seq", disable=not progress)
+    bar = progress_bar(total=len(jobs), initial=len(jobs) - len(todo), desc="dataset", unit="seq", disable=not progress)
     t0 = time.perf_counter()
 
     def done(r):

@@ -19,6 +19,7 @@ import numpy as np
 import bpy  # noqa: E402  (this package is the only place that imports bpy)
 
 from geometry.kinematics import forward_kinematics, forward_kinematics_global, rigid_matrix
+from geometry.progress import progress_bar
 from geometry.rotations import matrix_to_quat, quat_continuous, quat_identity
 from geometry.skeleton import N_RIG, RIG_JOINTS, RIG_PARENTS
 
@@ -361,8 +362,7 @@ class Studio:
         masks/cam{c}.npz (uint8 (T, H, W): 0 background, 1 + subject id), optionally
         views/cam{c}/%06d.png."""
         import cv2
-        from tqdm import tqdm
-
+        
         seq = self.seq
         T, C = seq.scene.n_frames, seq.cameras.n_cams
         W, H = seq.cameras.image_size
@@ -378,7 +378,7 @@ class Studio:
         tmp = tempfile.mkdtemp(prefix="render-")
         rgb_png, mask_png = os.path.join(tmp, "rgb.png"), os.path.join(tmp, "mask.png")
         t_start = time.perf_counter()
-        bar = tqdm(total=T * C, desc=f"rendering {seq.name} ({self.engine})", unit="view-frame",
+        bar = progress_bar(total=T * C, desc=f"rendering {seq.name} ({self.engine})", unit="view-frame",
                    disable=not progress)
         try:
             for t in range(T):
