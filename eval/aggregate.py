@@ -65,7 +65,7 @@ class SequenceScore:
     entry: dict               # report.json's sequences.<name>
     per_joint: dict           # method -> (17, 2) [sum of errors mm, count]
     by_nvis: dict             # method -> {views visible k: [sum of errors mm, count]}
-    files: list = field(default_factory=list)       # the per-sequence files written (eval.export, plots)
+    files: list = field(default_factory=list)       # the per-sequence files written (eval.export, plots), relative to the report folder
     predictions: dict = field(default_factory=dict)  # eval.predictions.attach's record
 
 

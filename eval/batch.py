@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import os
 import pickle
 import time
 from dataclasses import asdict, replace
@@ -124,7 +125,7 @@ def read_score(out: Path, name: str, key: dict | None = None) -> SequenceScore |
         return None
     if key is not None and rec.get("key") != key:
         return None
-    if not all(Path(p).is_file() for p in rec["score"].files):
+    if not all((Path(out) / p).is_file() for p in rec["score"].files):
         return None
     return rec["score"]
 
@@ -175,7 +176,8 @@ def score_task(task: dict, model=None) -> dict:
             pred_info = PR.attach(res, d, task["predictions"]) if task["predictions"] else {}
             out = Path(task["out"])
             files = write_sequence_files(res, out)
-            sc = replace(score_sequence(res), files=[str(f) for f in files], predictions=pred_info)
+            # relative to the report folder: a rerun from another working directory still finds them
+            sc = replace(score_sequence(res), files=[os.path.relpath(f, out) for f in files], predictions=pred_info)
             _write_score(out, sc, task["key"])
     except Unscorable as e:
         return {"name": name, "ok": False, "why": str(e), "seconds": time.perf_counter() - t0}

@@ -31,15 +31,15 @@ def write_sequence_files(r, out_dir: Path) -> list[Path]:
 def write_report(rep: dict, out_dir: Path, results) -> list[Path]:
     """One detector's report (``rep`` from :func:`eval.aggregate.aggregate`) into ``out_dir``:
     report.json, report.md, the plots over all sequences, and each sequence's own files:
-    written now for a SequenceResult, listed for a SequenceScore (eval.batch wrote them
-    when the sequence was scored)."""
+    written now for a SequenceResult, listed for a SequenceScore (eval.batch wrote them,
+    relative to ``out_dir``, when the sequence was scored)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_json(rep, out_dir / "report.json")
     (out_dir / "report.md").write_text(report_md(rep, results))
     files = [out_dir / "report.json", out_dir / "report.md"] + write_plots(rep, out_dir)
     for r in results:
-        files += [Path(f) for f in r.files] if isinstance(r, SequenceScore) else write_sequence_files(r, out_dir)
+        files += [out_dir / f for f in r.files] if isinstance(r, SequenceScore) else write_sequence_files(r, out_dir)
     return files
 
 
