@@ -20,6 +20,7 @@ from geometry.rotations import matrix_to_quat, quat_to_matrix
 from synth.detector_sim import (DetectorNoise, detector_profile, keypoint_offsets, oracle_detections, simulate_detections,
                                 simulate_sequence)
 from synth.motion.bvh import bvh_to_h36m, retarget
+from synth.cameras import studio_rig
 from synth.motion.library import SCENES, Scene, make_scene, scene_rng
 from synth.seeds import train_seed
 from synth.sequence import build_sequence
@@ -71,7 +72,7 @@ MIN_SEPARATION_M = 0.8
 
 def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.0,
              bvh=None, rig_knobs: bool = False, body: str = "capsule", pair: bool = False,
-             min_frames: int | None = None) -> PoolSequence:
+             min_frames: int | None = None, studio: bool = False) -> PoolSequence:
     """One pool sequence; with ``bvh`` (a file or up to two, one per subject) subject k
     performs clip k from a random start.
 
@@ -90,7 +91,11 @@ def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.
     rig_knobs: half of the sequences get random occlusion knobs of the rig
     (``make_rig``'s ``difficulty`` and ``axis_pull``, uniform in [-1, 1], seeded by
     (scene, seed)), so the model also sees the high, loosely framed and the eye-level,
-    tightly framed rigs the occlusion bands of ``synth.difficulty`` use."""
+    tightly framed rigs the occlusion bands of ``synth.difficulty`` use.
+
+    studio: film with a calibrated lab's static rig instead (``synth.cameras.studio_rig``:
+    fixed, high cameras looking down, landscape or portrait frames; seeded by (scene,
+    seed)); ``rig_knobs`` is then unused."""
     files = _as_files(bvh)
     if not files:
         sc = make_scene(scene, seed, n_frames, fps, body=body)
@@ -126,11 +131,16 @@ def generate(scene: str, seed: int, n_frames: int, n_cams: int, fps: float = 25.
         sc = Scene(name=scene, seed=seed, fps=fps, bodies=base.bodies, clips=clips,
                    info={"bvh": list(files), "pair": bool(pair)})
     d = p = 0.0
-    if rig_knobs:
+    if rig_knobs and not studio:
         krng = scene_rng(scene, seed, "rig-knobs")
         if krng.random() < 0.5:
             d, p = (float(v) for v in krng.uniform(-1.0, 1.0, 2))
-    seq = build_sequence(sc, n_cams, rig_difficulty=d, rig_axis_pull=p)
+    if studio:
+        joints = np.stack([c.joints3d() for c in sc.clips])
+        rig = studio_rig(n_cams, joints, fps, scene_rng(scene, seed, "studio-rig"))
+        seq = build_sequence(sc, n_cams, rig=rig)
+    else:
+        seq = build_sequence(sc, n_cams, rig_difficulty=d, rig_axis_pull=p)
     cam = seq.cameras
     tag = "".join(f"+{Path(f).stem}" for f in files)
     return PoolSequence(name=f"{seq.name}{tag}", joints2d=seq.joints2d,
@@ -206,7 +216,7 @@ class Pool:
     def __init__(self, size: int, n_frames: int, seed: int, bvh_files=(), p_bvh: float = 0.35,
                  train_index_range=(0, 10_000), n_cams: int = 6, progress: bool = True, rig_knobs: bool = False,
                  human_share: float = 0.0, noise_profile: str = "ideal", p_second: float = 0.0,
-                 min_frames: int | None = None):
+                 min_frames: int | None = None, studio_share: float = 0.0):
         """human_share: share of the sequences with realistic bodies (synth.human: their
         proportions, their mesh visibility); the rest use the capsule mannequins. At 0 the
         pool's random stream is the one of earlier versions. noise_profile: the simulated
@@ -218,13 +228,16 @@ class Pool:
         with probability ``p_second``, subject 1 performs another random clip (two single
         clips composed into one scene, kept apart, see :func:`generate`), otherwise its
         procedural motion. At p_second = 0 and no pairs in ``bvh_files`` the random stream
-        is the one of earlier versions. min_frames: see :func:`generate`.
+        is the one of earlier versions. min_frames: see :func:`generate`. studio_share:
+        share of the sequences filmed by a lab's static rig (:func:`generate`'s ``studio``);
+        at 0 the random stream is the one of earlier versions.
 
         Sequence seeds are ``synth.seeds.train_seed(i)`` for i drawn in ``train_index_range``:
         the training namespace, which no user, validation or test seed can reach."""
         self.n_frames, self.n_cams, self.p_bvh, self.rig_knobs = n_frames, n_cams, p_bvh, rig_knobs
         self.p_second, self.min_frames = float(p_second), min_frames
         self.human_share = float(human_share)
+        self.studio_share = float(studio_share)
         self.noise = detector_profile(noise_profile)
         self.offsets = keypoint_offsets(noise_profile)
         self.bvh_files = [str(f) for f in bvh_files]
@@ -257,8 +270,9 @@ class Pool:
             elif self.p_second > 0 and self.rng.random() < self.p_second:
                 bvh = (first, self.bvh_files[int(self.rng.integers(len(self.bvh_files)))])
         body = "human" if self.human_share > 0 and self.rng.random() < self.human_share else "capsule"
+        studio = self.studio_share > 0 and self.rng.random() < self.studio_share
         return generate(scene, seed, self.n_frames, self.n_cams, bvh=bvh, rig_knobs=self.rig_knobs, body=body,
-                        pair=pair, min_frames=self.min_frames)
+                        pair=pair, min_frames=self.min_frames, studio=studio)
 
     def refresh(self, n: int = 1):
         for _ in range(n):

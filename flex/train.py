@@ -171,6 +171,9 @@ def main(argv=None) -> int:
     p.add_argument("--restart-lr", action="store_true",
                    help="with --resume: run a fresh cosine schedule from the resumed step to --steps (fine-tuning)")
     p.add_argument("--export", default=None, help="write the final generator weights here (e.g. assets/flex_default.pt)")
+    p.add_argument("--studio-share", type=float, default=0.0,
+                   help="share of the pool filmed by a lab's static rig (high cameras looking down, landscape or "
+                        "portrait frames; synth.cameras.studio_rig), default 0")
     p.add_argument("--human-share", type=float, default=0.0,
                    help="share of pool sequences with realistic bodies (synth.human) instead of capsule mannequins (default 0)")
     p.add_argument("--noise-profile", default="ideal",
@@ -178,6 +181,9 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
     args = p.parse_args(argv)
+    if not 0.0 <= args.studio_share <= 1.0:
+        print(f"error: --studio-share must be in [0, 1], got {args.studio_share}", file=sys.stderr)
+        return 2
     if not 0.0 <= args.human_share <= 1.0:
         print(f"error: --human-share must be in [0, 1], got {args.human_share}", file=sys.stderr)
         return 2
@@ -256,7 +262,8 @@ def main(argv=None) -> int:
 
     pool = Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_train,
                 p_bvh=args.real_share, p_second=args.second_clip, min_frames=args.window + 8,
-                rig_knobs=args.rig_knobs, human_share=args.human_share, noise_profile=args.noise_profile)
+                rig_knobs=args.rig_knobs, human_share=args.human_share, noise_profile=args.noise_profile,
+                studio_share=args.studio_share)
     val = build_val_set(args.window * 2, bvh_held=validation_clips(bvh_val))
     timing = {"data": 0.0, "model": 0.0, "refresh": 0.0, "steps": 0}
     t0 = time.time()
@@ -312,7 +319,7 @@ def main(argv=None) -> int:
     bar.close()
     if args.export:
         facts = {"steps": step, "batch": args.batch, "window": args.window, "lr": args.lr,
-                 "pool": args.pool, "human_share": args.human_share, "noise_profile": args.noise_profile, "real_share": args.real_share, "second_clip": args.second_clip,
+                 "pool": args.pool, "human_share": args.human_share, "studio_share": args.studio_share, "noise_profile": args.noise_profile, "real_share": args.real_share, "second_clip": args.second_clip,
                  "init_from": args.init_from,
                  "bvh_train": [str(f) for f in bvh_train], "bvh_validation": [str(f) for f in bvh_val],
                  "bvh_test": [str(f) for f in bvh_test],

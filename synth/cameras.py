@@ -514,3 +514,45 @@ def _draw_camera(rng, shot: _Shot, kind: str, az, distortion: bool):
         d[:4] = [rng.uniform(-0.1, 0.05), rng.uniform(-0.02, 0.02),
                  rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3)]
     return intrinsics(f, W, H), R, t, d
+
+
+#: a lab's static rig (studio_rig): image sizes drawn from, (w, h) px; portrait is a camera
+#: turned on its side (the Pose2Sim demo's 1088 x 1920), as labs film standing people
+STUDIO_SIZES = ((640, 480), (1920, 1080), (1080, 1920))
+
+
+def studio_rig(n_cams: int, subjects_joints3d: np.ndarray, fps: float, rng: np.random.Generator,
+               image_size=None) -> CameraRig:
+    """A calibrated lab's static rig: ``n_cams`` cameras fixed for the whole shot, in azimuth
+    slots around the pair's mean position (even spacing, random offset, +-25% jitter),
+    2.5-4.5 m away horizontally and 1.5-2.8 m high, each looking down at a point 0.7-1.1 m
+    above the floor near the pair; one image size for the rig (``image_size``, else one of
+    :data:`STUDIO_SIZES`), the focal length chosen so that every joint of the shot stays
+    inside the image with a 6-14% margin. What the moving broadcast rigs of :func:`make_rig`
+    never show FLEX: cameras that do not follow, high and looking down, portrait frames."""
+    J = np.asarray(subjects_joints3d, float)
+    if J.ndim != 4 or J.shape[-2:] != (N_JOINTS, 3):
+        raise ValueError(f"studio_rig: joints must be (S, T, 17, 3), got {J.shape}")
+    S, T = J.shape[:2]
+    W, H = image_size if image_size is not None else STUDIO_SIZES[int(rng.integers(len(STUDIO_SIZES)))]
+    centre = np.nanmean(J[:, :, PELVIS], axis=(0, 1))
+    pts = J.reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(-1)]
+    az0 = rng.uniform(0, 2 * np.pi)
+    Ks, Rs, ts_ = [], [], []
+    for c in range(n_cams):
+        az = az0 + 2 * np.pi * (c + rng.uniform(-0.25, 0.25)) / n_cams
+        dist, height = rng.uniform(2.5, 4.5), rng.uniform(1.5, 2.8)
+        eye = np.array([centre[0] + dist * np.cos(az), centre[1] + dist * np.sin(az), height])
+        target = np.array([centre[0], centre[1], rng.uniform(0.7, 1.1)]) + np.append(rng.normal(0, 0.15, 2), 0.0)
+        R, t = look_at(eye, target)
+        Xc = pts @ R.T + t
+        Xc = Xc[Xc[:, 2] > 0.3]
+        xy = np.abs(Xc[:, :2] / Xc[:, 2:3])
+        margin = rng.uniform(0.86, 0.94)
+        f = margin * min((W / 2) / max(xy[:, 0].max(), 1e-6), (H / 2) / max(xy[:, 1].max(), 1e-6))
+        f = float(np.clip(f, FOCAL_RANGE_640[0] * W / 640.0, FOCAL_RANGE_640[1] * W / 640.0))
+        Ks.append(np.repeat(intrinsics(f, W, H)[None], T, 0))
+        Rs.append(np.repeat(R[None], T, 0))
+        ts_.append(np.repeat(t[None], T, 0))
+    return CameraRig(np.stack(Ks), np.stack(Rs), np.stack(ts_), np.zeros((n_cams, 5)), (W, H), ["static"] * n_cams)

@@ -167,3 +167,21 @@ def test_a_dataset_spec_with_a_rig(ring, tmp_path):
     spec_f.write_text("name: twin\nscenes: [boxing]\nseeds: [3]\ncams: 3\nrig: ring.toml\n")
     with pytest.raises(SpecError, match="has 4 cameras, cams says \\[3\\]: the rig decides"):
         load_spec(spec_f)
+
+
+def test_studio_rig_is_static_high_and_frames_everyone():
+    """synth.cameras.studio_rig (FLEX's training pool, --studio-share): fixed cameras 1.5-2.8 m
+    high, 2.5-4.5 m from the pair, every joint of the shot inside the image, seeded."""
+    from synth.cameras import studio_rig
+    from synth.motion.library import make_scene
+    sc = make_scene("dance", 5, 60, 25.0, body="capsule")
+    J = np.stack([c.joints3d() for c in sc.clips])
+    rig = studio_rig(5, J, 25.0, np.random.default_rng(3))
+    again = studio_rig(5, J, 25.0, np.random.default_rng(3))
+    np.testing.assert_array_equal(rig.R, again.R)
+    assert rig.kinds == ["static"] * 5 and np.ptp(rig.R, axis=1).max() == 0 and np.ptp(rig.K, axis=1).max() == 0
+    h = rig.centres()[:, 0, 2]
+    assert ((h >= 1.5) & (h <= 2.8)).all()
+    uv, z = rig.project(J)
+    w, hh = rig.image_size
+    assert (z > 0).all() and ((uv[..., 0] >= 0) & (uv[..., 0] < w) & (uv[..., 1] >= 0) & (uv[..., 1] < hh)).all()
