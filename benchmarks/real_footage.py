@@ -14,6 +14,8 @@ and PA-MPJPE, for the network alone and FLEX + fit:
    motion seen from these cameras when the 2D is perfect;
 3. **the same with the calibrated simulated detector's noise** (synth.detector_sim, every
    joint visible, seeded): what BlazePose-like noise adds;
+   Then row 2 with one thing changed at a time (25 fps; our moving rigs or static lab rigs
+   around the same motion instead of the real cameras), the network alone;
 4. **our motion through the real cameras, exact 2D**: the generator's boxing and dance
    filmed by the twin of the rig (``synth.render --rig``, labels only, 150 frames, 2 test
    seeds) and scored by ``eval.run --detector gt`` (FLEX's numbers against the true motion):
@@ -78,6 +80,42 @@ def replayed(footage: Path, video_out: Path, weights, noise: bool, seed: int = 0
     return out
 
 
+def replayed_variants(video_out: Path, weights, seeds=(0, 1)) -> dict:
+    """Row 2 with one thing changed at a time (the network alone, exact 2D, against the
+    reference): resampled to 25 fps; filmed by our moving broadcast rigs (synth.cameras.make_rig)
+    or by static lab rigs (studio_rig, 640 x 480) around the same motion instead of the real cameras."""
+    import flex
+    from eval import metrics as M
+    from eval.baselines import subject_truth
+    from geometry.camera import project_points
+    from synth.cameras import make_rig, studio_rig
+    X = np.load(video_out / "reference0.npz")["joints3d_world"]
+    have = np.isfinite(X).all(-1).all(-1)
+    idx = np.where(have)[0]
+    X = X[idx[np.abs(np.arange(len(X))[:, None] - idx[None]).argmin(1)]]  # gaps: the nearest frame
+    T = len(X)
+    t25 = np.arange(0, (T - 1) / 60, 1 / 25)
+    X25 = np.stack([np.stack([np.interp(t25, np.arange(T) / 60, X[:, j, k]) for k in range(3)], -1)
+                    for j in range(17)], 1)
+    X25 = X25 - np.array([X25[:, 0, 0].mean(), X25[:, 0, 1].mean(), 0.0])  # about the origin, on the floor
+    model = flex.load(weights)
+
+    def net(Xw, K, R, t):
+        uv, _ = project_points(Xw[None], K, R, t)
+        kp = np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1)
+        o = model.reconstruct(kp, refine=False)
+        gt, _ = subject_truth(Xw, R, t)
+        return {"mpjpe_mm": round(M.mpjpe(o.joints3d, gt, o.view_mask), 1),
+                "pa_mpjpe_mm": round(M.pa_mpjpe(o.joints3d, gt, o.view_mask), 1)}
+    out = {}
+    for s in seeds:
+        rig = make_rig(4, X25[None], 25.0, rng=np.random.default_rng(s))
+        out[f"25 fps, our moving rig (seed {s})"] = net(X25, rig.K, rig.R, rig.t)
+        st = studio_rig(4, X25[None], 25.0, np.random.default_rng(s), image_size=(640, 480))
+        out[f"25 fps, a static lab rig (seed {s})"] = net(X25, st.K, st.R, st.t)
+    return out
+
+
 def our_motion_twin(footage: Path, tmp: Path, weights) -> dict:
     """Row 4: our scenes filmed by the twin of the rig, exact 2D, scored against the truth."""
     spec = tmp / "twin.yaml"
@@ -115,8 +153,10 @@ def main(argv=None) -> int:
                 "2 real motion, real cameras, exact 2D": replayed(a.footage, tmp / "flex_fit", a.weights, noise=False),
                 "3 ... with calibrated simulated noise": replayed(a.footage, tmp / "flex_fit", a.weights, noise=True),
                 "4 our motion, real cameras (twin), exact 2D": our_motion_twin(a.footage, tmp, a.weights)}
+        variants = replayed_variants(tmp / "flex_fit", a.weights)
     res = {"footage": str(a.footage), "weights": a.weights or "bundled",
-           "reference_reprojection_median_px": ref["reprojection_median_px"], "rows": rows}
+           "reference_reprojection_median_px": ref["reprojection_median_px"], "rows": rows,
+           "row_2_network_one_change_at_a_time": variants}
     print(json.dumps(res, indent=1))
     print(f"\nreference: RANSAC triangulation of the tracked BlazePose 2D, reprojection median "
           f"{ref['reprojection_median_px']} px")
@@ -128,6 +168,9 @@ def main(argv=None) -> int:
         fm = f.get("mean_mpjpe_mm", f.get("mpjpe_mm"))
         fpa = f.get("mean_pa_mpjpe_mm", f.get("pa_mpjpe_mm"))
         print(f"{name:48s} {nm:>10} / {npa:<8} {fm:>12} / {fpa:<8}")
+    print("row 2, the network, one change at a time:")
+    for name, r in variants.items():
+        print(f"  {name:44s} {r['mpjpe_mm']:>8} / {r['pa_mpjpe_mm']}")
     if a.json:
         a.json.write_text(json.dumps(res, indent=1))
     return 0
