@@ -20,7 +20,8 @@ A spec (YAML) is the cross product of its list-valued axes; every entry becomes 
     occlusion_tries: 12
     body: human                   # human (realistic bodies) or capsule (the mannequin)
     rig: Calib.qca.txt            # your calibrated rig (synth.render --rig; relative to the spec's
-                                  # folder): it fixes cams and resolution; no occlusion search
+                                  # folder): it fixes cams and resolution; occlusion searches the
+                                  # people's heading
     up: z                         # with rig: the file's up axis (default: from the cameras)
     stage: [0.0, 0.0]             # with rig: where the people stand on the file's floor (m)
 
@@ -196,9 +197,8 @@ def resolve_spec(raw, source: str = "spec") -> dict:
         if "resolution" in raw and f"{w}x{h}" != rig["resolution"]:
             raise SpecError(f"{source}: rig {rig['rig']} films {rig['resolution']}, resolution says {w}x{h}: the rig "
                             "decides; leave resolution out")
-        if any(o is not None for o in occl) or s["distortion"]:
-            raise SpecError(f"{source}: occlusion searches camera rigs and distortion draws random lenses; with rig "
-                            "the cameras are the file's: leave them out")
+        if s["distortion"]:
+            raise SpecError(f"{source}: distortion draws random lenses; with rig the cameras are the file's: leave it out")
         cams, (w, h) = [rig["n_cams"]], (int(v) for v in rig["resolution"].split("x"))
     out = {"name": str(s["name"]), "scenes": scenes, "seeds": seeds, "cams": cams, "occlusion": occl,
            "engine": engines, "frames": s["frames"], "fps": fps, "resolution": f"{w}x{h}", "samples": s["samples"],

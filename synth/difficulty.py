@@ -96,3 +96,42 @@ def search_sequence(scene: Scene, n_cams: int, difficulty, image_size=(640, 480)
                             "band": band_of(st), "chosen_try": k, "max_tries": max_tries, "tries": tries}
     seq.label = str(want)
     return seq
+
+
+#: the headings a fixed rig's occlusion search tries, in this order (degrees): the four
+#: quarters first, then the eighths, then the sixteenths
+RIG_HEADINGS_DEG = (0.0, 90.0, 180.0, 270.0, 45.0, 135.0, 225.0, 315.0, 22.5, 112.5, 202.5, 292.5,
+                    67.5, 157.5, 247.5, 337.5)
+
+
+def search_rig_heading(scene: Scene, film, difficulty, max_tries: int = DEFAULT_MAX_TRIES,
+                       verbose: bool = False) -> Sequence:
+    """:func:`search_sequence` for a fixed rig (``synth.render --rig``): ``film(heading_deg)``
+    returns the sequence with the rig turned about the vertical through the stage by that
+    heading; the headings of :data:`RIG_HEADINGS_DEG` are tried in order (at most
+    ``max_tries``) until one lands, else the closest is kept. ``occlusion_search`` records
+    every try as search_sequence does, with ``heading_deg`` instead of the rig knobs."""
+    want = Difficulty.parse(difficulty)
+    if not isinstance(max_tries, int) or max_tries < 1:
+        raise ValueError(f"max_tries must be a positive int, got {max_tries!r}")
+    tries, best = [], None
+    for k, heading in enumerate(RIG_HEADINGS_DEG[:max_tries]):
+        seq = film(heading)
+        st = occlusion_stats(seq.visibility, scene.fps)
+        miss = want.miss(st)
+        tries.append({"try": k, "heading_deg": heading, "occluded_share": st["occluded_share"],
+                      "longest_le1_run_s": st["longest_le1_run_s"], "landed": miss == 0.0})
+        key = (miss > 0, miss if miss > 0 else abs(st["occluded_share"] - want.centre))
+        if best is None or key < best[0]:
+            best = (key, seq, k, st)
+        if verbose:
+            print(f"  occlusion try {k}: heading {heading:g} deg -> occluded {st['occluded_share']:.3f}"
+                  f"{' (lands)' if miss == 0 else ''}", file=sys.stderr)
+        if miss == 0.0:
+            break
+    _, seq, k, st = best
+    seq.occlusion_search = {"requested": str(want), "aim_occluded_share": want.centre, "landed": tries[k]["landed"],
+                            "band": band_of(st), "chosen_try": k, "max_tries": max_tries, "tries": tries,
+                            "searched": "heading of the people in a fixed rig (--rig)"}
+    seq.label = str(want)
+    return seq

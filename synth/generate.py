@@ -102,7 +102,8 @@ class RenderConfig:
                                             "{H36M joint: bone name}", metavar="mixamo|MAP.json")
     rig: str = _flag("", "film with your own calibrated rig instead of moving cameras: a Pose2Sim/anipose .toml, "
                          "Qualisys .qca.txt, EasyMocap folder or cameras.npz; static cameras exactly as the file says "
-                         "(they replace --cams and --res; a different value of either is refused); synth.rig_twin",
+                         "(they replace --cams and --res; a different value of either is refused; --occlusion then searches the "
+                         "people's heading); synth.rig_twin",
                      metavar="CALIB")
     up: str = _flag("", "with --rig: the file's up axis, x|y|z|-x|-y|-z (default: from the cameras' image-up)",
                     metavar="AXIS")
@@ -134,9 +135,6 @@ class RenderConfig:
                            "the rig decides; leave --res out")
         if self.distortion:
             raise CliError("--distortion draws random lenses; with --rig the file's own distortion is used: drop it")
-        if self.occlusion:
-            raise CliError("--occlusion searches camera rigs, and --rig fixes the cameras: leave one out "
-                           "(python -m synth.coverage CALIB says how much the rig hides)")
         if self.up and self.up not in AXES:
             raise CliError(f"--up must be one of {', '.join(AXES)}, got {self.up!r}")
         self.cams, self.res = cal.n_cams, size
@@ -311,7 +309,7 @@ def generate(cfg: RenderConfig, command: str = "") -> Path:
     # __main__ every spawned local worker re-imports before it can arm its parent-death
     # signal, and tests/test_faults.py::test_workers_exit_when_the_main_process_is_killed
     # (workers gone <= 5 s after a SIGKILL) then failed 2 of 2 on a busy 2-core machine
-    from .difficulty import search_sequence
+    from .difficulty import search_rig_heading, search_sequence
     from .sequence import build_sequence
 
     character = cfg.character_spec()
@@ -319,7 +317,28 @@ def generate(cfg: RenderConfig, command: str = "") -> Path:
     check_replaceable(Path(cfg.out) / cfg.folder_name, cfg.overwrite, rendering=not cfg.labels_only)
     bvh_map = load_bvh_map(cfg.bvh_map) if cfg.bvh_map else None
     scene = make_scene(cfg.scene, cfg.seed, cfg.frames, cfg.fps, bvh=list(cfg.bvh), body=cfg.body, bvh_map=bvh_map)
-    if cfg.occlusion:
+    if cfg.rig:
+        roots = np.stack([c.joints3d()[:, 0] for c in scene.clips])  # (S, T, 3) the people's pelvis paths
+        cal = cfg.calibration()
+
+        def film(heading_deg=0.0):
+            try:
+                rig, rig_info = twin_rig(cal, cfg.frames, up=cfg.up or None, stage=cfg.stage or None,
+                                         centre_xy=roots[..., :2].mean(axis=(0, 1)), keep_distortion=cfg.labels_only,
+                                         heading_deg=heading_deg)
+            except RigError as e:
+                raise CliError(str(e)) from None
+            s = build_sequence(scene, rig.n_cams, image_size=rig.image_size, rig=rig)
+            s.rig_info = rig_info
+            return s
+    if cfg.occlusion and cfg.rig:  # the cameras are fixed: search the people's heading instead
+        seq = search_rig_heading(scene, film, cfg.occlusion, max_tries=cfg.occlusion_tries)
+        got = seq.occlusion_search
+        tried = got["tries"][got["chosen_try"]]
+        if cfg.progress:
+            print(f"occlusion {cfg.occlusion}: {'landed' if got['landed'] else 'NOT reached'} after {len(got['tries'])} "
+                  f"heading(s), occluded share {tried['occluded_share']:.3f} ({got['band']})", file=sys.stderr)
+    elif cfg.occlusion:
         seq = search_sequence(scene, cfg.cams, cfg.occlusion, image_size=cfg.res, distortion=cfg.distortion,
                               max_tries=cfg.occlusion_tries)
         got = seq.occlusion_search
@@ -328,19 +347,12 @@ def generate(cfg: RenderConfig, command: str = "") -> Path:
             print(f"occlusion {cfg.occlusion}: {'landed' if got['landed'] else 'NOT reached'} after {len(got['tries'])} "
                   f"rig(s), occluded share {tried['occluded_share']:.3f} ({got['band']})", file=sys.stderr)
     elif cfg.rig:
-        try:
-            roots = np.stack([c.joints3d()[:, 0] for c in scene.clips])  # (S, T, 3) the people's pelvis paths
-            rig, rig_info = twin_rig(cfg.calibration(), cfg.frames, up=cfg.up or None, stage=cfg.stage or None,
-                                     centre_xy=roots[..., :2].mean(axis=(0, 1)), keep_distortion=cfg.labels_only)
-        except RigError as e:
-            raise CliError(str(e)) from None
-        seq = build_sequence(scene, rig.n_cams, image_size=rig.image_size, rig=rig)
-        seq.rig_info = rig_info
-        if cfg.progress:
-            for n in rig_info["notes"]:
-                print(f"--rig: {n}", file=sys.stderr)
+        seq = film()
     else:
         seq = build_sequence(scene, cfg.cams, image_size=cfg.res, distortion=cfg.distortion)
+    if cfg.rig and cfg.progress:
+        for n in seq.rig_info["notes"]:
+            print(f"--rig: {n}", file=sys.stderr)
     if cfg.name:
         seq.label, seq.name_override = "", cfg.name
     extra = None

@@ -19,6 +19,10 @@ around the origin) by one rigid transform that is recorded in meta.json (``rig``
   file's floor, in the file's axes turned so that up is +Z; for a Z-up file the file's own
   X and Y).
 
+* **Heading.** ``--occlusion`` with a fixed rig searches the people's heading instead of the
+  cameras: the rig is turned about the vertical through the stage (``heading_deg``, part of
+  the recorded transform) until the sequence lands in the band (synth.difficulty).
+
 The ground truth is then the file's rig filming our people: reprojecting ``joints3d_world``
 mapped back with the recorded transform through the file's cameras gives ``joints2d``
 (benchmarks/rig_twin.py checks it to 1e-6 px).
@@ -58,10 +62,12 @@ def file_up(cal: Calibration, up: str | None = None) -> tuple[np.ndarray, str]:
     return mean, f"the cameras' mean image-up ({off:.1f} deg from the nearest axis, {name}: not snapped)"
 
 
-def twin_transform(cal: Calibration, up: str | None = None, stage=None, centre_xy=(0.0, 0.0)) -> dict:
+def twin_transform(cal: Calibration, up: str | None = None, stage=None, centre_xy=(0.0, 0.0),
+                   heading_deg: float = 0.0) -> dict:
     """{"R_ours_file" (3, 3), "t_ours_file" (3,), "up_file", "up_from", "stage_file_xy"}: the
     rigid transform of the module docstring; the stage goes to ``centre_xy`` (the scene's
-    centre on our floor)."""
+    centre on our floor), the rig turned by ``heading_deg`` about the vertical through it (the
+    same as turning the people the other way: what ``--occlusion`` searches with a fixed rig)."""
     u, how = file_up(cal, up)
     A = Rotation.align_vectors([[0.0, 0.0, 1.0]], [u])[0].as_matrix()  # the smallest turn taking up to +Z
     if stage is None:
@@ -69,12 +75,14 @@ def twin_transform(cal: Calibration, up: str | None = None, stage=None, centre_x
         xy = p[:2]
     else:
         xy = np.asarray(stage, float).reshape(2)
-    t = np.array([centre_xy[0] - xy[0], centre_xy[1] - xy[1], 0.0])
-    return {"R_ours_file": A, "t_ours_file": t, "up_file": u, "up_from": how, "stage_file_xy": xy}
+    Rz = Rotation.from_euler("z", heading_deg, degrees=True).as_matrix()
+    t = np.array([centre_xy[0], centre_xy[1], 0.0]) - Rz @ np.array([xy[0], xy[1], 0.0])
+    return {"R_ours_file": Rz @ A, "t_ours_file": t, "up_file": u, "up_from": how, "stage_file_xy": xy,
+            "heading_deg": float(heading_deg)}
 
 
 def twin_rig(cal: Calibration, n_frames: int, up: str | None = None, stage=None, centre_xy=(0.0, 0.0),
-             keep_distortion: bool = True) -> tuple[CameraRig, dict]:
+             keep_distortion: bool = True, heading_deg: float = 0.0) -> tuple[CameraRig, dict]:
     """The static CameraRig of ``cal`` over ``n_frames`` in our world, and the record for
     meta.json (``rig``). ``centre_xy``: where on our floor the scene is centred (its pair's
     mean root position: the stage goes there). ``keep_distortion`` False: pinhole cameras
@@ -83,7 +91,7 @@ def twin_rig(cal: Calibration, n_frames: int, up: str | None = None, stage=None,
     if len(sizes) > 1:
         raise RigError(f"{cal.source}: the cameras have different image sizes ({sorted(sizes)}); a rig here "
                        "has one image size")
-    tr = twin_transform(cal, up, stage, centre_xy)
+    tr = twin_transform(cal, up, stage, centre_xy, heading_deg)
     ours = cal.transformed(tr["R_ours_file"], tr["t_ours_file"])
     rep = lambda a: np.repeat(a[:, None], n_frames, axis=1)  # noqa: E731
     dist = ours.dist if keep_distortion else np.zeros_like(ours.dist)
@@ -98,6 +106,7 @@ def twin_rig(cal: Calibration, n_frames: int, up: str | None = None, stage=None,
                      "labels are pinhole; --labels-only keeps the distortion in the labels")
     info = {"file": cal.source, "camera_names": list(cal.names), "up_from": tr["up_from"],
             "up_file": tr["up_file"].round(6).tolist(), "stage_file_xy": [round(float(v), 4) for v in tr["stage_file_xy"]],
+            "heading_deg": tr["heading_deg"],
             "R_ours_file": tr["R_ours_file"].tolist(), "t_ours_file": tr["t_ours_file"].tolist(),
             "distortion": bool(keep_distortion and np.any(cal.dist)), "camera_heights_m": heights.round(3).tolist(),
             "notes": notes}

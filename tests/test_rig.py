@@ -12,6 +12,7 @@ from geometry import calibration as CB
 from synth import rig_twin as RT
 from synth.coverage import main as coverage_main
 from synth.io import read_sequence
+from synth.difficulty import RIG_HEADINGS_DEG as RT_HEADINGS
 from synth.render import main as render
 
 
@@ -64,7 +65,6 @@ def test_up_is_found_from_the_cameras_and_the_stage_where_they_look():
 @pytest.mark.parametrize("extra, message", [
     (["--cams", "3"], "has 4 cameras, --cams says 3: the rig decides; leave --cams out"),
     (["--res", "320x240"], "films 640x480, --res says 320x240: the rig decides; leave --res out"),
-    (["--occlusion", "hard"], "--occlusion searches camera rigs, and --rig fixes the cameras"),
     (["--distortion"], "with --rig the file's own distortion is used"),
     (["--up", "sideways"], "--up must be one of x, y, z, -x, -y, -z, got 'sideways'"),
 ])
@@ -185,3 +185,26 @@ def test_studio_rig_is_static_high_and_frames_everyone():
     uv, z = rig.project(J)
     w, hh = rig.image_size
     assert (z > 0).all() and ((uv[..., 0] >= 0) & (uv[..., 0] < w) & (uv[..., 1] >= 0) & (uv[..., 1] < hh)).all()
+
+
+def test_occlusion_with_a_fixed_rig_searches_the_heading(ring, tmp_path):
+    """--rig --occlusion: the rig stays the file's (labels still reproject through it exactly),
+    the people's heading is searched and recorded; the occluded share lands in the band or the
+    closest try is kept and says so."""
+    assert render(["--scene", "boxing", "--rig", str(ring), "--labels-only", "--frames", "30", "--body", "capsule",
+                   "--occlusion", "low", "--occlusion-tries", "4", "--out", str(tmp_path)]) == 0
+    d = read_sequence(tmp_path / "boxing_s0_low")
+    occ = d.meta["occlusion"]
+    tries = occ["search"]["tries"]
+    assert occ["search"]["searched"].startswith("heading") and 1 <= len(tries) <= 4
+    assert [t["heading_deg"] for t in tries] == list(RT_HEADINGS[:len(tries)])
+    chosen = tries[occ["search"]["chosen_try"]]
+    assert d.meta["rig"]["heading_deg"] == chosen["heading_deg"]
+    assert occ["occluded_share"] == chosen["occluded_share"]
+    assert occ["search"]["landed"] == (occ["occluded_share"] < 0.20)
+    cal = CB.read_calibration(ring)
+    A, t = np.array(d.meta["rig"]["R_ours_file"]), np.array(d.meta["rig"]["t_ours_file"])
+    X = d.gt["joints3d_world"]
+    uv, _ = cal.project(np.einsum("ji,stnj->stni", A, X - t).reshape(-1, 3))
+    uv = np.moveaxis(uv.reshape((4,) + X.shape[:3] + (2,)), 0, 1)
+    assert np.nanmax(np.abs(uv - d.gt["joints2d"])) < 1e-6
