@@ -7,7 +7,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_file", "atomic_folder"]
+__all__ = ["atomic_file", "atomic_folder", "replace_folder"]
 
 
 @contextlib.contextmanager
@@ -39,21 +39,40 @@ def atomic_file(path, mode: str = "wb", encoding: str | None = None, newline: st
         raise
 
 
+def replace_folder(tmp, final) -> None:
+    """Put the finished folder ``tmp`` at ``final`` (same parent folder). An existing
+    ``final`` is first moved aside into a hidden ``.<name>.old-*`` folder beside it and
+    removed only once ``tmp`` is in place, so at every instant ``final`` is either the old
+    folder or the new one, never missing or half-deleted; if the swap fails the old folder is
+    put back."""
+    tmp, final = Path(tmp), Path(final)
+    if not final.exists():
+        os.replace(tmp, final)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-", dir=str(final.parent)))
+    os.replace(final, old / "folder")
+    try:
+        os.replace(tmp, final)
+    except BaseException:
+        os.replace(old / "folder", final)
+        shutil.rmtree(old, ignore_errors=True)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
 @contextlib.contextmanager
 def atomic_folder(path):
     """Yield a temporary folder beside ``path`` (mode 0755) to fill; when the block ends
-    without an exception it replaces ``path`` (an existing folder there is removed first),
-    otherwise it is removed and ``path`` is untouched. The caller decides whether an
-    existing ``path`` may be replaced."""
+    without an exception it replaces ``path`` (:func:`replace_folder`: an existing folder is
+    moved aside first and removed after), otherwise it is removed and ``path`` is untouched.
+    The caller decides whether an existing ``path`` may be replaced."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.partial-", dir=str(p.parent)))
     os.chmod(tmp, 0o755)  # mkdtemp makes it private; the result is an ordinary folder
     try:
         yield tmp
-        if p.exists():
-            shutil.rmtree(p)
-        os.replace(tmp, p)
+        replace_folder(tmp, p)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -11,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from geometry.calibration import from_rig_frame, write_toml
+from geometry.files import replace_folder
 from geometry.skeleton import BONE_NAMES, H36M_JOINTS, H36M_PARENTS, RIG_JOINTS, RIG_PARENTS
 
 from .coco import write_coco
@@ -187,12 +187,7 @@ def write_sequence(seq, out_root: Path, command: str = "", extra_files=None, ove
             json.dump(meta, f, indent=1)
         if final.exists():
             check_replaceable(final, overwrite, rendering=extra_files is not None)  # still ours after the work
-            old = Path(tempfile.mkdtemp(prefix=f".{seq.name}.old-", dir=out_root))
-            os.replace(final, old / "seq")
-            os.replace(tmp, final)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, final)
+        replace_folder(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -520,3 +520,32 @@ def test_overlay_never_leaves_a_partial_folder(small_dataset, capsys):
     wr.release()
     assert main([str(seq)]) == 0
     assert sorted(p.name for p in (seq / "overlay").iterdir()) == ["cam0.mp4", "cam1.mp4", "check.png"]
+
+
+def test_replace_folder_moves_the_old_one_aside_and_puts_it_back_on_failure(tmp_path, monkeypatch):
+    """geometry.files.replace_folder: the new folder takes the old one's place; if the swap
+    fails the old folder is where it was, whole, and nothing hidden is left beside it."""
+    import os
+    from pathlib import Path
+
+    from geometry.files import replace_folder
+    final, new = tmp_path / "seq", tmp_path / ".seq.partial-1"
+    final.mkdir()
+    (final / "a.txt").write_text("old")
+    new.mkdir()
+    (new / "a.txt").write_text("new")
+    replace_folder(new, final)
+    assert (final / "a.txt").read_text() == "new" and sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
+    new.mkdir()
+    (new / "a.txt").write_text("newer")
+    real = os.replace
+
+    def fail_second(src, dst):
+        if Path(src) == new:
+            raise OSError("disk full")
+        return real(src, dst)
+    monkeypatch.setattr(os, "replace", fail_second)
+    with pytest.raises(OSError, match="disk full"):
+        replace_folder(new, final)
+    assert (final / "a.txt").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".seq.partial-1", "seq"]  # the caller removes its tmp
