@@ -302,7 +302,7 @@ def test_meta_records_every_file_and_verify_finds_damage(small_dataset):
     _, root = small_dataset
     seq = root / "boxing_s0_c2"
     files = _json.loads((seq / "meta.json").read_text())["files"]
-    assert sorted(files) == ["cameras.npz", "coco/cam0.json", "coco/cam1.json", "gt.npz"]
+    assert sorted(files) == ["calibration.toml", "cameras.npz", "coco/cam0.json", "coco/cam1.json", "gt.npz"]
     assert files["gt.npz"]["bytes"] == (seq / "gt.npz").stat().st_size and len(files["gt.npz"]["sha256"]) == 64
     assert verify_sequence(seq) is None
     data = (seq / "gt.npz").read_bytes()
