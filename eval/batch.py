@@ -60,6 +60,19 @@ NO_VIEWS = ("no rendered views (labels only): --detector mediapipe needs views/c
             "render without --labels-only")
 
 
+class Busy(ValueError):
+    """Another eval.run is writing the same report folder (one line)."""
+
+
+class ReportLock(PAR.FolderLock):
+    """One eval.run per report folder: ``OUT/.eval-run.lock`` (two runs would score into the
+    same OUT/sequences/ and write one report over the other)."""
+
+    NAME = ".eval-run.lock"
+    WHAT = "eval.run"
+    ERROR = Busy
+
+
 class Unscorable(Exception):
     """A sequence this evaluation cannot score (the message says why, in one line)."""
 

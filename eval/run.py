@@ -242,7 +242,6 @@ def _run(a, seqs, model, detector: str, out: Path, many: bool = False, pre_skipp
                      sim_profile=a.sim_profile, appearance=not a.no_appearance,
                      keypoint_offsets=not a.no_keypoint_offsets, true_identity=not a.no_true_identity)
     t0 = time.perf_counter()
-    pred_sets = getattr(a, "prediction_sets", [])
 
     def said(r):
         info = r.get("detector_info") or {}
@@ -253,11 +252,18 @@ def _run(a, seqs, model, detector: str, out: Path, many: bool = False, pre_skipp
                           f"{info['ms_per_crop']:.1f} ms per crop; cached in {info['cache']}"))
 
     try:
-        results, skipped, facts = batch.score_all(seqs, cfg, weights=a.weights, out=out, model=model, workers=a.workers,
-                                                  dask=a.dask, fresh=a.fresh, prediction_sets=pred_sets,
-                                                  desc=f"evaluating ({detector})", on_result=said)
-    except (PAR.DaskMissing, PAR.SchedulerUnreachable) as e:
+        with batch.ReportLock(out):
+            return _score_and_report(a, seqs, model, detector, out, many, pre_skipped, cfg, said, t0)
+    except (PAR.DaskMissing, PAR.SchedulerUnreachable, batch.Busy) as e:
         raise EvalError(str(e)) from None
+
+
+def _score_and_report(a, seqs, model, detector, out, many, pre_skipped, cfg, said, t0):
+    """_run's work under the report folder's lock."""
+    pred_sets = getattr(a, "prediction_sets", [])
+    results, skipped, facts = batch.score_all(seqs, cfg, weights=a.weights, out=out, model=model, workers=a.workers,
+                                              dask=a.dask, fresh=a.fresh, prediction_sets=pred_sets,
+                                              desc=f"evaluating ({detector})", on_result=said)
     skipped = list(pre_skipped) + skipped
     pred_info = {r.name: r.predictions for r in results}
     if not results:

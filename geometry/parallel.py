@@ -10,9 +10,66 @@ business (it should not raise: a failed item is a result that says so).
 """
 from __future__ import annotations
 
+import json
 import os
 import time
+from pathlib import Path
 from typing import Callable, Iterable
+
+
+class FolderLock:
+    """One run per output folder: ``FOLDER/<NAME>`` holds the pid and host of the run that
+    writes there. A second run refuses with one line (``ERROR``, a ValueError subclass by
+    default) while that process lives; a lock left by a dead process on this host is taken
+    over. Subclasses set NAME, WHAT (the command's name, for the message) and ERROR."""
+
+    NAME = ".lock"
+    WHAT = "another run"
+    ERROR = ValueError
+
+    def __init__(self, folder):
+        self.path = Path(folder) / self.NAME
+        self.held = False
+
+    def __enter__(self):
+        import socket
+        me = {"pid": os.getpid(), "host": socket.gethostname()}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                try:
+                    other = json.loads(self.path.read_text())
+                except (OSError, ValueError):
+                    other = {}
+                if other.get("host") == me["host"] and not process_alive(other.get("pid")):
+                    self.path.unlink(missing_ok=True)  # stale: its process is gone
+                    continue
+                raise self.ERROR(f"another {self.WHAT} run (pid {other.get('pid')} on {other.get('host')}) is "
+                                 f"writing to {str(self.path.parent)!r}; wait for it to finish, or remove "
+                                 f"{self.path} if it is not running") from None
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+            self.held = True
+            return self
+        raise self.ERROR(f"cannot take the lock {self.path}")
+
+    def __exit__(self, *exc):
+        if self.held:
+            self.path.unlink(missing_ok=True)
+            self.held = False
+
+
+def process_alive(pid) -> bool:
+    """Whether process ``pid`` exists on this host."""
+    try:
+        os.kill(int(pid), 0)
+    except (TypeError, ValueError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 class SchedulerUnreachable(Exception):

@@ -324,54 +324,12 @@ def _drop_inherited_bpy_paths() -> None:
     sys.path[:] = [p for p in sys.path if not ("bpy" in Path(p).parts and "scripts" in Path(p).parts)]
 
 
-class DatasetLock:
-    """One run per dataset root: ``OUT/.synth-dataset.lock`` holds the pid and host of the
-    run that writes there. A second run refuses with one line (SpecError) while that
-    process lives; a lock left by a dead process on this host is taken over."""
+class DatasetLock(PAR.FolderLock):
+    """One run per dataset root: ``OUT/.synth-dataset.lock`` (geometry.parallel.FolderLock)."""
 
     NAME = ".synth-dataset.lock"
-
-    def __init__(self, out_root: Path):
-        self.path = Path(out_root) / self.NAME
-        self.held = False
-
-    def __enter__(self):
-        import socket
-        me = {"pid": os.getpid(), "host": socket.gethostname()}
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                try:
-                    other = json.loads(self.path.read_text())
-                except (OSError, ValueError):
-                    other = {}
-                if other.get("host") == me["host"] and not _alive(other.get("pid")):
-                    self.path.unlink(missing_ok=True)  # stale: its process is gone
-                    continue
-                raise SpecError(f"another synth.dataset run (pid {other.get('pid')} on {other.get('host')}) is "
-                                f"writing to {str(self.path.parent)!r}; wait for it to finish, or remove "
-                                f"{self.path} if it is not running") from None
-            with os.fdopen(fd, "w") as f:
-                json.dump(me, f)
-            self.held = True
-            return self
-        raise SpecError(f"cannot take the lock {self.path}")
-
-    def __exit__(self, *exc):
-        if self.held:
-            self.path.unlink(missing_ok=True)
-            self.held = False
-
-
-def _alive(pid) -> bool:
-    try:
-        os.kill(int(pid), 0)
-    except (TypeError, ValueError, ProcessLookupError):
-        return False
-    except PermissionError:
-        return True
-    return True
+    WHAT = "synth.dataset"
+    ERROR = SpecError
 
 
 def run_job(job: dict) -> dict:

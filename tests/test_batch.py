@@ -127,3 +127,24 @@ def test_an_unreachable_scheduler_is_one_line(root, tmp_path):
     err = [ln for ln in p.stderr.strip().splitlines() if ln.startswith("error:")]
     assert p.returncode == 2 and len(err) == 1 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err[0], p.stderr
     assert not (tmp_path / "r" / "report.json").exists()
+
+
+def test_a_second_run_on_the_same_report_folder_is_refused(root, tmp_path, capsys):
+    """OUT/.eval-run.lock: while another eval.run (a live pid on this host) holds the report
+    folder, a second one is one line and exit 2; a lock left by a dead process is taken over."""
+    import socket
+    out = tmp_path / "rep"
+    out.mkdir()
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        (out / batch.ReportLock.NAME).write_text(json.dumps({"pid": sleeper.pid, "host": socket.gethostname()}))
+        capsys.readouterr()
+        assert main([str(root.root), "--out", str(out), "--weights", str(root.weights), "--workers", "1"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"error: another eval.run run (pid {sleeper.pid}"), err
+        assert not (out / "report.json").exists() and not (out / "sequences").exists()
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    rep = _run(root, out, "--workers", "1", "--no-true-identity")  # the holder is gone: its lock is stale
+    assert rep["config"]["run"]["scored"] == 3 and not (out / batch.ReportLock.NAME).exists()
