@@ -24,6 +24,7 @@ import numpy as np
 
 from geometry.calibration import Calibration
 from geometry.camera import project_points
+from geometry.detections import MIN_JOINTS
 from synth.detector_sim import body_size_px
 
 from . import metrics as M
@@ -129,7 +130,7 @@ def identity_check(kps, X_refs, cal: Calibration, order) -> list[list[float | No
         for q in range(len(reps)):
             if q != p:
                 ok &= ~(dist[q] < own)
-        seen = det.sum(-1) >= 4
+        seen = det.sum(-1) >= MIN_JOINTS
         row = []
         for k in range(kp.shape[0]):
             n = int(seen[k].sum())

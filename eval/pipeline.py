@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from geometry.detections import detected_person
 from geometry.progress import progress_bar
 
 from flex.fit import FitConfig
@@ -347,7 +348,7 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
     def run_subject(s_true: int, kp: np.ndarray, kp_by_cameras: dict, reuse: "SubjectResult | None" = None):
         """Every method on one person; with ``reuse``, a method whose detections are the
         same as there (the association was right) takes its result instead of running again."""
-        present = (np.nan_to_num(kp[..., 2]) > 0).sum(-1) >= 4
+        present = detected_person(kp)
         g, R_subj = subject_truth(gt["joints3d_world"][s_true], cams["R"], cams["t"])
         same_free = reuse is not None and _reuse(kp, reuse.kp)
         if same_free:

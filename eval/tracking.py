@@ -35,12 +35,15 @@ from scipy.optimize import linear_sum_assignment
 
 from geometry.skeleton import N_JOINTS, PELVIS
 
+from geometry import detections as DET
+
 from .appearance import distance as app_distance
 from .appearance import median_descriptor
 from .appearance import merge as app_merge
 
 #: a person is kept as a detection only with at least this many confident joints
-MIN_JOINTS = 4
+#: (geometry.detections, the one definition)
+MIN_JOINTS = DET.MIN_JOINTS
 
 
 # --- helpers --------------------------------------------------------------------------------

@@ -47,6 +47,7 @@ import flex
 from flex.api import MAX_VIEWS, RECEPTIVE_FIELD
 from flex.fit import FitConfig
 from geometry.calibration import CalibrationError, read_calibration
+from geometry.detections import detected_person
 from geometry.files import atomic_folder
 from geometry.progress import progress_bar
 from geometry.skeleton import H36M_PARENTS
@@ -58,7 +59,7 @@ from . import metrics as M
 from .appearance import N_FEATURES
 from .baselines import subject_truth
 from .pipeline import association_cues, detector_offsets
-from .tracking import MIN_JOINTS, associate_views, track_features, track_view_robust
+from .tracking import associate_views, track_features, track_view_robust
 
 MAX_PEOPLE = 2
 #: colours (BGR) of person 0 and 1 in the overlay
@@ -130,7 +131,7 @@ def detect_video(info: VideoInfo, n_people: int, offset: int, n_frames: int, mar
                 if lm is None:
                     continue
                 kp = MD._to_h36m_image(lm, W, H)
-                if (kp[:, 2] > 0).sum() >= MIN_JOINTS:
+                if detected_person(kp):
                     rows.append(kp)
                     frows.append(app[k])
             dets.append(np.array(rows, float).reshape(-1, 17, 3))
@@ -318,7 +319,7 @@ def reconstruct_videos(paths, n_people: int = 2, offsets=None, refine: bool = Tr
         subjects = [np.stack([tracks[c][k] for c in range(len(paths))]) for k in range(n_people)]
     t2 = time.perf_counter()
     for k, kp in enumerate(subjects):
-        present = (np.nan_to_num(kp[..., 2]) > 0).sum(-1) >= 4  # (K, T)
+        present = detected_person(kp)  # (K, T)
         if not present.any():
             raise VideoError(f"person {k} was never found in any video (asked for --people {n_people}); "
                              "try --people 1")

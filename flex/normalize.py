@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import torch
 
+from geometry.detections import MIN_JOINTS
+
 PELVIS, R_HIP, L_HIP = 0, 1, 4
 MIN_CONF = 1e-3
 
@@ -38,7 +40,7 @@ def normalize_views(kp):
     centre = torch.where(centre_ok[..., None], centre, mean_xy)
     rel = xy - centre[..., None, :]
     size = torch.sqrt(((rel ** 2).sum(-1) * w).sum(-1)).clamp_min(1e-3)  # (..., K, T)
-    view_mask = ok.sum(-1) >= 4
+    view_mask = ok.sum(-1) >= MIN_JOINTS  # geometry.detections: a detected person
     big = torch.full_like(size, float("nan"))
     s = torch.nanmedian(torch.where(view_mask, size, big), dim=-1).values  # (..., K)
     s = torch.where(torch.isfinite(s), s, torch.ones_like(s))
