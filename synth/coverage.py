@@ -8,7 +8,7 @@ scene it reports
 * per camera: the share of joint-frames visible, self-occluded, hidden by the other person
   and outside the image;
 * per joint: the share of frames it is seen by 0, 1 and 2+ cameras (a joint needs two to be
-  triangulated);
+  triangulated), and per camera and joint the share of frames it is visible (coverage.json);
 * per camera removed: the share of joint-frames seen by 2+ cameras without it (the camera
   whose loss hurts most is named);
 
@@ -55,7 +55,9 @@ def scene_coverage(visibility: np.ndarray, names: list[str]) -> dict:
     for c, n in enumerate(names):
         rest = (np.delete(v, c, axis=1) == VISIBLE).sum(1)
         removal[n] = round(float((rest >= 2).mean()), 4)
-    return {"per_camera": per_cam, "per_joint_cameras_seeing": per_joint,
+    per_cam_joint = {n: {j: round(float((v[:, c, :, k] == VISIBLE).mean()), 4) for k, j in enumerate(H36M_JOINTS)}
+                     for c, n in enumerate(names)}
+    return {"per_camera": per_cam, "per_joint_cameras_seeing": per_joint, "per_camera_joint_visible": per_cam_joint,
             "seen_by_2plus": round(float((seen >= 2).mean()), 4), "seen_by_0": round(float((seen == 0).mean()), 4),
             "seen_by_2plus_without_camera": removal,
             "camera_whose_loss_hurts_most": min(removal, key=removal.get) if len(names) > 1 else None}

@@ -100,6 +100,8 @@ def test_coverage_report(ring, tmp_path):
     worst = sc["camera_whose_loss_hurts_most"]
     assert sc["seen_by_2plus_without_camera"][worst] == min(sc["seen_by_2plus_without_camera"].values())
     assert sc["seen_by_2plus"] > 0.5  # a 4-camera ring 4 m around two boxers sees most joints twice
+    for cam, p in sc["per_camera_joint_visible"].items():  # per camera, its joints' mean is its visible share
+        assert np.mean(list(p.values())) == pytest.approx(sc["per_camera"][cam]["visible"], abs=1e-3)
     assert (out / "coverage.png").stat().st_size > 10_000 and "| camera | visible |" in (out / "coverage.md").read_text()
 
 
