@@ -274,9 +274,8 @@ def score_all(seqs: list[Path], cfg, *, weights, out: Path, model=None, workers:
             PAR.run_local(score_task, tasks, workers, done)
     finally:
         bar.close()
-    by_path = {p.name: p for p in seqs}
     facts = {"scored": len(tasks) - len(skipped), "reused": reused, "failed": len(skipped), "workers": workers,
              "dask": dask, "wall_s": round(time.perf_counter() - t0, 2),
              "task_s": {n: round(s, 2) for n, s in sorted(task_s.items())}}
     return ([scores[p.name] for p in seqs if p.name in scores],
-            [(by_path[n], why) for n, why in sorted(skipped.items(), key=lambda x: seqs.index(by_path[x[0]]))], facts)
+            [(p, skipped[p.name]) for p in seqs if p.name in skipped], facts)

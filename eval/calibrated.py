@@ -66,17 +66,18 @@ def check_sizes(video_sizes, cal: Calibration, order, tol: float = 0.02) -> list
     return notes
 
 
-def reference(kp, cal: Calibration, order) -> tuple[np.ndarray, np.ndarray]:
+def reference(kp, cal: Calibration, order) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One person's calibrated reference: ``kp`` (K, T, 17, 3) tracked 2D of the K videos
     (``order[k]`` their camera). Returns X_world (T, 17, 3) m (NaN where fewer than two
-    views agree) and the reprojection error (K, T, 17) px (NaN where not detected)."""
+    views agree), its reprojection (K, T, 17, 2) px and the reprojection error (K, T, 17) px
+    (NaN where not detected)."""
     kp = np.asarray(kp, float)
     K_, R, t, d = cal.K[order], cal.R[order], cal.t[order], cal.dist[order]
     X, _ = triangulate_ransac(kp, K_, R, t, dist=d, min_conf=MIN_CONF)
     uv = reproject(X, cal, order)
     det = (np.nan_to_num(kp[..., 2]) >= MIN_CONF) & np.isfinite(kp[..., :2]).all(-1)
     err = np.where(det, np.linalg.norm(uv - kp[..., :2], axis=-1), np.nan)
-    return X, err
+    return X, uv, err
 
 
 def reproject(X_world, cal: Calibration, order) -> np.ndarray:
@@ -112,11 +113,11 @@ def flex_vs_reference(joints3d, view_mask, X_ref, cal: Calibration, order) -> di
     return out
 
 
-def identity_check(kps, X_refs, cal: Calibration, order) -> list[list[float | None]]:
+def identity_check(kps, reps) -> list[list[float | None]]:
     """[person][view] share of the frames the person is detected in whose 2D is within
-    IDENTITY_GATE body sizes of their own reprojected reference and closer to it than to
-    any other person's (None: never detected in that view)."""
-    reps = [reproject(X, cal, order) for X in X_refs]
+    IDENTITY_GATE body sizes of their own reprojected reference (``reps[p]`` (K, T, 17, 2)
+    px, :func:`reference`) and closer to it than to any other person's (None: never
+    detected in that view)."""
     shares = []
     for p, kp in enumerate(kps):
         kp = np.asarray(kp, float)
@@ -144,10 +145,11 @@ def compare(people, kps, cal: Calibration, video_names: list[str], video_sizes) 
     its reprojection error, FLEX vs it, and the identity check. ``people``: FlexOutputs."""
     order = match_views(video_names, cal)
     notes = list(cal.notes) + check_sizes(video_sizes, cal, order)
-    refs, persons = [], []
+    refs, reps, persons = [], [], []
     for o, kp in zip(people, kps):
-        X, err = reference(kp, cal, order)
+        X, uv, err = reference(kp, cal, order)
         refs.append(X)
+        reps.append(uv)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a view without detections: NaN
             per_view = [None if not np.isfinite(e).any() else round(float(np.nanmedian(e)), 1) for e in err]
@@ -155,7 +157,7 @@ def compare(people, kps, cal: Calibration, video_names: list[str], video_sizes) 
                         "reprojection_median_px_per_view": per_view,
                         "reference_frames": int(np.isfinite(X).all(-1).all(-1).sum()),
                         "flex_vs_reference": flex_vs_reference(o.joints3d, o.view_mask, X, cal, order)})
-    shares = identity_check(kps, refs, cal, order)
+    shares = identity_check(kps, reps)
     for p, s in zip(persons, shares):
         p["identity_consistent_share_per_view"] = s
     all_err = [p["reprojection_median_px"] for p in persons if p["reprojection_median_px"] is not None]

@@ -429,10 +429,14 @@ def read_npz(path, frame: int = 0) -> Calibration:
     C, T = R.shape[:2]
     if not 0 <= frame < T:
         raise CalibrationError(f"{path}: frame {frame} requested, the rig has {T} frames")
-    moving = bool(np.ptp(R, axis=1).max() > 0 or np.ptp(t, axis=1).max() > 0 or np.ptp(K, axis=1).max() > 0)
-    notes = [f"moving rig: the cameras of frame {frame} of {T}"] if moving else []
+    notes = [f"moving rig: the cameras of frame {frame} of {T}"] if rig_moves(K, R, t) else []
     return Calibration(names or [f"cam{c}" for c in range(C)], np.broadcast_to(size[:2], (C, 2)), K[:, frame], dist,
                        R[:, frame], t[:, frame], source=str(path), notes=notes)
+
+
+def rig_moves(K, R, t) -> bool:
+    """Whether per-frame camera arrays (C, T, ...) change over the frames (any camera)."""
+    return bool(np.ptp(R, axis=1).max() > 0 or np.ptp(t, axis=1).max() > 0 or np.ptp(K, axis=1).max() > 0)
 
 
 def write_npz(cal: Calibration, path, n_frames: int = 1) -> None:

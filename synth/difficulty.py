@@ -56,11 +56,10 @@ def search_sequence(scene: Scene, n_cams: int, difficulty, image_size=(640, 480)
         nonlocal best
         k = len(tries)
         seq, st = _try(scene, n_cams, image_size, distortion, k, round(d, 4), round(p, 4))
-        miss = want.miss(st)
+        miss, key = _rank(want, st)
         tries.append({"try": k, "difficulty": round(d, 4), "axis_pull": round(p, 4),
                       "occluded_share": st["occluded_share"], "longest_le1_run_s": st["longest_le1_run_s"],
                       "landed": miss == 0.0})
-        key = (miss > 0, miss if miss > 0 else abs(st["occluded_share"] - aim))
         if best is None or key < best[0]:
             best = (key, seq, k, st)
         if verbose:
@@ -91,9 +90,21 @@ def search_sequence(scene: Scene, n_cams: int, difficulty, image_size=(640, 480)
             d, p = b["difficulty"], b["axis_pull"]
         run(d, p)
 
+    return _chosen(want, best, tries, max_tries)
+
+
+def _rank(want: Difficulty, st: dict) -> tuple[float, tuple]:
+    """A try's miss (0 = it lands) and its sort key: landed tries first, nearest the band's
+    aim among them, else the smallest miss."""
+    miss = want.miss(st)
+    return miss, (miss > 0, miss if miss > 0 else abs(st["occluded_share"] - want.centre))
+
+
+def _chosen(want: Difficulty, best, tries: list, max_tries: int, **extra):
+    """The best try's sequence with its ``occlusion_search`` record and label."""
     _, seq, k, st = best
-    seq.occlusion_search = {"requested": str(want), "aim_occluded_share": aim, "landed": tries[k]["landed"],
-                            "band": band_of(st), "chosen_try": k, "max_tries": max_tries, "tries": tries}
+    seq.occlusion_search = {"requested": str(want), "aim_occluded_share": want.centre, "landed": tries[k]["landed"],
+                            "band": band_of(st), "chosen_try": k, "max_tries": max_tries, "tries": tries, **extra}
     seq.label = str(want)
     return seq
 
@@ -118,10 +129,9 @@ def search_rig_heading(scene: Scene, film, difficulty, max_tries: int = DEFAULT_
     for k, heading in enumerate(RIG_HEADINGS_DEG[:max_tries]):
         seq = film(heading)
         st = occlusion_stats(seq.visibility, scene.fps)
-        miss = want.miss(st)
+        miss, key = _rank(want, st)
         tries.append({"try": k, "heading_deg": heading, "occluded_share": st["occluded_share"],
                       "longest_le1_run_s": st["longest_le1_run_s"], "landed": miss == 0.0})
-        key = (miss > 0, miss if miss > 0 else abs(st["occluded_share"] - want.centre))
         if best is None or key < best[0]:
             best = (key, seq, k, st)
         if verbose:
@@ -129,9 +139,4 @@ def search_rig_heading(scene: Scene, film, difficulty, max_tries: int = DEFAULT_
                   f"{' (lands)' if miss == 0 else ''}", file=sys.stderr)
         if miss == 0.0:
             break
-    _, seq, k, st = best
-    seq.occlusion_search = {"requested": str(want), "aim_occluded_share": want.centre, "landed": tries[k]["landed"],
-                            "band": band_of(st), "chosen_try": k, "max_tries": max_tries, "tries": tries,
-                            "searched": "heading of the people in a fixed rig (--rig)"}
-    seq.label = str(want)
-    return seq
+    return _chosen(want, best, tries, max_tries, searched="heading of the people in a fixed rig (--rig)")

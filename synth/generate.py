@@ -331,21 +331,18 @@ def generate(cfg: RenderConfig, command: str = "") -> Path:
             s = build_sequence(scene, rig.n_cams, image_size=rig.image_size, rig=rig)
             s.rig_info = rig_info
             return s
-    if cfg.occlusion and cfg.rig:  # the cameras are fixed: search the people's heading instead
-        seq = search_rig_heading(scene, film, cfg.occlusion, max_tries=cfg.occlusion_tries)
+    if cfg.occlusion:
+        if cfg.rig:  # the cameras are fixed: search the people's heading instead
+            seq = search_rig_heading(scene, film, cfg.occlusion, max_tries=cfg.occlusion_tries)
+        else:
+            seq = search_sequence(scene, cfg.cams, cfg.occlusion, image_size=cfg.res, distortion=cfg.distortion,
+                                  max_tries=cfg.occlusion_tries)
         got = seq.occlusion_search
         tried = got["tries"][got["chosen_try"]]
         if cfg.progress:
             print(f"occlusion {cfg.occlusion}: {'landed' if got['landed'] else 'NOT reached'} after {len(got['tries'])} "
-                  f"heading(s), occluded share {tried['occluded_share']:.3f} ({got['band']})", file=sys.stderr)
-    elif cfg.occlusion:
-        seq = search_sequence(scene, cfg.cams, cfg.occlusion, image_size=cfg.res, distortion=cfg.distortion,
-                              max_tries=cfg.occlusion_tries)
-        got = seq.occlusion_search
-        tried = got["tries"][got["chosen_try"]]
-        if cfg.progress:
-            print(f"occlusion {cfg.occlusion}: {'landed' if got['landed'] else 'NOT reached'} after {len(got['tries'])} "
-                  f"rig(s), occluded share {tried['occluded_share']:.3f} ({got['band']})", file=sys.stderr)
+                  f"{'heading' if cfg.rig else 'rig'}(s), occluded share {tried['occluded_share']:.3f} ({got['band']})",
+                  file=sys.stderr)
     elif cfg.rig:
         seq = film()
     else:

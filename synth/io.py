@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from geometry.calibration import from_rig_frame, write_toml
+from geometry.calibration import from_rig_frame, rig_moves, write_toml
 from geometry.files import replace_folder
 from geometry.skeleton import BONE_NAMES, H36M_JOINTS, H36M_PARENTS, RIG_JOINTS, RIG_PARENTS
 
@@ -139,7 +139,7 @@ def write_calibration_toml(cam, path: Path) -> None:
     tools; a moving rig says in its [metadata] that only frame 0 is there (cameras.npz has
     every frame)."""
     T = cam.R.shape[1]
-    moving = bool(np.ptp(cam.R, axis=1).max() > 0 or np.ptp(cam.t, axis=1).max() > 0 or np.ptp(cam.K, axis=1).max() > 0)
+    moving = rig_moves(cam.K, cam.R, cam.t)
     cal = from_rig_frame(cam.K, cam.R, cam.t, cam.dist, cam.image_size, frame=0)
     note = (f"moving rig: the cameras at frame 0 of {T}; cameras.npz holds every frame" if moving
             else f"static rig ({T} frames)")
