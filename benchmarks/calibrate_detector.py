@@ -55,7 +55,8 @@ sys.path.insert(0, str(ROOT))
 
 from geometry.skeleton import H36M_FLIP, H36M_JOINTS, H36M_PARENTS  # noqa: E402
 from geometry.keypoints import shared_errors  # noqa: E402
-from synth.detector_sim import (LIMB_SWAP_GROUPS, PROFILES_FILE, DetectorNoise, body_size_px,  # noqa: E402
+from geometry.detections import body_size_px  # noqa: E402
+from synth.detector_sim import (LIMB_SWAP_GROUPS, PROFILES_FILE, DetectorNoise,  # noqa: E402
                                 detector_keypoints_2d, detector_keypoints_3d, simulate_sequence)
 from synth.visibility import OTHER_OCCLUDED, OUT_OF_FRAME, SELF_OCCLUDED, VISIBLE  # noqa: E402
 
@@ -454,8 +455,9 @@ def refine(prof: DetectorNoise, mp: dict, seqs: list[CalSeq], weights, rounds: i
 def triangulation_mpjpe(kp, d) -> float:
     """Exact-camera DLT MPJPE (mm, root-relative, camera frames) of detections with their
     true identities: how much a detector's errors cost 3D, without tracking in the way."""
-    from eval import metrics as M
-    from eval.baselines import triangulated_joints, world_to_camera_root_relative
+    from geometry import metrics as M
+    from eval.baselines import triangulated_joints
+    from geometry.camera import world_to_camera_root_relative
     out = []
     for s in range(kp.shape[0]):
         X = triangulated_joints(kp[s], d.cameras, 0.0, np.random.default_rng(0))[0]

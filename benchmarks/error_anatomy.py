@@ -6,17 +6,11 @@ calibrated offsets), in units of the person's 2D body size per view and frame, a
 into its **per-series mean** (one 2D vector per subject, view and keypoint over the
 sequence) and the **residual** around it. Each variant puts a rearranged error back on the
 aim (missed detections stay missed, confidences travel with their errors) and reruns FLEX
-and FLEX + fit:
-
-- ``as-is``: the detector's output itself (rebuilt: identical up to rounding);
-- ``no-mean``: the per-series means removed, the residual kept;
-- ``mean-only``: every detection replaced by its series' mean error (time-varying part gone);
-- ``mean-clip``: the per-series means longer than ``--clip`` body sizes shortened to it
-  (the tail of the means gone, the bulk and the residual kept);
-- ``mean-sign``: each series mean given a random sign (magnitudes kept, the coherence of
-  neighbouring joints' means gone);
-- ``shift``: every view's error moved half the sequence in time (the errors keep their
-  statistics and their agreement across views, but no longer belong to the pose shown).
+and FLEX + fit: ``as-is`` (the detector's output itself), ``no-mean`` (the means removed),
+``mean-only`` (the residual removed), ``mean-clip`` (the means longer than ``--clip`` body
+sizes shortened to it), ``mean-sign`` (each mean given a random sign), ``shift`` (every
+view's error moved half the sequence in time); defined in
+``benchmarks.detector_error.rearrange``.
 
 Measured on the validation sequences (``docs/real_detector.md``, "What the sim still
 lacks"): BlazePose's fit cost is in its per-series means, not in their direction or
@@ -30,48 +24,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
-VARIANTS = ("as-is", "no-mean", "mean-only", "mean-clip", "mean-sign", "shift")
-
-
-def series_means(err) -> np.ndarray:
-    """(S, C, 1, J, 2): the mean of ``err`` (S, C, T, J, 2; NaN where missed) over time, 0
-    for a series with no detection."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # a series with no detection
-        m = np.nanmean(err, axis=2, keepdims=True)
-    return np.nan_to_num(m)
-
-
-def rearrange(err, conf, how: str, rng, clip: float = 0.03):
-    """A rearranged copy of the error ``err`` (S, C, T, J, 2, body sizes, NaN where missed) and
-    of the confidences ``conf`` (S, C, T, J): see the module docstring for ``how``."""
-    if how not in VARIANTS:
-        raise ValueError(f"unknown variant {how!r}; known: {', '.join(VARIANTS)}")
-    m = series_means(err)
-    missed = ~np.isfinite(err).all(-1, keepdims=True)
-    if how == "as-is":
-        return err.copy(), conf.copy()
-    if how == "no-mean":
-        return err - m, conf.copy()
-    if how == "mean-only":
-        return np.where(missed, np.nan, np.broadcast_to(m, err.shape)), conf.copy()
-    if how == "mean-clip":
-        norm = np.linalg.norm(m, axis=-1, keepdims=True)
-        return err - m + m * np.minimum(1.0, clip / np.maximum(norm, 1e-12)), conf.copy()
-    if how == "mean-sign":
-        sign = rng.choice([-1.0, 1.0], size=m.shape[:-1] + (1,))
-        return err - m + m * sign, conf.copy()
-    T = err.shape[2]
-    return np.roll(err, T // 2, axis=2), np.roll(conf, T // 2, axis=2)
+from benchmarks.detector_error import VARIANTS, rearrange, sequence_errors  # noqa: E402
 
 
 def main():
@@ -92,8 +52,8 @@ def main():
     from eval.pipeline import EvalConfig, detector_offsets, run_detector
     from eval.run import EvalError, find_sequences
     from flex.fit import FitConfig
-    from sim_agreement import sequence_errors
-    from synth.detector_sim import body_size_px, detector_keypoints_2d, keypoint_offsets
+    from geometry.detections import body_size_px
+    from synth.detector_sim import detector_keypoints_2d, keypoint_offsets
     from synth.io import read_sequence
 
     try:

@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from eval import metrics as M
+from geometry import metrics as M
 from eval.baselines import averaged_monocular
 from geometry.camera import camera_to_subject, subject_frame_rotation
 

@@ -4,7 +4,7 @@
 
 Every row is scored against the same calibrated reference: a RANSAC triangulation of the
 footage's own tracked BlazePose 2D with its real calibration (``flex.video --calib``,
-eval.calibrated), MPJPE per view in the subject-centred frame with the paper's bone rescale,
+flex.people.calibrated), MPJPE per view in the subject-centred frame with the paper's bone rescale,
 and PA-MPJPE, for the network alone and FLEX + fit:
 
 1. **real 2D**: ``flex.video --people 1 --calib`` on the real videos (BlazePose in tracked
@@ -55,7 +55,7 @@ def flex_video(footage: Path, out: Path, weights, refine: bool) -> dict:
 def replayed(footage: Path, video_out: Path, weights, noise: bool, seed: int = 0) -> dict:
     """Rows 2-3: the reference projected through the real cameras, given to FLEX."""
     import flex
-    from eval import calibrated as CAL
+    from flex.people import calibrated as CAL
     from flex.fit import FitConfig
     from geometry.calibration import read_calibration
     from synth.detector_sim import detector_profile, simulate_detections
@@ -85,8 +85,8 @@ def replayed_variants(video_out: Path, weights, seeds=(0, 1)) -> dict:
     reference): resampled to 25 fps; filmed by our moving broadcast rigs (synth.cameras.make_rig)
     or by static lab rigs (studio_rig, 640 x 480) around the same motion instead of the real cameras."""
     import flex
-    from eval import metrics as M
-    from eval.baselines import subject_truth
+    from geometry import metrics as M
+    from geometry.camera import subject_truth
     from geometry.camera import project_points
     from synth.cameras import make_rig, studio_rig
     X = np.load(video_out / "reference0.npz")["joints3d_world"]

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eval import metrics as M
+from geometry import metrics as M
 from geometry.camera import camera_to_subject, subject_frame_rotation
 
 ROOT = Path(__file__).resolve().parents[1]

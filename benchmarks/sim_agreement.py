@@ -24,58 +24,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import fields, replace
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-
-def parse_variant(text: str, base):
-    """``NAME=FIELD*K,FIELD=V`` -> (name, DetectorNoise). One clear error for a bad one."""
-    name, sep, changes = text.partition("=")
-    if not sep or not name or not changes:
-        raise ValueError(f"--variant {text!r}: expected NAME=FIELD*K or NAME=FIELD=V (comma-separated changes)")
-    known = {f.name for f in fields(base)}
-    prof = base
-    for change in changes.split(","):
-        op = "*" if "*" in change and ("=" not in change or change.index("*") < change.index("=")) else "="
-        field, _, value = change.partition(op)
-        if field not in known:
-            raise ValueError(f"--variant {text!r}: unknown profile field {field!r}; fields: {', '.join(sorted(known))}")
-        try:
-            v = float(value)
-        except ValueError:
-            raise ValueError(f"--variant {text!r}: {value!r} is not a number") from None
-        cur = getattr(prof, field)
-        if op == "*":
-            new = tuple(float(x) * v for x in cur) if isinstance(cur, tuple) else float(cur) * v
-        else:
-            new = v
-        prof = replace(prof, **{field: new})
-    return name, prof
-
-
-def sequence_errors(model, d, kp, fit) -> tuple[float, float]:
-    """Mean over subjects of FLEX and FLEX + fit MPJPE (mm, bone-rescaled), true identities."""
-    from eval import metrics as M
-    from eval.baselines import subject_truth
-    out = []
-    for s in range(kp.shape[0]):
-        g, _ = subject_truth(d.gt["joints3d_world"][s], d.cameras["R"], d.cameras["t"])
-        out.append([M.mpjpe(model.reconstruct(kp[s]).joints3d, g),
-                    M.mpjpe(model.reconstruct(kp[s], refine=True, fit=fit).joints3d, g)])
-    return tuple(float(v) for v in np.mean(out, 0))
-
-
-def summary(per_seq: dict, name: str) -> dict:
-    """Median |sim / mediapipe - 1| and the count within 15%, FLEX and FLEX + fit."""
-    rat = np.array([np.array(per_seq[name][q]) / np.array(per_seq["mediapipe"][q]) for q in per_seq["mediapipe"]])
-    dev = np.abs(rat - 1)
-    return {"median_dev": np.median(dev, 0).tolist(), "within_15pct": (dev <= 0.15).sum(0).tolist(),
-            "n": len(dev), "mean_ratio": rat.mean(0).tolist()}
+from benchmarks.detector_error import parse_variant, sequence_errors, summary  # noqa: E402
 
 
 def main():

@@ -6,8 +6,8 @@
 Each ROOT is a rendered sequence or a folder of them. The detections (mediapipe with tracked
 boxes by default; cached beside each sequence, so a second run takes seconds) lose their
 identities exactly as in ``eval.run`` (same shuffle seed), and every view is tracked by
-``eval.tracking.track_view`` (naive) and ``track_view_robust`` with its shipped settings
-and with each ``--set`` variant (a field of ``eval.tracking.RobustTracking``; several
+``flex.people.tracking.track_view`` (naive) and ``track_view_robust`` with its shipped settings
+and with each ``--set`` variant (a field of ``flex.people.tracking.RobustTracking``; several
 ``--set`` in one argument separated by commas form one variant, e.g.
 ``--set w_appearance=1,gate_pose=0.8``). Prints the ID switches per view and IDF1, the
 total and worst view per tracker, and, with ``--events``, the frames where a true
@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 def parse_variant(text: str):
     """'a=1,b=0.5' -> RobustTracking with those fields replaced (types from the defaults)."""
-    from eval.tracking import RobustTracking
+    from flex.people.tracking import RobustTracking
     base = RobustTracking()
     types = {f.name: type(getattr(base, f.name)) for f in fields(base)}
     kw = {}
@@ -62,14 +62,15 @@ def main():
     p.add_argument("--json", default=None, help="write the per-view numbers here")
     a = p.parse_args()
 
-    from eval.tracking import RobustTracking
+    from flex.people.tracking import RobustTracking
     variants = {"naive": None, "robust": RobustTracking()}
     for text in a.set:
         variants[text] = parse_variant(text)
 
     from eval.mediapipe_detector import NoViews
     from eval.pipeline import EvalConfig, hide_identities, run_detector
-    from eval.tracking import identity_metrics, switch_frames, track_views
+    from eval.identity import identity_metrics, switch_frames
+    from flex.people.tracking import track_views
     from synth.io import read_sequence
     from synth.seeds import namespace
 

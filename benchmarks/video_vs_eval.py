@@ -28,9 +28,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="where flex.video writes (default: a temporary folder)")
     a = p.parse_args(argv)
     import flex
-    from eval import metrics as M
+    from geometry import metrics as M
     from eval.pipeline import EvalConfig, evaluate_sequence
-    from eval.video import main as video_main, score_against_sequence
+    from eval.video import score_against_sequence
+    from flex.video import main as video_main
     from synth.io import read_sequence
     seq = Path(a.seq_dir)
     C = len(list((seq / "views").glob("cam*.mp4")))

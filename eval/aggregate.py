@@ -7,11 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from geometry import metrics as M
 from geometry.skeleton import H36M_JOINTS
 from synth.occlusion import BANDS
 
 from . import detection_error as DE
-from . import metrics as M
 from . import predictions as PR
 from .methods import METHODS
 from .pipeline import detector_label

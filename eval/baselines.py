@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from geometry.camera import camera_to_subject, subject_frame_rotation, world_to_cam
+from geometry.camera import world_to_camera_root_relative
 from geometry.kinematics import forward_kinematics_matrices
 from geometry.rotations import quat_normalize, quat_to_matrix
 from geometry.skeleton import rig_to_h36m
@@ -60,26 +60,6 @@ def averaged_monocular(model, kp):
     roots = quat_to_matrix(np.stack([r.root_rotations[0] for r in runs]))  # (K, T, 3, 3)
     out[seen] = per_view_fk(q, roots, bones)
     return out
-
-
-def world_to_camera_root_relative(X_world, R, t):
-    """World joints (T, 17, 3) -> root-relative joints (C, T, 17, 3) in each camera frame."""
-    Xc = np.einsum("ctij,tnj->ctni", R, X_world) + t[:, :, None, :]
-    return Xc - Xc[:, :, :1]
-
-
-def subject_frames(root_world, R, t):
-    """Camera -> subject-centred rotations (C, T, 3, 3) of every camera for a root path
-    (T, 3) world metres (:func:`geometry.camera.subject_frame_rotation`)."""
-    return subject_frame_rotation(world_to_cam(root_world[:, None], R, t)[..., 0, :])
-
-
-def subject_truth(X_world, R, t):
-    """The ground truth as every method is scored: root-relative joints (C, T, 17, 3) in each
-    view's subject-centred frame, and those frames (C, T, 3, 3) (:func:`subject_frames` of
-    the true root). X_world (T, 17, 3) metres; R, t the cameras' per-frame extrinsics."""
-    R_subj = subject_frames(X_world[:, 0], R, t)
-    return camera_to_subject(world_to_camera_root_relative(X_world, R, t), R_subj), R_subj
 
 
 def triangulated_joints(kp, cams, rel_sigma: float, rng, robust: bool = False):

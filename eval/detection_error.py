@@ -10,7 +10,7 @@ detection rate (share with confidence > 0 and finite coordinates; BlazePose retu
 landmarks for a person it finds, so for mediapipe this is the person-level rate), the share
 detected with confidence >= 0.5, and over the detected
 ones the median and mean pixel error and the same relative to the subject's 2D body size
-(:func:`synth.detector_sim.body_size_px`), plus the share of all the class's joints that
+(:func:`geometry.detections.body_size_px`), plus the share of all the class's joints that
 are detected within 10% of the body size ("good").
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from synth.detector_sim import body_size_px
+from geometry.detections import body_size_px
 
 CLASSES = {0: "visible", 1: "self_occluded", 2: "other_occluded"}
 CLASS_LABELS = {"visible": "visible", "self_occluded": "self-occluded", "other_occluded": "other-person-occluded"}
@@ -56,7 +56,7 @@ def matches_person(kp, joints2d, gate: float = MATCH_GATE) -> np.ndarray:
     detection. For identity scoring only: a detector with identities attached (mediapipe's
     tracked boxes are labelled by pose, one-to-one) labels every detection, also one that
     is nobody; scoring such a false detection as its label's identity counted ID switches
-    that are false positives (eval.tracking.shuffle_people's ``unmatched``).
+    that are false positives (eval.identity.shuffle_people's ``unmatched``).
     ``kp`` (S, C, T, 17, 3), ``joints2d`` (S, C, T, 17, 2) px."""
     kp = np.asarray(kp, float)
     j2 = np.asarray(joints2d, float)

@@ -7,10 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from geometry import metrics as M
 from geometry.camera import project_points, subject_to_camera, world_to_cam
 from synth.overlay import draw_skeletons
 
-from . import metrics as M
 from .predictions import method_folder, scored_frames
 
 

@@ -275,7 +275,7 @@ def report_md(rep: dict, results) -> str:
                                     f"{v['cross_view_accuracy']:.2f}"])
     lines += ["## Identity (per-view tracking, cross-view association without cameras)", "",
               "Two per-view trackers are scored on the same detections: the paper's naive nearest-pose rule and the "
-              "robust one (motion prediction, gates, re-identification by appearance; eval.tracking.track_view_robust). "
+              "robust one (motion prediction, gates, re-identification by appearance; flex.people.tracking.track_view_robust). "
               "The tracks of the one named under 'used' feed the association and every method. ID switches are summed "
               "over the views (max: the worst view).", "",
               md_table(["sequence", "IDF1 naive", "ID switches naive", "IDF1 robust", "ID switches robust", "used",

@@ -10,7 +10,7 @@ subject-centred frame (NaN where the method has nothing).
 Identities: FLEX, FLEX + fit and averaged monocular know no cameras and take the
 camera-free association (``MethodInput.kp``); each triangulation baseline takes the
 association a calibrated pipeline makes with the cameras it is given
-(``MethodInput.kp_by_cameras[Method.cameras]``, eval.association.epipolar_evidence), and
+(``MethodInput.kp_by_cameras[Method.cameras]``, flex.people.association.epipolar_evidence), and
 triangulates with those same cameras (``MethodInput.cameras_by_set``: exact, or perturbed
 once per sequence).
 """
@@ -21,9 +21,10 @@ from typing import Callable
 
 import numpy as np
 
-from geometry.camera import camera_to_subject
+from flex.people.reconstruct import reconstruct_person
+from geometry.camera import camera_to_subject, world_to_camera_root_relative
 
-from .baselines import averaged_monocular, world_to_camera_root_relative
+from .baselines import averaged_monocular
 from .triangulate import triangulation_baseline
 
 
@@ -70,7 +71,7 @@ def _flex(x: MethodInput) -> np.ndarray:
 
 
 def _flex_fit(x: MethodInput) -> np.ndarray:
-    return _missing(x) if x.flex_output is None else x.model.reconstruct(x.kp, refine=True, fit=x.fit).joints3d
+    return _missing(x) if x.flex_output is None else reconstruct_person(x.model, x.kp, refine=True, fit=x.fit).joints3d
 
 
 def _triangulation(cameras: str, robust: bool = False) -> Callable[[MethodInput], np.ndarray]:

@@ -1,14 +1,18 @@
 """The evaluation of one sequence: detect -> track -> associate -> reconstruct -> score.
 
-Identities: every view is tracked alone (the robust tracker, or the paper's naive
-nearest-pose rule; both are scored). The methods that know no cameras (FLEX, FLEX + fit,
-averaged monocular) take the camera-free association over time (eval.association:
-FLEX's consistency and a self-calibrated epipolar cue, decided per frame so a tracker's
-swap is followed); each triangulation baseline takes the association a calibrated pipeline
-makes with the cameras it is given (epipolar distances under its exact or perturbed
-cameras). Each associated person is scored against the ground-truth person most of its
-detections belong to. Every method is also run on the detections with their true
-identities, so the report can say how much of each error is identity.
+Tracking, association and FLEX are the ground-truth-free stages of :mod:`flex.people`
+(:mod:`flex.people.reconstruct`, the ones ``python -m flex.video`` runs); this module adds
+what needs the ground truth. Identities: the detections' true identities are hidden
+(:func:`eval.identity.shuffle_people`), every view is tracked alone (the robust tracker, or
+the paper's naive nearest-pose rule; both are scored, :func:`eval.identity.identity_metrics`).
+The methods that know no cameras (FLEX, FLEX + fit, averaged monocular) take the camera-free
+association over time (flex.people.association: FLEX's consistency and a self-calibrated
+epipolar cue, decided per frame so a tracker's swap is followed); each triangulation
+baseline takes the association a calibrated pipeline makes with the cameras it is given
+(epipolar distances under its exact or perturbed cameras). Each associated person is scored
+against the ground-truth person most of its detections belong to. The number of people is
+the ground truth's (passed to the stages). Every method is also run on the detections with
+their true identities, so the report can say how much of each error is identity.
 """
 from __future__ import annotations
 
@@ -17,29 +21,28 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from geometry.detections import detected_person
-from geometry.progress import progress_bar
-
 from flex.fit import FitConfig
+from flex.people import reconstruct as PR
+from flex.people.appearance import sequence_appearance
+from flex.people.association import stack_over_time
+from flex.people.detector import blazepose_offsets
+from flex.people.reconstruct import TRACKERS
+from geometry import metrics as M
+from geometry.camera import subject_truth
+from geometry.detections import MIN_JOINTS, detected_person, usable_joints
+from geometry.progress import progress_bar
 from synth.detector_sim import detector_profile, keypoint_offsets, oracle_detections, simulate_sequence
 from synth.io import SequenceData
 from synth.occlusion import band_of, occlusion_stats
 
 from . import mediapipe_detector as MD
-from . import metrics as M
-from .appearance import sequence_appearance
-from .baselines import subject_truth
 from .detection_error import joint_errors, matches_person
-from . import association as AS
+from .identity import identity_metrics, oracle_over_time, score_over_time, shuffle_people, track_truth
 from .methods import ASSOCIATION_OF_METHOD, CAMERA_SETS, METHODS, REGISTRY, MethodInput, run_methods  # noqa: F401 (METHODS re-exported)
-from .tracking import (MIN_JOINTS, RobustTracking, appearance_disagreement, associate_views, identity_metrics,
-                       motion_disagreement, shuffle_people, track_features, track_views)
 from .triangulate import perturb_extrinsics
 
 #: the 2D sources; mediapipe needs the optional extra (eval/mediapipe_detector.py)
 DETECTORS = ("sim", "gt", "mediapipe")
-#: per-view trackers: the paper's naive nearest-pose rule and eval.tracking.track_view_robust
-TRACKERS = ("robust", "naive")
 
 
 @dataclass
@@ -129,7 +132,7 @@ def detector_offsets(detector: str, sim_profile: str = "calibrated"):
     renders and stored with the calibrated profile."""
     if detector == "gt":
         return None
-    return keypoint_offsets("calibrated" if detector == "mediapipe" else sim_profile)
+    return blazepose_offsets() if detector == "mediapipe" else keypoint_offsets(sim_profile)
 
 
 def sequence_occlusion(d: SequenceData) -> dict:
@@ -179,7 +182,7 @@ def run_detector(d: SequenceData, cfg: EvalConfig) -> tuple[np.ndarray, dict]:
 
 def hide_identities(d: SequenceData, kp_true, cfg: EvalConfig, appearance=None, score_false_detections: bool = True):
     """The detections without their identities, as the trackers get them
-    (``tracking.shuffle_people``, seeded per sequence): ``(dets, true_id, feats)``, feats
+    (:func:`eval.identity.shuffle_people`, seeded per sequence): ``(dets, true_id, feats)``, feats
     None without ``appearance``. Identities are scored on real detections only: a detection
     that is nobody (mediapipe's labels are attached by pose, every detection gets one;
     ``detection_error.matches_person``) gets true id -1, a false positive, not a switch
@@ -190,38 +193,6 @@ def hide_identities(d: SequenceData, kp_true, cfg: EvalConfig, appearance=None, 
     return dets, true_id, (feats[0] if feats else None)
 
 
-def consistency_score(model, kp):
-    """How well one FLEX reconstruction explains every view it was built from: each view's
-    3D output projected with a weak-perspective camera fitted to that view's 2D (scale and
-    offset, least squares), the confidence-weighted residual relative to the 2D size
-    (:func:`eval.association.flex_frame_residual`, summed over the view-frames) over the
-    total confidence. Lower is better; a wrong cross-view association cannot explain all
-    views at once."""
-    w = np.nan_to_num(kp[..., 2])
-    if not (w > 0).any():
-        return 0.0  # a hypothesised subject nobody detected: nothing to explain
-    return float(AS.flex_frame_residual(model, kp).sum()) / max(float(w.sum()), 1e-9)
-
-
-def association_cues(model, subjects, subject_feats=None) -> tuple:
-    """The two cues the cross-view association weighs (``tracking.associate_views``
-    standardises each over the hypotheses): FLEX's multi-view consistency
-    (:func:`consistency_score`) and the model-free motion agreement
-    (``tracking.motion_disagreement``), summed over the hypothesised subjects. On the
-    18-sequence occlusion dataset (specs/occlusion_stress.yaml) with the simulated detector
-    the association accuracy was 0.89 with consistency alone, 0.79 with motion alone and
-    0.89 combined (exact 2D: 0.88 / 0.90 / 0.96); consistency fails on boxers, motion on
-    walkers. With ``subject_feats`` (rendered views, a detector that reads pixels) a third
-    cue, ``tracking.appearance_disagreement`` (clothes look alike from every view)."""
-    cons = sum(consistency_score(model, h) for h in subjects)
-    mot = [motion_disagreement(h) for h in subjects]
-    cues = (cons, (float(np.sum(mot)) if np.all(np.isfinite(mot)) else 0.0))
-    if subject_feats is not None:
-        app = [appearance_disagreement(f) for f in subject_feats]
-        cues += (float(np.sum(app)) if np.all(np.isfinite(app)) else 0.0,)
-    return cues
-
-
 def _reuse(a: np.ndarray, b: np.ndarray) -> bool:
     """The same detections (NaN equal to NaN): a true-identity method run can reuse the pipeline's."""
     return a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=True))
@@ -230,9 +201,9 @@ def _reuse(a: np.ndarray, b: np.ndarray) -> bool:
 def true_identity_detections(kp_true: np.ndarray, min_joints: int = MIN_JOINTS) -> np.ndarray:
     """The detections with their true identities (perfect tracking and association),
     (S, C, T, 17, 3): a person's detection with fewer than ``min_joints`` confident joints is
-    dropped, as :func:`tracking.shuffle_people` drops it for the trackers."""
+    dropped, as :func:`eval.identity.shuffle_people` drops it for the trackers."""
     kp = np.array(kp_true, dtype=float)
-    keep = ((np.nan_to_num(kp[..., 2]) > 0) & np.isfinite(kp[..., :2]).all(-1)).sum(-1) >= min_joints
+    keep = usable_joints(kp).sum(-1) >= min_joints
     kp[~keep] = np.nan
     kp[~keep, ..., 2] = 0.0
     return kp
@@ -255,8 +226,8 @@ def camera_sets(d: SequenceData, cfg: EvalConfig) -> dict:
 def _record(assign: np.ndarray, truth: np.ndarray, dec: dict | None = None) -> dict:
     """An association's identity record (report.json ``identity.camera_free`` and
     ``identity.calibrated.<set>``) for ``assign`` (T, C, n) scored against ``truth``; ``dec``
-    the decision of :func:`eval.association.associate_over_time` when there was one."""
-    sc = AS.score_over_time(assign, truth)
+    the decision of :func:`flex.people.association.associate_over_time` when there was one."""
+    sc = score_over_time(assign, truth)
     C = assign.shape[1]
     return {"frame_accuracy": sc["frame_accuracy"], "cross_view_accuracy": sc["cross_view_accuracy"],
             "view_accuracy": sc["view_accuracy"].tolist(),
@@ -264,12 +235,6 @@ def _record(assign: np.ndarray, truth: np.ndarray, dec: dict | None = None) -> d
             "low_confidence": False if dec is None else dec["low_confidence"],
             "margins": [float("nan")] * C if dec is None else dec["margins"].tolist(),
             "switches": [0] * C if dec is None else dec["switches"].tolist(), "labels": sc["labels"]}
-
-
-def _over_time(tracks, evidence, cfg: AS.OverTime, truth) -> tuple[list, dict]:
-    """One association over time: (the associated people, its identity record)."""
-    dec = AS.associate_over_time(tracks, AS.standardise(evidence), cfg)
-    return AS.stack_over_time(tracks, dec["assign"]), _record(dec["assign"], truth, dec)
 
 
 def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult:
@@ -287,42 +252,37 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
     det_err = joint_errors(kp_true, gt["joints2d"], gt["visibility"])
     dets, true_id, feats = hide_identities(d, kp_true, cfg, appearance)
     # both trackers run and are scored; cfg.tracker's tracks feed everything downstream
-    tracks, assigned, ident = [], [], {"per_view": [], "tracker": cfg.tracker, "appearance": feats is not None,
-                                       "trackers": {}}
+    ident = {"per_view": [], "tracker": cfg.tracker, "appearance": feats is not None, "trackers": {}}
     per_tracker = {}
     for name in TRACKERS:
-        views = track_views(dets, feats, n_tracks=S, robust=None if name == "naive" else RobustTracking())
-        per_tracker[name] = [(tr, asg, identity_metrics(asg, true_id[c])) for c, (tr, asg) in enumerate(views)]
-        m = [x[2] for x in per_tracker[name]]
-        ident["trackers"][name] = {"idsw": int(sum(v["id_switches"] for v in m)),
-                                   "idsw_max_view": int(max(v["id_switches"] for v in m)),
-                                   "idf1": float(np.mean([v["idf1"] for v in m]))}
-    for tr, asg, m in per_tracker[cfg.tracker]:
-        tracks.append(tr)
-        assigned.append(asg)
-        ident["per_view"].append(m)
+        per_tracker[name] = v = PR.track(dets, feats, n_people=S, tracker=name)
+        m = [identity_metrics(asg, true_id[c]) for c, asg in enumerate(v.assigned)]
+        ident["trackers"][name] = {"idsw": int(sum(x["id_switches"] for x in m)),
+                                   "idsw_max_view": int(max(x["id_switches"] for x in m)),
+                                   "idf1": float(np.mean([x["idf1"] for x in m]))}
+        if name == cfg.tracker:
+            ident["per_view"] = m
+    chosen_tracks = per_tracker[cfg.tracker]
+    tracks, assigned = chosen_tracks.tracks, chosen_tracks.assigned
     ident["idsw"] = int(sum(v["id_switches"] for v in ident["per_view"]))
     ident["idf1"] = float(np.mean([v["idf1"] for v in ident["per_view"]]))
-    truth = AS.track_truth(assigned, true_id, S)  # (C, S, T) true person of each track's detection
+    truth = track_truth(assigned, true_id, S)  # (C, S, T) true person of each track's detection
 
-    # camera-free association (FLEX, its fit, averaged monocular): per frame for two people
-    # (eval.association), the whole-sequence hypotheses of tracking.associate_views otherwise
+    # camera-free association (FLEX, its fit, averaged monocular): per frame for two people,
+    # the whole-sequence hypotheses otherwise (flex.people.reconstruct.associate)
     if cfg.association == "oracle" or C == 1:
-        assign = AS.oracle_over_time(truth, S)
-        chosen, free = AS.stack_over_time(tracks, assign), _record(assign, truth)
+        assign = oracle_over_time(truth, S)
+        chosen, free = stack_over_time(tracks, assign), _record(assign, truth)
         free["method"] = "oracle (true identities of the tracks' detections)"
-    elif S == 2:
-        track_feats = None if feats is None else [track_features(assigned[c], feats[c]) for c in range(C)]
-        chosen, free = _over_time(tracks, AS.camera_free_evidence(model, tracks, track_feats), AS.CAMERA_FREE, truth)
-        free["method"] = ("camera-free over time (FLEX consistency + self-calibrated epipolar"
-                          + (" + appearance" if track_feats is not None else "") + "), eval.association")
     else:
-        track_feats = None if feats is None else [track_features(assigned[c], feats[c]) for c in range(C)]
-        _, assignment = associate_views(tracks, lambda *hyp: association_cues(model, *hyp), return_assignment=True,
-                                        features_per_view=track_feats)
-        assign = np.broadcast_to(assignment[None], (T,) + assignment.shape)
-        chosen, free = AS.stack_over_time(tracks, assign), _record(assign, truth)
-        free["method"] = "camera-free whole-sequence hypotheses (FLEX consistency + motion), tracking.associate_views"
+        asc = PR.associate(model, tracks, chosen_tracks.features)
+        chosen, free = asc.people, _record(asc.assign, truth, asc.decision)
+        if asc.decision is not None:
+            free["method"] = ("camera-free over time (FLEX consistency + self-calibrated epipolar"
+                              + (" + appearance" if chosen_tracks.features is not None else "") + "), flex.people.association")
+        else:
+            free["method"] = ("camera-free whole-sequence hypotheses (FLEX consistency + motion), "
+                              "flex.people.tracking.associate_views")
     ident["camera_free"] = free
     ident["cross_view_accuracy"] = free["cross_view_accuracy"]
 
@@ -334,8 +294,9 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         if cfg.association == "oracle" or C == 1 or S != 2:
             people, rec = chosen, dict(free)
         else:
-            people, rec = _over_time(tracks, AS.epipolar_evidence(tracks, cs), AS.CALIBRATED, truth)
-            rec["method"] = f"calibrated over time (epipolar, {name} cameras), eval.association"
+            asc = PR.associate_with_cameras(tracks, cs)
+            people, rec = asc.people, _record(asc.assign, truth, asc.decision)
+            rec["method"] = f"calibrated over time (epipolar, {name} cameras), flex.people.association"
         ident["calibrated"][name] = rec
         calibrated[name] = (people, rec["labels"])
     ident["association_of_method"] = dict(ASSOCIATION_OF_METHOD)
@@ -354,7 +315,7 @@ def evaluate_sequence(d: SequenceData, model, cfg: EvalConfig) -> SequenceResult
         if same_free:
             out = reuse.flex_output
         else:  # None: the detector never found this person in any view, FLEX reconstructs nothing
-            out = model.reconstruct(kp) if present.any() else None
+            out = PR.reconstruct_person(model, kp)
         x = MethodInput(model=model, kp=kp, cameras_by_set=cam_sets, kp_by_cameras=kp_by_cameras, R_subj=R_subj,
                         flex_output=out, fit=fit)
         preds = {}

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from geometry import metrics as M
 from geometry.camera import camera_centre, world_to_cam
 from geometry.skeleton import H36M_JOINTS
 
-from . import metrics as M
 from .markdown import single_view_shares
 from .methods import METHODS
 from .predictions import is_prediction

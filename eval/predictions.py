@@ -25,10 +25,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from geometry.camera import camera_to_subject
+from geometry.camera import camera_to_subject, world_to_camera_root_relative
 from geometry.skeleton import H36M_JOINTS
 
-from .baselines import world_to_camera_root_relative
 
 #: report.json key prefix of a user's method: ``pred:<name>``
 PREFIX = "pred:"

@@ -6,7 +6,7 @@ FLEX trains with, ``gt`` = exact 2D, ``mediapipe`` = MediaPipe BlazePose on the 
 views, optional extra, person boxes ``--boxes tracks`` or ``oracle`` from the renderer's
 masks), per-view tracking (``--tracker robust``: motion, gates and re-identification by
 appearance; ``naive``: the paper's nearest-pose rule; both are scored), cross-view
-association decided per frame (eval.association; ``flex``: without cameras for FLEX, from
+association decided per frame (flex.people.association; ``flex``: without cameras for FLEX, from
 FLEX's consistency and a self-calibrated epipolar cue, with a confidence and a warning;
 ``oracle``: the true identities, for ablation), FLEX reconstruction per subject (the network
 alone, and followed by the multi-view 2D fit of flex.fit), and the baselines on the same
@@ -45,13 +45,15 @@ from geometry import parallel as PAR
 from geometry.cli import OneLineParser
 
 import flex
+from flex.people import detector as PD
+from flex.people.reconstruct import TRACKERS
 from synth.detector_sim import PROFILE_NAMES
 from synth.io import OutputError, check_writable
 
 from . import batch
 from . import mediapipe_detector as MD
 from . import predictions as PR
-from .pipeline import DETECTORS, TRACKERS, EvalConfig
+from .pipeline import DETECTORS, EvalConfig
 from .report import aggregate, write_combined_report, write_report
 
 BOXES = ("tracks", "oracle")
@@ -159,8 +161,8 @@ def main(argv=None) -> int:
             raise EvalError(f"unknown --association {a.association!r}; choose one of: {', '.join(ASSOCIATIONS)}")
         if "mediapipe" in a.detectors:
             try:
-                MD.check_available()
-            except MD.DetectorUnavailable as e:
+                PD.check_available()
+            except PD.DetectorUnavailable as e:
                 raise EvalError(str(e)) from None
         if not str(a.out).strip():
             raise EvalError("--out is empty; name the report folder, e.g. --out eval_out")

@@ -19,7 +19,7 @@ from geometry.rotations import matrix_to_quat, quat_to_matrix
 
 from synth.detector_sim import (DetectorNoise, detector_profile, keypoint_offsets, oracle_detections, simulate_detections,
                                 simulate_sequence)
-from synth.motion.bvh import bvh_to_h36m, retarget
+from synth.motion.retarget import bvh_to_h36m, retarget
 from synth.cameras import studio_rig
 from synth.motion.library import SCENES, Scene, make_scene, scene_rng
 from synth.seeds import train_seed

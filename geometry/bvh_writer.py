@@ -1,6 +1,6 @@
 """Writing BVH files of the FLEX rig (shared: the motion library exports motions with it,
-and the FLEX model exports its reconstructions with it). Reading, retargeting and the
-joint-name tables live in synth/motion/bvh.py."""
+and the FLEX model exports its reconstructions with it). Reading lives in
+synth/motion/bvh.py, retargeting and the joint-name tables in synth/motion/retarget.py."""
 from __future__ import annotations
 
 from .files import atomic_file

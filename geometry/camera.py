@@ -138,3 +138,24 @@ def camera_to_subject(points_cam, R_subj):
 def subject_to_camera(points_subj, R_subj):
     """Inverse of :func:`camera_to_subject`."""
     return np.einsum("...ji,...nj->...ni", R_subj, points_subj)
+
+
+def world_to_camera_root_relative(X_world, R, t):
+    """World joints (T, 17, 3) -> root-relative joints (C, T, 17, 3) in each camera frame."""
+    Xc = np.einsum("ctij,tnj->ctni", R, X_world) + t[:, :, None, :]
+    return Xc - Xc[:, :, :1]
+
+
+def subject_frames(root_world, R, t):
+    """Camera -> subject-centred rotations (C, T, 3, 3) of every camera for a root path
+    (T, 3) world metres (:func:`subject_frame_rotation`)."""
+    return subject_frame_rotation(world_to_cam(root_world[:, None], R, t)[..., 0, :])
+
+
+def subject_truth(X_world, R, t):
+    """Joints as every method is scored: root-relative (C, T, 17, 3) in each view's
+    subject-centred frame, and those frames (C, T, 3, 3) (:func:`subject_frames` of the
+    joints' own root). X_world (T, 17, 3) metres; R, t the cameras' per-frame extrinsics.
+    The evaluator passes the ground truth; ``flex.video --calib`` a calibrated reference."""
+    R_subj = subject_frames(X_world[:, 0], R, t)
+    return camera_to_subject(world_to_camera_root_relative(X_world, R, t), R_subj), R_subj

@@ -20,7 +20,7 @@ What a real detector does, and how it is imitated (in this order):
    projected (:func:`shared_errors_3d`); :func:`simulate_sequence` does all of this.
 
 1. **Jitter.** Every joint gets an error ``z * std * size``: ``size`` is the subject's 2D body
-   size in that view and frame (:func:`body_size_px`), ``std`` the per-coordinate standard
+   size in that view and frame (:func:`geometry.detections.body_size_px`), ``std`` the per-coordinate standard
    deviation for the joint's visibility case (``jitter_visible`` / ``jitter_self`` /
    ``jitter_other``, smoothed over time so the error grows gradually as a joint becomes
    occluded), and ``z`` a unit-variance Gaussian field smoothed over time with a Gaussian
@@ -62,7 +62,6 @@ are drawn in a fixed order with shapes that depend only on (S, C, T), never on t
 """
 from __future__ import annotations
 
-import warnings
 from functools import lru_cache
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -74,6 +73,7 @@ from scipy.sparse.csgraph import shortest_path
 from scipy.special import ndtr, ndtri
 
 from geometry.camera import project_points
+from geometry.detections import body_size_px
 from geometry.keypoints import keypoint_frames, offset_keypoints
 from geometry.kinematics import forward_kinematics_global
 from geometry.skeleton import H36M_FLIP, H36M_JOINTS, H36M_PARENTS, N_JOINTS, RIG_TO_H36M
@@ -106,7 +106,7 @@ class DetectorNoise:
     """Parameters of the simulated detector.
 
     Fractions are of the subject's 2D body size in that view and frame: the diagonal of the
-    axis-aligned extent of its projected joints, in px (:func:`body_size_px`; ~1.05 x the
+    axis-aligned extent of its projected joints, in px (:func:`geometry.detections.body_size_px`; ~1.05 x the
     subject's pixel height when standing). Jitters are per-coordinate standard deviations
     (the median 2D error is 1.18 x that). Probabilities are in [0, 1]; confidence ranges
     are (low, high) of a uniform distribution, 0 <= low <= high <= 1, or more knots: the
@@ -377,32 +377,6 @@ def _missing(shape) -> np.ndarray:
     kp[..., :2] = np.nan
     kp[..., 2] = 0.0
     return kp
-
-
-def body_size_px(joints2d) -> np.ndarray:
-    """(S, C, T, 17, 2) px -> (S, C, T) body size px: the diagonal of the axis-aligned extent
-    of the subject's finite projected joints (in frame or not) in that view and frame.
-
-    Where fewer than two joints are finite (or the extent is under 1 px) the median size of
-    that subject in that view over time is used, then the median over everything, then 1.
-    """
-    j2d = np.asarray(joints2d, dtype=float)
-    fin = np.isfinite(j2d).all(-1)
-    lo = np.where(fin[..., None], j2d, np.inf).min(axis=-2)
-    hi = np.where(fin[..., None], j2d, -np.inf).max(axis=-2)
-    with np.errstate(invalid="ignore"):
-        size = np.hypot(*np.moveaxis(hi - lo, -1, 0))
-    ok = (fin.sum(-1) >= 2) & np.isfinite(size) & (size >= 1.0)
-    if ok.all():
-        return size
-    masked = np.where(ok, size, np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN views
-        per_view = np.nanmedian(masked, axis=-1, keepdims=True)
-    size = np.where(ok, size, np.broadcast_to(per_view, size.shape))
-    good = np.isfinite(size)
-    fallback = float(np.median(size[good])) if good.any() else 1.0
-    return np.where(good, size, fallback)
 
 
 def _skeleton_hops() -> np.ndarray:

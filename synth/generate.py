@@ -24,7 +24,7 @@ from geometry.cli import CliError, OneLineParser
 from .blender.character_checks import character_spec  # checks only; needs no Blender
 from .io import check_replaceable, check_writable, write_sequence
 from .limits import MAX_CAMS, MAX_FPS, MAX_FRAMES, MAX_RES_PX, MIN_CAMS, MIN_FPS, MIN_FRAMES, MIN_RES_PX
-from .motion.bvh import load_bvh_map
+from .motion.retarget import load_bvh_map
 from .motion.library import BODIES, SCENES, make_scene
 from .occlusion import Difficulty
 from .overlay import overlay_sequence

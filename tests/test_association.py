@@ -1,5 +1,6 @@
-"""eval.association: the per-frame cross-view association (Viterbi over keep/exchange bits),
-its epipolar evidence with and without cameras, and its scoring against the truth.
+"""flex.people.association: the per-frame cross-view association (Viterbi over keep/exchange
+bits), its epipolar evidence with and without cameras, and its scoring against the truth
+(eval.identity).
 
 A synthetic two-person scene (no Blender, no FLEX): 17 moving 3D points per person, 1.2 m
 apart, seen by 4 static cameras 5 m away, projected exactly. Its numbers are exact or have
@@ -11,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eval import association as AS
+from eval import identity as ID
+from flex.people import association as AS
 from geometry.camera import intrinsics, look_at, project_points
 
 C, T = 4, 60
@@ -96,7 +98,7 @@ def test_calibrated_evidence_picks_the_true_pairing_every_frame():
     assert ev[0].max() < 1e-6 and (ev[1:].min(0) > 0.02).all()
     tracks = _tracks(kp, swap_views=(1,), swap_from=25)
     dec = AS.associate_over_time(tracks, AS.standardise(AS.epipolar_evidence(tracks, cams)), AS.CALIBRATED)
-    sc = AS.score_over_time(dec["assign"], _truth((1,), 25))
+    sc = ID.score_over_time(dec["assign"], _truth((1,), 25))
     assert sc["frame_accuracy"] == 1.0 and list(dec["switches"]) == [0, 1, 0, 0] and not dec["low_confidence"]
     people = AS.stack_over_time(tracks, dec["assign"])
     assert np.allclose(people[0], kp[0]) and np.allclose(people[1], kp[1])
@@ -128,7 +130,7 @@ def test_score_over_time_counts_frames_and_views():
     1 - 40 / 240, that view 1/3 right (below 0.95: the view is wrong), cross-view accuracy 0.75."""
     assign = np.broadcast_to(np.array([0, 1])[None, None], (T, C, 2)).copy()
     assign[20:, 2] = (1, 0)
-    sc = AS.score_over_time(assign, _truth())
+    sc = ID.score_over_time(assign, _truth())
     assert sc["frame_accuracy"] == pytest.approx(1 - 40 / 240)
     assert sc["view_accuracy"][2] == pytest.approx(1 / 3) and sc["cross_view_accuracy"] == 0.75
     assert sc["labels"] == [0, 1]
@@ -136,7 +138,7 @@ def test_score_over_time_counts_frames_and_views():
 
 def test_oracle_over_time_is_right_everywhere():
     truth = _truth((1, 3), 17)
-    sc = AS.score_over_time(AS.oracle_over_time(truth, 2), truth)
+    sc = ID.score_over_time(ID.oracle_over_time(truth, 2), truth)
     assert sc["frame_accuracy"] == 1.0 and sc["cross_view_accuracy"] == 1.0
 
 

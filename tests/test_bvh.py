@@ -1,4 +1,5 @@
-"""Tests of synth.motion.bvh: parsing, FK, rig BVH round trip, retargeting CMU mocap."""
+"""Tests of synth.motion.bvh (parsing, FK, rig BVH round trip), synth.motion.retarget
+(retargeting CMU mocap) and synth.motion.contacts (foot contact)."""
 from __future__ import annotations
 
 
@@ -8,9 +9,10 @@ import pytest
 from geometry.rotations import axis_angle_to_quat, quat_mul
 from geometry.skeleton import H36M_JOINTS, N_RIG, RIG_INDEX, bone_lengths_from_joints
 from synth.body import bones_for_height, sample_body
-from synth.motion.bvh import (BvhError, bvh_global, bvh_to_h36m, detect_foot_contact, detect_joint_map,
-                              read_bvh, read_rig_bvh, retarget, write_bvh)
+from synth.motion.bvh import BvhError, bvh_global, read_bvh, read_rig_bvh, write_bvh
 from synth.motion.clip import MotionClip
+from synth.motion.contacts import detect_foot_contact
+from synth.motion.retarget import bvh_to_h36m, detect_joint_map, retarget
 
 H = {n: i for i, n in enumerate(H36M_JOINTS)}
 ANKLES = [RIG_INDEX["r_ankle"], RIG_INDEX["l_ankle"]]

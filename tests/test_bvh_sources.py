@@ -14,9 +14,9 @@ from geometry.bvh_writer import BVH_TO_WORLD
 from geometry.rotations import matrix_to_quat, quat_conj, quat_mul, quat_to_euler
 from geometry.skeleton import H36M_JOINTS, RIG_INDEX
 from synth.body import bones_for_height
-from synth.motion.bvh import (BvhError, _local_transforms, bvh_to_h36m, detect_joint_map, load_bvh_map,
-                              read_bvh, retarget, units_to_m)
+from synth.motion.bvh import BvhError, _local_transforms, read_bvh
 from synth.motion.joint_names import JointMapError, auto_joint_map, split_name
+from synth.motion.retarget import bvh_to_h36m, detect_joint_map, load_bvh_map, retarget, units_to_m
 
 LEGS = [RIG_INDEX[n] for n in ("r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle")]
 ANKLES = [RIG_INDEX["r_ankle"], RIG_INDEX["l_ankle"]]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from geometry.skeleton import RIG_TO_H36M
-from synth.motion.bvh import JOINT_MAPS
+from synth.motion.retarget import JOINT_MAPS
 from synth.motion.library import make_scene
 from synth.render import main
 from synth.sequence import build_sequence

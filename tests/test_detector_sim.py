@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from geometry.skeleton import H36M_FLIP, H36M_JOINTS
-from synth.detector_sim import (LIMB_SWAP_GROUPS, DetectorNoise, body_size_px, oracle_detections,
+from geometry.detections import body_size_px
+from synth.detector_sim import (LIMB_SWAP_GROUPS, DetectorNoise, oracle_detections,
                                 simulate_detections)
 from synth.motion.library import make_scene
 from synth.sequence import build_sequence

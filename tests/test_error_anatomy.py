@@ -1,12 +1,9 @@
-"""benchmarks/error_anatomy.py: the rearrangements of a detector's error are what they claim."""
-import sys
-from pathlib import Path
-
+"""benchmarks/error_anatomy.py: the rearrangements of a detector's error
+(benchmarks.detector_error) are what they claim."""
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from error_anatomy import VARIANTS, rearrange, series_means  # noqa: E402
+from benchmarks.detector_error import VARIANTS, rearrange, series_means
 
 
 def _errors(seed=0, S=2, C=3, T=40, J=17):

@@ -81,9 +81,9 @@ def test_mediapipe_not_installed_is_one_line(setup, monkeypatch, capsys):
 
 
 def test_mediapipe_skips_labels_only_sequences(setup, tmp_path, monkeypatch, capsys):
-    from eval import mediapipe_detector
+    from flex.people import detector
     root, w = setup
-    monkeypatch.setattr(mediapipe_detector, "check_available", lambda: None)
+    monkeypatch.setattr(detector, "check_available", lambda: None)
     assert main([str(root), "--out", str(tmp_path / "r"), "--detector", "mediapipe", "--weights", str(w)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "no sequence could be scored" in err[-1] and "no rendered views" in err[-1]

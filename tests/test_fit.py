@@ -172,7 +172,7 @@ def test_robust_smoothness_then_polishing_keeps_fast_motion_without_jitter():
     rotation turned by 10 deg (76 mm, acceleration error 166 mm / frame^2), four exact views.
     Measured: default 6.8 mm / 3.4 mm / frame^2; without the polishing steps 8.6 / 9.4 (the
     robust term alone leaves jitter); the quadratic term of before 7.7 / 3.9."""
-    from eval import metrics as M
+    from geometry import metrics as M
     item = _held_out()
     gt = item["joints_subj"].astype(float)
     raw = _raw_from_truth(item, rot_noise_deg=10, seed=1)

@@ -196,7 +196,7 @@ def test_bundled_weights_reconstruct_a_held_out_sequence():
     synthetic sequence (seed 20002, never used in training; exact 2D, 4 moving views):
     MPJPE (paper rescale, subject-centred frames) below BUNDLED_BOUND_MM, and below
     BUNDLED_FIT_BOUND_MM with the multi-view 2D fit; see the model card for how it was measured."""
-    from eval import metrics as M
+    from geometry import metrics as M
     from flex.data import generate, sample_window
     model = load()
     ps = generate("dance", 20002, 64, 4)

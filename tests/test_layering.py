@@ -1,18 +1,25 @@
 """The package layering, read from the source (no imports run): geometry <- synth <- flex
 <- eval, no import cycle among the project's modules (imports inside functions included:
 a deferred import hides a cycle, it does not remove it), ``bpy`` only in synth/blender/,
-and every import of a project module inside a function says why it is deferred (a comment
-on its line, or in the comment lines or the ``try:`` line right above it)."""
+every import of a project module inside a function says why it is deferred (a comment
+on its line, or in the comment lines or the ``try:`` line right above it), and the
+inference package flex/people/ reads no ground truth."""
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("geometry", "synth", "flex", "eval")  # each may import only the ones before it
-# The one upward import, a command shim: `python -m flex.video` is the documented name of
-# the video command, whose implementation (tracking, detection) lives in eval/video.py.
-UPWARD_ALLOWED = {("flex.video", "eval.video")}
+#: the ground-truth-free package: videos or detections -> people in 3D (flex.video, eval.pipeline)
+INFERENCE = "flex.people"
+#: what reads or scores against ground truth, by name: the identity scoring and oracles
+#: (eval.identity), the sim's exact-2D detector, the sequence reader (gt.npz)
+GROUND_TRUTH_NAMES = {"shuffle_people", "identity_metrics", "switch_frames", "association_accuracy", "track_truth",
+                      "score_over_time", "read_sequence", "SequenceData", "detect_sequence",
+                      "run_sequence", "hide_identities", "true_identity_detections"}
 
 
 def _modules() -> dict[str, Path]:
@@ -95,8 +102,7 @@ def test_the_source_tree_is_read():
 
 
 def test_layers_only_import_downwards():
-    bad = [(m, t, ln) for m, t, ln, _, _ in IMPORTS
-           if LAYERS.index(t.split(".")[0]) > LAYERS.index(m.split(".")[0]) and (m, t) not in UPWARD_ALLOWED]
+    bad = [(m, t, ln) for m, t, ln, _, _ in IMPORTS if LAYERS.index(t.split(".")[0]) > LAYERS.index(m.split(".")[0])]
     assert bad == [], f"imports against the layering {' <- '.join(LAYERS)}: {bad}"
 
 
@@ -139,3 +145,65 @@ def test_deferred_project_imports_say_why():
     or a measured start-up cost)."""
     bad = sorted({f"{MODULES[m].relative_to(ROOT)}:{ln}" for m, _, ln, top, why in IMPORTS if not top and len(why) < 10})
     assert bad == [], "function-level imports of project modules without a reason comment: " + ", ".join(bad)
+
+
+def _ground_truth_reads(text: str) -> list[str]:
+    """Where a module's source reads ground truth: the string ``gt.npz``, an import of eval,
+    an ``.gt`` attribute (``d.gt[...]``), or a name of :data:`GROUND_TRUTH_NAMES` or
+    starting with ``oracle_`` (called, imported or referenced)."""
+    out = [f"line {i}: 'gt.npz'" for i, line in enumerate(text.splitlines(), 1) if "gt.npz" in line]
+    for node in ast.walk(ast.parse(text)):
+        names = []
+        if isinstance(node, ast.Import):
+            out += [f"line {node.lineno}: import {a.name}" for a in node.names if a.name.split(".")[0] == "eval"]
+            names = [a.asname or a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if (node.module or "").split(".")[0] == "eval" and not node.level:
+                out.append(f"line {node.lineno}: from {node.module} import")
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.Attribute):
+            if node.attr == "gt":
+                out.append(f"line {node.lineno}: .gt")
+            names = [node.attr]
+        elif isinstance(node, ast.Name):
+            names = [node.id]
+        elif isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            names = [node.name]
+        out += [f"line {node.lineno}: {n}" for n in names if n in GROUND_TRUTH_NAMES or n.startswith(("oracle_", "_oracle"))]
+    return out
+
+
+def test_inference_reads_no_ground_truth():
+    """flex/people/ (what flex.video runs on your videos and eval.pipeline on rendered
+    sequences) never reads ground truth: no gt.npz, no eval import, no ``.gt`` access, no
+    identity scoring or oracle; the evaluator passes it the number of people."""
+    files = {m: f for m, f in MODULES.items() if m == INFERENCE or m.startswith(INFERENCE + ".")}
+    assert len(files) >= 7, sorted(files)  # the package and its modules are seen
+    bad = {m: hits for m, f in files.items() if (hits := _ground_truth_reads(f.read_text()))}
+    assert bad == {}, f"{INFERENCE} reads ground truth: {bad}"
+
+
+@pytest.mark.parametrize("snippet", [
+    'import numpy as np\nz = np.load(seq / "gt.npz")',
+    "from eval.identity import track_truth",
+    "import eval.pipeline",
+    "def f(d):\n    return d.gt['joints2d']",
+    "def f(d):\n    return d.gt",
+    "from geometry import x\nx.oracle_over_time(truth, 2)",
+    "from synth.io import read_sequence",
+    "def f(a, b):\n    return M.identity_metrics(a, b)",
+])
+def test_the_ground_truth_check_sees_each_kind_of_read(snippet):
+    assert _ground_truth_reads(snippet), snippet
+
+
+def test_the_ground_truth_check_passes_clean_code():
+    clean = '''"""Crops around the previous detection (the evaluator adds oracle boxes)."""
+import numpy as np
+from geometry.detections import detected_person
+
+
+def f(kp, n_people):
+    return detected_person(kp).any(), n_people
+'''
+    assert _ground_truth_reads(clean) == []

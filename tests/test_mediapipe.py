@@ -1,4 +1,5 @@
-"""The MediaPipe BlazePose adapter (eval/mediapipe_detector.py) on a tiny rendered sequence."""
+"""BlazePose in tracked crops (flex/people/detector.py) and the evaluator's sequence layer over it
+(eval/mediapipe_detector.py: oracle boxes, labelling, cache) on a tiny rendered sequence."""
 import json
 
 import numpy as np
@@ -10,11 +11,12 @@ pytest.importorskip("mediapipe", reason="the [detector] extra is not installed (
 import torch  # noqa: E402
 
 from eval import mediapipe_detector as MD  # noqa: E402
+from flex.people import detector as PD  # noqa: E402
 from eval.run import main as eval_main  # noqa: E402
 from flex.model import Flex, FlexConfig  # noqa: E402
 from flex.train import export_weights  # noqa: E402
 from geometry.skeleton import H36M_FLIP, H36M_JOINTS  # noqa: E402
-from synth.detector_sim import body_size_px  # noqa: E402
+from geometry.detections import body_size_px  # noqa: E402
 from synth.io import read_sequence  # noqa: E402
 from synth.render import main as render  # noqa: E402
 
@@ -46,13 +48,13 @@ def test_mapping_table():
     follow the stated fractions, confidence = the minimum of the landmarks used."""
     rng = np.random.default_rng(0)
     lm = np.concatenate([rng.uniform(0, 300, (33, 2)), rng.uniform(0.2, 1, (33, 1))], -1)
-    kp = MD.landmarks_to_h36m(lm)
+    kp = PD.landmarks_to_h36m(lm)
     J = {n: i for i, n in enumerate(H36M_JOINTS)}
-    assert np.allclose(kp[J["l_wrist"]], lm[MD.L_WRIST]) and np.allclose(kp[J["r_ankle"]], lm[MD.R_ANKLE])
+    assert np.allclose(kp[J["l_wrist"]], lm[PD.L_WRIST]) and np.allclose(kp[J["r_ankle"]], lm[PD.R_ANKLE])
     pel, tho = 0.5 * (lm[23, :2] + lm[24, :2]), 0.5 * (lm[11, :2] + lm[12, :2])
     assert np.allclose(kp[J["pelvis"], :2], pel) and np.allclose(kp[J["thorax"], :2], tho)
-    assert np.allclose(kp[J["spine"], :2], pel + MD.SPINE_FRAC * (tho - pel))
-    assert np.allclose(kp[J["neck"], :2], tho + MD.NECK_FRAC * (lm[0, :2] - tho))
+    assert np.allclose(kp[J["spine"], :2], pel + PD.SPINE_FRAC * (tho - pel))
+    assert np.allclose(kp[J["neck"], :2], tho + PD.NECK_FRAC * (lm[0, :2] - tho))
     assert np.isclose(kp[J["pelvis"], 2], min(lm[23, 2], lm[24, 2]))
     assert np.isclose(kp[J["head"], 2], lm[[7, 8, 11, 12], 2].min())
 
@@ -146,15 +148,15 @@ def test_ghost_rule_and_appearance_on_real_detections(seq):
     it -> kept (GHOST_SHARE 0.8); and on the rendered sequence, every detection carries an
     appearance descriptor, and the two boxers (different outfits) are farther apart in
     appearance than one boxer from himself a few frames later in the same view."""
-    from eval.appearance import distance
+    from flex.people.appearance import distance
     mask = np.zeros((100, 100), bool)
     mask[20:80, 20:80] = True
     lm = np.zeros((33, 3))
     lm[:, 0], lm[:, 1] = np.linspace(25, 75, 33), 50
-    assert MD._is_ghost(lm, mask)
+    assert PD._is_ghost(lm, mask)
     lm[:11, 1] = 95  # 11 of 33 landmarks below the other body
-    assert not MD._is_ghost(lm, mask)
-    assert not MD._is_ghost(lm, np.zeros_like(mask))
+    assert not PD._is_ghost(lm, mask)
+    assert not PD._is_ghost(lm, np.zeros_like(mask))
     _, path, _ = seq
     d = read_sequence(path)
     S, C, T = d.gt["visibility"].shape[:3]

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eval import metrics as M
+from geometry import metrics as M
 from geometry.kinematics import forward_kinematics
 from geometry.rotations import quat_identity
 from geometry.skeleton import MEAN_BONES_1P75, N_RIG, rig_to_h36m
@@ -106,7 +106,7 @@ def test_excluded_frames_do_not_lean_the_rescale():
 
 def test_training_validation_metric_matches_the_evaluator():
     """flex.train's validation MPJPE uses the evaluator's rescale (one factor per item over
-    its valid (view, frame) pairs): the same number as eval.metrics on the flattened item."""
+    its valid (view, frame) pairs): the same number as geometry.metrics on the flattened item."""
     import torch
 
     from flex.train import mpjpe_scaled_mm

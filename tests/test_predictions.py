@@ -234,7 +234,7 @@ def test_a_person_without_a_reconstructed_subject_is_handled(studio, tmp_path):
     """The association gave both reconstructed subjects ground-truth person 0: the user's
     person 0 is scored twice (like the built-in methods), person 1 is listed, nothing fails."""
     from eval.aggregate import method_metrics
-    from eval.baselines import subject_truth
+    from geometry.camera import subject_truth
     d = studio.data
     X, R, t = d.gt["joints3d_world"], d.cameras["R"], d.cameras["t"]
     f = _write(tmp_path / "p", "boxing_s0", joints3d_world=X, identities="unknown")

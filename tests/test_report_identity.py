@@ -105,7 +105,7 @@ def written(tmp_path_factory):
 
 def test_known_offset_gives_known_mpjpe():
     """The construction itself: MPJPE is the requested value, bone rescale 1."""
-    from eval.metrics import mpjpe
+    from geometry.metrics import mpjpe
     gt = pose()
     assert mpjpe(with_mpjpe(gt, 37.5), gt) == pytest.approx(37.5, abs=1e-9)
 

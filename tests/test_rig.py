@@ -1,13 +1,13 @@
 """A user's rig in the studio: synth.render --rig (synth.rig_twin), synth.coverage, and the
-calibrated reference of flex.video --calib (eval.calibrated) on exact 2D."""
+calibrated reference of flex.video --calib (flex.people.calibrated) on exact 2D."""
 import json
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from eval import calibrated as CAL
-from eval.baselines import subject_truth
+from flex.people import calibrated as CAL
+from geometry.camera import subject_truth
 from geometry import calibration as CB
 from synth import rig_twin as RT
 from synth.coverage import main as coverage_main

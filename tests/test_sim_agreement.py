@@ -1,22 +1,17 @@
-"""benchmarks/sim_agreement.py: the profile variants it derives and the agreement it reports."""
-import importlib.util
-from pathlib import Path
-
+"""benchmarks/sim_agreement.py: the profile variants it derives and the agreement it reports
+(benchmarks.detector_error)."""
 import numpy as np
 import pytest
 
+from benchmarks import detector_error as DE
 from synth.detector_sim import detector_profile
-
-_spec = importlib.util.spec_from_file_location("sim_agreement", Path(__file__).resolve().parents[1] / "benchmarks" / "sim_agreement.py")
-SA = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(SA)
 
 
 def test_variant_multiplies_every_value_of_a_field_and_sets_scalars():
     """shared_3d_m*5 scales all 17 per-keypoint values (the calibrated profile stores 17);
     temporal_sigma_frames=2 replaces the scalar; the other fields stay the calibrated ones."""
     base = detector_profile("calibrated")
-    name, prof = SA.parse_variant("v=shared_3d_m*5,temporal_sigma_frames=2", base)
+    name, prof = DE.parse_variant("v=shared_3d_m*5,temporal_sigma_frames=2", base)
     assert name == "v"
     np.testing.assert_allclose(prof.shared_3d_m, 5 * np.asarray(base.shared_3d_m))
     assert prof.temporal_sigma_frames == 2.0 and prof.jitter_visible == base.jitter_visible
@@ -29,7 +24,7 @@ def test_variant_multiplies_every_value_of_a_field_and_sets_scalars():
 ])
 def test_bad_variant_is_one_clear_error(text, message):
     with pytest.raises(ValueError, match=message):
-        SA.parse_variant(text, detector_profile("calibrated"))
+        DE.parse_variant(text, detector_profile("calibrated"))
 
 
 def test_summary_is_the_median_relative_deviation():
@@ -37,5 +32,5 @@ def test_summary_is_the_median_relative_deviation():
     fit ratios all 1 -> median 0, three within."""
     per = {"mediapipe": {"a": (10.0, 10.0), "b": (10.0, 20.0), "c": (10.0, 5.0)},
            "sim": {"a": (11.0, 10.0), "b": (5.0, 20.0), "c": (12.0, 5.0)}}
-    s = SA.summary(per, "sim")
+    s = DE.summary(per, "sim")
     assert s["median_dev"] == pytest.approx([0.2, 0.0]) and s["within_15pct"] == [1, 3] and s["n"] == 3

@@ -1,5 +1,6 @@
-"""Tests of eval.tracking: identity removal, the nearest-pose tracker, identity metrics
-(motmetrics, cross-checked on a case computed by hand) and cross-view association.
+"""Tests of flex.people.tracking (the nearest-pose and robust trackers, cross-view
+association) and eval.identity (identity removal, identity metrics: motmetrics,
+cross-checked on a case computed by hand; the oracle association).
 
 All inputs are small constructed arrays whose expected answers are known exactly.
 """
@@ -8,9 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eval.tracking import (association_accuracy, associate_views, identity_metrics, motion_disagreement,
-                           oracle_association, pose_distance, shuffle_people, switch_frames, track_view,
-                           track_view_robust)
+from eval.identity import association_accuracy, identity_metrics, oracle_association, shuffle_people, switch_frames
+from flex.people.tracking import associate_views, motion_disagreement, pose_distance, track_view, track_view_robust
 from synth.detector_sim import simulate_detections
 
 # a standing pose in px around its pelvis (x right, y down), 17 H36M joints
@@ -285,7 +285,7 @@ def test_oracle_association_and_accuracy():
 # --- the robust tracker and appearance -------------------------------------------------------
 def _feats(T, n=2):
     """Per person a distinct appearance descriptor (parts: upper, lower), constant over time."""
-    from eval.appearance import N_FEATURES, PART_BINS
+    from flex.people.appearance import N_FEATURES, PART_BINS
     f = np.zeros((n, T, N_FEATURES))
     for s in range(n):
         f[s, :, s] = 1.0                       # upper body: hue bin s
@@ -334,7 +334,7 @@ def test_robust_tracker_re_identifies_after_a_long_gap():
 def test_appearance_distance_and_descriptor():
     import cv2
 
-    from eval.appearance import N_FEATURES, describe, distance
+    from flex.people.appearance import N_FEATURES, describe, distance
     a = _feats(1)[0, 0]
     b = _feats(1)[1, 0]
     assert distance(a, a) == pytest.approx(0.0, abs=1e-9)
@@ -363,7 +363,7 @@ def test_appearance_distance_and_descriptor():
 def test_associate_views_appearance_cue_finds_the_swap():
     # view 1's tracks are stored in the other order; poses identical (no pose cue), the
     # appearance cue alone must find the swap
-    from eval.tracking import appearance_disagreement
+    from flex.people.tracking import appearance_disagreement
     T = 10
     kp = _people(np.stack([np.full((2, T), 100.0), np.full((2, T), 300.0)]))  # (2, 2, T, 17, 3)
     f = _feats(T)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eval.triangulate import perturb_extrinsics, triangulate_dlt, triangulation_baseline
+from eval.triangulate import perturb_extrinsics, triangulation_baseline
+from geometry.triangulate import triangulate_dlt
 from geometry.camera import intrinsics, look_at, project_points
 
 
@@ -205,7 +206,7 @@ def test_ransac_rejects_one_views_gross_error():
     # 4 cameras, 17 points spread like a body (~1.6 m extent, ~300-500 px on these images);
     # view 2's detection of every joint is 150 px off (a limb of the other person): the
     # confidence-weighted DLT is pulled centimetres away, RANSAC drops that view and is exact
-    from eval.triangulate import triangulate_ransac
+    from geometry.triangulate import triangulate_ransac
     K, R, t = _rig(4, T=3, seed=7)
     X = _points(3, 17, seed=7)
     kp = _observe(X, K, R, t)

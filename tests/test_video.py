@@ -1,5 +1,5 @@
-"""python -m flex.video: uncalibrated videos -> 3D motion, checked against the evaluator's
-real-detector path on a rendered sequence, and its bad-input lines."""
+"""python -m flex.video (flex.people.video): uncalibrated videos -> 3D motion, end to end on a
+rendered sequence (scored against its ground truth by eval.video), and its bad-input lines."""
 from __future__ import annotations
 
 import json
@@ -9,7 +9,7 @@ import pytest
 
 cv2 = pytest.importorskip("cv2")
 
-from eval.video import VideoError, probe  # noqa: E402
+from flex.people.video import VideoError, probe  # noqa: E402
 from flex.video import main  # noqa: E402
 
 
@@ -65,23 +65,16 @@ def test_probe_counts_decodable_frames(tmp_path):
 
 
 @pytest.mark.blender
-def test_videos_of_a_rendered_sequence_match_the_evaluator(tmp_path):
+def test_videos_of_a_rendered_sequence(tmp_path):
     """A rendered boxing sequence (2 cameras x 20 frames, 320x240): flex.video on its two
-    videos alone writes person0/1 .bvh/.npz, overlay.mp4 and summary.json. Each person's
-    tracked 2D is exactly one subject's 2D in the evaluator's real-detector path on the
-    same sequence (the same detections, tracker and association; only the evaluator knows
-    who is who), so its FLEX + fit output is that subject's to 1e-6 m: scored with the
-    same person matching, the same MPJPE (the goal: within 5%; the 4 x 250-frame number is
-    benchmarks/video_vs_eval.py's). The evaluator itself scores a subject against the true
-    person most of its views' tracks belong to, which on this tiny sequence (one person
-    missed in view 0) can differ from score_against_sequence's best one-to-one matching.
-    The BVH reads back as our rig."""
+    videos alone writes person0/1 .bvh/.npz, overlay.mp4 and summary.json; the BVH reads
+    back as our rig; scored against the sequence's ground truth it never saw, each output
+    person is one true subject (the 4 x 250-frame comparison with the evaluator is
+    benchmarks/video_vs_eval.py's; the detection loop and the stages after it are the
+    evaluator's own, flex.people)."""
     pytest.importorskip("bpy")
     pytest.importorskip("mediapipe")
-    import flex
-    from eval.pipeline import EvalConfig, evaluate_sequence
     from eval.video import score_against_sequence
-    from synth.io import read_sequence
     from synth.motion.bvh import read_rig_bvh
     from synth.render import main as render
     assert render(["--scene", "boxing", "--cams", "2", "--frames", "20", "--res", "320x240",
@@ -98,12 +91,6 @@ def test_videos_of_a_rendered_sequence_match_the_evaluator(tmp_path):
     assert clip.n_frames == 20 and np.allclose(clip.bone_lengths, z["bones"], atol=1e-5)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_frames"] == 20 and summary["refined"] and summary["fps"] == 25.0
-    d = read_sequence(seq)
-    res = evaluate_sequence(d, flex.load(), EvalConfig(detector="mediapipe", views_ablation=False))
-    for p in people:
-        same = [sr for sr in res.subjects if np.array_equal(np.nan_to_num(sr.kp), np.nan_to_num(p["kp2d"]))]
-        assert len(same) == 1
-        np.testing.assert_allclose(p["joints3d"], same[0].preds["flex_fit"], atol=1e-6)
     v = score_against_sequence(out, seq)
     assert sorted(v["true_subject"]) == [0, 1] and np.isfinite(v["mpjpe_mm"])
 
@@ -124,7 +111,7 @@ def test_alignment_from_2d_motion(scene):
     and 3 from view 2: align_offsets finds offsets [7, 0, 4] (skip 7 frames of view 0 and 4
     of view 2 to start with view 1), each view's margin above MIN_ALIGN_CONFIDENCE
     (measured 0.25-0.60). Signals of noise have no clear peak: check_alignment refuses them."""
-    from eval.video import MIN_ALIGN_CONFIDENCE, align_offsets, check_alignment, motion_signal
+    from flex.people.video import MIN_ALIGN_CONFIDENCE, align_offsets, check_alignment, motion_signal
     from synth.motion.library import make_scene
     from synth.sequence import build_sequence
     seq = build_sequence(make_scene(scene, 20_001, 150, 25.0, body="capsule"), 3)
@@ -146,7 +133,7 @@ def test_resample_tracks():
     frame exactly; 30 -> 25 fps: linear between source frames (x = 1.2 k); a joint missing
     in one of the two source frames takes the nearer one when that is within half a frame,
     else it is missing; appearance from the nearer frame."""
-    from eval.video import resample_tracks
+    from flex.people.video import resample_tracks
     N = 40
     tr = np.zeros((1, N, 17, 3))
     tr[..., 0] = np.arange(N)[None, :, None]

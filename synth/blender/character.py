@@ -1,7 +1,7 @@
 """A user's own rigged character (glTF / FBX) in place of the built-in capsule body.
 
 The character is driven so that the ground truth stays exact: for every frame, each
-*mapped* bone (one per H36M joint, see :data:`synth.motion.bvh.JOINT_MAPS` or a JSON
+*mapped* bone (one per H36M joint, see :data:`synth.motion.retarget.JOINT_MAPS` or a JSON
 map) gets an armature-space target matrix whose translation is our ground-truth joint,
 whose rest "head -> mapped child head" direction points at our ground-truth child joint,
 whose twist follows our rig's global frame, and which is scaled along the bone's own Y

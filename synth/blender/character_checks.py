@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 from geometry.skeleton import H36M_JOINTS
 
-from ..motion import bvh as _bvh
+from ..motion import retarget as _retarget
 
 #: file extension -> importer
 IMPORTERS = {".glb": "gltf", ".gltf": "gltf", ".fbx": "fbx"}
@@ -27,7 +27,7 @@ class CharacterSpec:
 
     Attributes:
         paths: one path (every subject gets its own imported copy) or one per subject.
-        map_name: "mixamo" (or another :data:`~synth.motion.bvh.JOINT_MAPS` key) or the
+        map_name: "mixamo" (or another :data:`~synth.motion.retarget.JOINT_MAPS` key) or the
             JSON file's path.
         table: H36M joint name -> bone name ("|" separates alternatives; names match
             exactly, else case-insensitively ignoring any "namespace:" prefix).
@@ -48,12 +48,12 @@ def load_bone_map(spec) -> tuple[str, dict]:
         spec = "mixamo"
     if isinstance(spec, dict):
         name, table = "custom", dict(spec)
-    elif str(spec) in _bvh.JOINT_MAPS:
-        return str(spec), dict(_bvh.JOINT_MAPS[str(spec)])
+    elif str(spec) in _retarget.JOINT_MAPS:
+        return str(spec), dict(_retarget.JOINT_MAPS[str(spec)])
     else:
         p = Path(spec)
         if p.suffix.lower() != ".json":
-            raise ValueError(f"unknown character bone map {str(spec)!r}; use one of: {', '.join(_bvh.JOINT_MAPS)}, "
+            raise ValueError(f"unknown character bone map {str(spec)!r}; use one of: {', '.join(_retarget.JOINT_MAPS)}, "
                              "or a .json file mapping H36M joint names to bone names")
         if not p.is_file():
             raise ValueError(f"character bone map file not found: {p}")
@@ -104,7 +104,7 @@ def as_character_spec(character) -> CharacterSpec:
 def resolve_bones(bone_names, table: dict, where: str = "") -> dict:
     """H36M joint -> bone name for the bones of one armature. ValueError lists what is
     missing; spine / thorax may be missing (or share a bone with each other)."""
-    found, missing = _bvh._resolve(SimpleNamespace(names=list(bone_names)), table)
+    found, missing = _retarget._resolve(SimpleNamespace(names=list(bone_names)), table)
     required = [m for m in missing if m.split("=")[0].split(" ")[0] not in OPTIONAL_JOINTS]
     if required:
         raise ValueError(f"{where}: bone map does not fit this armature: missing {', '.join(required)} "

@@ -15,7 +15,7 @@ Plain Python, no fixed per-source table. Three steps:
    name), the head a ``head`` below the thorax, the neck a ``neck`` between thorax and
    head (else the joint right above the head), and the spine a ``spine``/``abdomen`` on
    the path from pelvis to thorax (else the middle joint of that path).
-3. **Geometry** is checked by :mod:`synth.motion.bvh`, which has the motion: left and
+3. **Geometry** is checked by :mod:`synth.motion.retarget`, which has the motion: left and
    right by the toes in the motion, limb lengths left vs right.
 
 :func:`auto_joint_map` returns joint indices; :class:`JointMapError` names the H36M joints

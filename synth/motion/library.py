@@ -10,7 +10,7 @@ import numpy as np
 from ..body import BodySpec, sample_body
 from ..human import sample_human_body
 from . import boxing, crossing, dance
-from .bvh import retarget
+from .retarget import retarget
 from .clip import MotionClip
 
 SCENES = {
@@ -61,7 +61,7 @@ def make_scene(scene: str, seed: int, n_frames: int, fps: float, bvh: list[str |
     bvh: up to two BVH files; file k replaces subject k's procedural motion (retargeted
     onto that subject's body, resampled to ``fps``, trimmed or padded by holding the last
     frame to ``n_frames``). The other subject keeps its procedural motion. bvh_map: joint
-    map for the BVH files (synth.motion.bvh.load_bvh_map); None = automatic.
+    map for the BVH files (synth.motion.retarget.load_bvh_map); None = automatic.
     """
     if scene not in SCENES:
         raise SceneError(f"unknown scene {scene!r}; choose one of: {', '.join(SCENES)}")

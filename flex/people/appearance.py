@@ -3,8 +3,8 @@
 Two people in one scene wear different clothes (``synth.outfit``), so the colours under a
 detected body tell them apart where their poses do not (crossing, overlapping, one missed
 for a few frames). Used by the robust per-view tracker and as a cue of the camera-free
-cross-view association (``eval.tracking``); sequences without video have no appearance and
-those steps fall back to poses alone.
+cross-view association (:mod:`flex.people.tracking`, :mod:`flex.people.association`);
+sequences without video have no appearance and those steps fall back to poses alone.
 
 Descriptor (:func:`describe`, ``N_FEATURES`` = 2 x 28 floats): for the *upper* body (torso
 quadrilateral and arms) and the *lower* body (hips and legs) of the detection, drawn as
@@ -18,6 +18,8 @@ both descriptors have, averaged, in [0, 1].
 from __future__ import annotations
 
 import numpy as np
+
+from geometry.detections import torso_length_px
 
 HUE_BINS, SAT_BINS, GREY_BINS = 12, 2, 4
 PART_BINS = HUE_BINS * SAT_BINS + GREY_BINS
@@ -150,20 +152,21 @@ _H36M_CAPSULES = {
 def h36m_part_masks(kp: np.ndarray, shape) -> dict | None:
     """{"upper", "lower"} boolean (H, W) masks of a person from 17 H36M joints (x px, y px,
     conf): the torso quadrilateral and capsules along the limbs, sized by the
-    pelvis-thorax length (as :func:`eval.mediapipe_detector.body_part_masks` does from
+    pelvis-thorax length (as :func:`flex.people.detector.body_part_masks` does from
     BlazePose's 33 landmarks). None if the hips and shoulders are not all detected."""
     ok = (np.nan_to_num(kp[:, 2]) > 0) & np.isfinite(kp[:, :2]).all(-1)
     if not ok[[1, 4, 11, 14]].all():
         return None
     xy = kp[:, :2]
-    torso = max(float(np.hypot(*(0.5 * (xy[11] + xy[14]) - 0.5 * (xy[1] + xy[4])))), 4.0)
+    torso = max(torso_length_px(xy, (11, 14), (1, 4)), 4.0)
     return limb_masks(xy, ok, (11, 14, 1, 4), _H36M_CAPSULES, torso, shape)
 
 
 def sequence_appearance(seq_dir, kp, progress=None) -> np.ndarray:
     """Appearance descriptors (S, C, T, N_FEATURES) of 17-joint detections ``kp``
-    (S, C, T, 17, 3, true identity order) from a rendered sequence's views
-    (``views/cam{c}.mp4``); NaN where a person is not detected or a frame is unreadable.
+    (S, C, T, 17, 3, in the caller's person order; the evaluator's: the true identities) from
+    a rendered sequence's views (``views/cam{c}.mp4``); NaN where a person is not detected or
+    a frame is unreadable.
     The other people's bodies are left out of each person's pixels."""
     import cv2
     from pathlib import Path

@@ -1,6 +1,6 @@
 """Who is who in every view and frame: cross-view association over time, with and without cameras.
 
-The per-view trackers (:mod:`eval.tracking`) give each view its tracks; without appearance
+The per-view trackers (:mod:`flex.people.tracking`) give each view its tracks; without appearance
 (labels-only sequences) a tracker hands a person's track to the other person when they
 overlap, so one view-to-view assignment for the whole sequence cannot be right on both
 sides of such a swap. This module decides the assignment **per frame**: for two people
@@ -27,7 +27,9 @@ Each decision comes with its margin (:func:`path_margins`): how much more the ev
 would cost with one view's identities flipped over a stretch between switches; the
 smallest, relative to the evidence's own spread, is the sequence's association confidence.
 For other numbers of people than two the whole-sequence assignment of
-:func:`eval.tracking.associate_views` is used (one hypothesis per view permutation).
+:func:`flex.people.tracking.associate_views` is used (one hypothesis per view permutation),
+scored by :func:`association_cues`. Nothing here reads ground truth (scoring an association
+against the true identities is ``eval.identity``).
 
 Arrays: ``tracks_per_view`` C arrays (n, T, 17, 3) px + confidence; an assignment over time
 ``assign`` (T, C, n) int, ``assign[t, c, k]`` the track of view ``c`` that is person ``k`` at
@@ -45,10 +47,11 @@ import torch
 from scipy.ndimage import uniform_filter1d
 
 from flex.fit import align_scale_offset
-from synth.detector_sim import body_size_px
+from geometry.detections import body_size_px, weighted_rms_radius_px
+from geometry.triangulate import per_frame
 
 from .appearance import distance as app_distance
-from .triangulate import _per_frame
+from .tracking import appearance_disagreement, motion_disagreement
 
 #: joints below this confidence are no evidence
 MIN_CONF = 0.05
@@ -92,7 +95,7 @@ def state_assignment(bits: np.ndarray) -> np.ndarray:
 
 def hypotheses(C: int) -> np.ndarray:
     """The 2**(C-1) relative hypotheses of two people, (H, C, 2) assignments with view 0
-    kept, in :func:`eval.tracking.associate_views`'s order (view 1 varies slowest)."""
+    kept, in :func:`flex.people.tracking.associate_views`'s order (view 1 varies slowest)."""
     out = [np.array([(0, 1)] + [p for p in perms]) for perms in itertools.product(((0, 1), (1, 0)), repeat=C - 1)]
     return np.stack(out)
 
@@ -233,9 +236,7 @@ def flex_frame_residual(model, kp: np.ndarray) -> np.ndarray:
     res, _ = align_scale_offset(torch.from_numpy(out.joints3d[..., :2]), torch.from_numpy(xy.astype(float)),
                                 torch.from_numpy(w.astype(float)))
     r = np.linalg.norm(res.numpy(), axis=-1)  # (C, T, 17)
-    wsum = np.maximum(w.sum(-1), 1e-9)
-    x0 = xy - (xy * w[..., None]).sum(-2, keepdims=True) / wsum[..., None, None]
-    size = np.sqrt((w * (x0 ** 2).sum(-1)).sum(-1) / wsum)  # (C, T) 2D body size
+    size = weighted_rms_radius_px(xy, w)  # (C, T) 2D body size
     return (w * r).sum(-1) / np.maximum(size, 1e-6)
 
 
@@ -324,9 +325,9 @@ def epipolar_evidence(tracks_per_view, cams: dict, truncate: float = EPIPOLAR_TR
     point by far less than the truncation)."""
     kp, ok = _points(tracks_per_view)
     C, T = kp.shape[1], kp.shape[2]
-    K = _per_frame(cams["K"], C, T, (3, 3))
-    R = _per_frame(cams["R"], C, T, (3, 3))
-    tt = _per_frame(cams["t"], C, T, (3,))
+    K = per_frame(cams["K"], C, T, (3, 3))
+    R = per_frame(cams["R"], C, T, (3, 3))
+    tt = per_frame(cams["t"], C, T, (3,))
     Kinv = np.linalg.inv(K)
     size = body_size_px(np.where(ok[..., None], kp[..., :2], np.nan))  # (n, C, T) px
     D = np.zeros((C, C, 2, T))
@@ -391,7 +392,7 @@ APPEARANCE_HALF_WINDOW = 12
 
 def appearance_evidence(feats_per_view) -> np.ndarray:
     """Camera-free appearance evidence (H, T), where the detector read the pixels
-    (:mod:`eval.appearance` descriptors per track, C arrays (2, T, F)): per view pair and
+    (:mod:`flex.people.appearance` descriptors per track, C arrays (2, T, F)): per view pair and
     pairing, the Hellinger distance of the paired tracks' descriptors in each frame,
     averaged over the people and over a short window (clothes look alike from every side).
     Frames without a descriptor count the sequence's median distance (no evidence)."""
@@ -420,7 +421,7 @@ def camera_free_evidence(model, tracks_per_view, feats_per_view=None, weights: d
     """The camera-free evidence FLEX's association uses: the standardised, weighted sum of
     FLEX's consistency (:func:`flex_evidence`), the self-calibrated epipolar cue
     (:func:`selfcal_evidence`) and, with ``feats_per_view`` (the tracks' appearance,
-    :func:`eval.tracking.track_features`), :func:`appearance_evidence`."""
+    :func:`flex.people.tracking.track_features`), :func:`appearance_evidence`."""
     ev = 0.0
     if weights.get("flex"):
         ev = ev + weights["flex"] * standardise(flex_evidence(model, tracks_per_view))
@@ -431,64 +432,35 @@ def camera_free_evidence(model, tracks_per_view, feats_per_view=None, weights: d
     return ev
 
 
-# --- scoring against the truth ---------------------------------------------------------------
-def track_truth(assigned_per_view, true_id_per_view, n_tracks: int) -> np.ndarray:
-    """(C, n, T) the true person of the detection each track holds (-1: none or a false
-    detection), from the trackers' ``assigned`` and :func:`eval.tracking.shuffle_people`'s
-    true ids."""
-    C = len(assigned_per_view)
-    T = np.asarray(assigned_per_view[0]).shape[1]
-    out = np.full((C, n_tracks, T), -1, np.int64)
-    for c in range(C):
-        a = np.asarray(assigned_per_view[c])
-        for k, t in zip(*np.nonzero(a >= 0)):
-            out[c, k, t] = int(np.asarray(true_id_per_view[c][t]).reshape(-1)[a[k, t]])
-    return out
+# --- the cues of the whole-sequence association (other numbers of people than two) -------
+def consistency_score(model, kp):
+    """How well one FLEX reconstruction explains every view it was built from: each view's
+    3D output projected with a weak-perspective camera fitted to that view's 2D (scale and
+    offset, least squares), the confidence-weighted residual relative to the 2D size
+    (:func:`flex_frame_residual`, summed over the view-frames) over the total confidence.
+    Lower is better; a wrong cross-view association cannot explain all
+    views at once."""
+    w = np.nan_to_num(kp[..., 2])
+    if not (w > 0).any():
+        return 0.0  # a hypothesised subject nobody detected: nothing to explain
+    return float(flex_frame_residual(model, kp).sum()) / max(float(w.sum()), 1e-9)
 
 
-def oracle_over_time(truth: np.ndarray, n_subjects: int) -> np.ndarray:
-    """The true association over time, (T, C, n): at each frame each view's tracks matched
-    to the true people they hold (a track holding nobody takes a person no track holds)."""
-    C, n, T = truth.shape
-    out = np.zeros((T, C, n_subjects), np.int64)
-    for t in range(T):
-        for c in range(C):
-            taken = {}
-            for k in range(n):
-                s = truth[c, k, t]
-                if 0 <= s < n_subjects and s not in taken:
-                    taken[s] = k
-            free_tracks = [k for k in range(n) if k not in taken.values()]
-            free_people = [s for s in range(n_subjects) if s not in taken]
-            taken.update(zip(free_people, free_tracks))
-            for s in range(n_subjects):
-                out[t, c, s] = taken.get(s, -1)
-    return out
-
-
-def score_over_time(assign: np.ndarray, truth: np.ndarray) -> dict:
-    """How right a per-frame association ``assign`` (T, C, n) is against the trackers' true
-    ids ``truth`` (C, n, T) (:func:`track_truth`). Its people are labelled arbitrarily, so
-    the labelling that agrees best over the sequence is used. Returns
-    ``frame_accuracy`` (share of the detected person-view-frames given to the right
-    person), ``view_accuracy`` (C,) the same per view, ``cross_view_accuracy`` (share of
-    views with at least ``VIEW_RIGHT`` of their person-view-frames right), ``labels`` (the
-    true person of each associated person) and ``truth_of_person`` (T, C, n)."""
-    T, C, n = assign.shape
-    t = np.arange(T)
-    got = np.stack([truth[c][assign[:, c], t[:, None]] for c in range(C)], axis=1)  # (T, C, n)
-    best, best_p = -1, None
-    for p in itertools.permutations(range(n)):
-        hit = int((got == np.array(p)[None, None]).sum())
-        if hit > best:
-            best, best_p = hit, p
-    valid = got >= 0
-    right = (got == np.array(best_p)[None, None]) & valid
-    per_view = right.sum((0, 2)) / np.maximum(valid.sum((0, 2)), 1)
-    return {"frame_accuracy": float(right.sum() / max(valid.sum(), 1)), "view_accuracy": per_view,
-            "cross_view_accuracy": float(np.mean(per_view >= VIEW_RIGHT)), "labels": list(best_p),
-            "truth_of_person": got}
-
-
-#: a view's association counts as right when this share of its person-view-frames is
-VIEW_RIGHT = 0.95
+def association_cues(model, subjects, subject_feats=None) -> tuple:
+    """The two cues the whole-sequence cross-view association weighs
+    (:func:`flex.people.tracking.associate_views` standardises each over the hypotheses):
+    FLEX's multi-view consistency (:func:`consistency_score`) and the model-free motion
+    agreement (:func:`flex.people.tracking.motion_disagreement`), summed over the
+    hypothesised subjects. On the 18-sequence occlusion dataset (specs/occlusion_stress.yaml)
+    with the simulated detector the association accuracy was 0.89 with consistency alone,
+    0.79 with motion alone and 0.89 combined (exact 2D: 0.88 / 0.90 / 0.96); consistency
+    fails on boxers, motion on walkers. With ``subject_feats`` (rendered views, a detector
+    that reads pixels) a third cue, :func:`flex.people.tracking.appearance_disagreement`
+    (clothes look alike from every view)."""
+    cons = sum(consistency_score(model, h) for h in subjects)
+    mot = [motion_disagreement(h) for h in subjects]
+    cues = (cons, (float(np.sum(mot)) if np.all(np.isfinite(mot)) else 0.0))
+    if subject_feats is not None:
+        app = [appearance_disagreement(f) for f in subject_feats]
+        cues += (float(np.sum(app)) if np.all(np.isfinite(app)) else 0.0,)
+    return cues

@@ -1,4 +1,5 @@
-"""3D pose metrics, one implementation for the evaluator and the benchmarks.
+"""3D pose metrics, one implementation for the evaluator, the benchmarks and the calibrated
+check of ``flex.video --calib`` (``flex.people.calibrated``).
 
 All inputs are root-relative joints ``(..., T, J, 3)`` in metres (one sequence per leading
 index); results are in millimetres unless stated. ``valid`` masks (..., T) (or (..., T, J))

@@ -2,12 +2,13 @@
 
 FLEX stays camera-free. Beside it, with the user's calibration (geometry.calibration):
 
-* **the calibrated reference**: a RANSAC triangulation (eval.triangulate.triangulate_ransac,
+* **the calibrated reference**: a RANSAC triangulation (geometry.triangulate.triangulate_ransac,
   distortion removed) of the same tracked 2D of each person, and its reprojection error
   (px, through the full camera model with distortion) per view and per person: how well the
   calibration and the 2D agree;
 * **FLEX vs the reference**, per view: MPJPE in each view's subject-centred frame with the
-  paper's one rescale per sequence to the reference's bone length (as eval.run scores FLEX),
+  paper's one rescale per sequence to the reference's bone length (geometry.metrics, as eval.run
+  scores FLEX),
   and PA-MPJPE; over the frames where FLEX used that view and the reference has the joint;
 * **a cross-view identity check**: in each view, the share of frames where a person's 2D lies
   closer to the reprojection of their own reference than to the other person's, and within
@@ -22,14 +23,11 @@ import warnings
 
 import numpy as np
 
+from geometry import metrics as M
 from geometry.calibration import Calibration
-from geometry.camera import project_points
-from geometry.detections import MIN_JOINTS
-from synth.detector_sim import body_size_px
-
-from . import metrics as M
-from .baselines import subject_truth
-from .triangulate import triangulate_ransac
+from geometry.camera import project_points, subject_truth
+from geometry.detections import MIN_JOINTS, body_size_px
+from geometry.triangulate import triangulate_ransac
 
 #: a view's 2D counts as its person's when the median joint distance to the reprojected
 #: reference is within this many 2D body sizes (eval.detection_error.MATCH_GATE, the same
@@ -96,7 +94,7 @@ def flex_vs_reference(joints3d, view_mask, X_ref, cal: Calibration, order) -> di
     t = np.broadcast_to(cal.t[order][:, None], (len(order), T, 3))
     have = np.isfinite(X_ref).all(-1).all(-1)  # (T,) the reference has every joint
     X_fill = np.where(have[:, None, None], X_ref, 0.0)
-    ref, _ = subject_truth(X_fill, R, t)
+    ref, _ = subject_truth(X_fill, R, t)  # the reference in each view's subject-centred frame, as FLEX predicts
     out = {"mpjpe_mm": [], "pa_mpjpe_mm": [], "frames": []}
     for k in range(len(order)):
         ok = np.asarray(view_mask[k], bool) & have
@@ -162,7 +160,7 @@ def compare(people, kps, cal: Calibration, video_names: list[str], video_sizes) 
         p["identity_consistent_share_per_view"] = s
     all_err = [p["reprojection_median_px"] for p in persons if p["reprojection_median_px"] is not None]
     return {"calibration": cal.source, "cameras": [cal.names[c] for c in order], "notes": notes,
-            "method": "RANSAC triangulation (eval.triangulate.triangulate_ransac) of the tracked 2D, distortion removed; "
+            "method": "RANSAC triangulation (geometry.triangulate.triangulate_ransac) of the tracked 2D, distortion removed; "
                       "FLEX scored per view in the subject-centred frame with the paper's bone rescale, and PA-MPJPE",
             "reprojection_median_px": round(float(np.mean(all_err)), 1) if all_err else None,
             "identity_gate_body_sizes": IDENTITY_GATE, "people": persons}, refs

@@ -1,22 +1,20 @@
-"""Tracking without identities: per-view nearest-pose tracking, identity metrics, and
-cross-view association of the tracks without cameras.
+"""Tracking without identities: per-view trackers and the cross-view association of their
+tracks without cameras (no ground truth read here).
 
-The simulated detector (:func:`synth.detector_sim.simulate_detections`) keeps identities
-(``kp[s]`` is subject ``s``); a real detector does not. This module removes them
-(:func:`shuffle_people`), re-creates them the way the FLEX paper does (a naive
-nearest-pose tracker per view, :func:`track_view`), measures how well that worked against
-the hidden true ids (:func:`identity_metrics`) and, for other numbers of people than two,
-decides which track of each view is which person for the whole sequence
-(:func:`associate_views`, scored by caller-supplied cues such as FLEX's multi-view
-consistency and :func:`motion_disagreement`; :func:`oracle_association` is the
-ground-truth ablation). Two people are associated per frame by :mod:`eval.association`.
+A real detector reports the people of each frame in no particular order. Each view is
+tracked alone, by the FLEX paper's naive nearest-pose rule (:func:`track_view`) or by the
+robust tracker (:func:`track_view_robust`: motion prediction, gates, re-identification by
+appearance); :func:`associate_views` then decides which track of each view is which person
+for the whole sequence (scored by caller-supplied cues such as FLEX's multi-view
+consistency and :func:`motion_disagreement`; ``flex.people.association.association_cues``).
+Two people are associated per frame by :mod:`flex.people.association`. Scoring all this
+against the true identities is the evaluator's (``eval.identity``).
 
 Data layout (C cameras, T frames, 17 H36M joints, keypoints ``x px, y px, confidence``;
 a missing joint has x = y = NaN and confidence 0, as in the detector's output):
 
 * ``dets[c][t]``: (N, 17, 3) float array, the N people detected in camera ``c`` at frame
-  ``t``, in random order (N may be 0: shape (0, 17, 3)).
-* ``true_id[c][t]``: (N,) int array, the hidden subject index of each of those rows.
+  ``t``, in any order (N may be 0: shape (0, 17, 3)).
 * ``tracks``: (n_tracks, T, 17, 3) per view; ``assigned``: (n_tracks, T) int, the row of
   ``dets[c][t]`` each track took at frame t, -1 for none.
 * an *assignment* (view-to-subject association): (C, n) int array, ``assignment[c, k]``
@@ -33,25 +31,15 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from geometry.detections import joint_spread_px, pelvis_distance_median_px, usable_joints
 from geometry.skeleton import N_JOINTS, PELVIS
-
-from geometry import detections as DET
 
 from .appearance import distance as app_distance
 from .appearance import median_descriptor
 from .appearance import merge as app_merge
 
-#: a person is kept as a detection only with at least this many confident joints
-#: (geometry.detections, the one definition)
-MIN_JOINTS = DET.MIN_JOINTS
-
 
 # --- helpers --------------------------------------------------------------------------------
-def _ok(kp: np.ndarray) -> np.ndarray:
-    """(..., 17, 3) -> (..., 17) bool: joint detected (confidence > 0, finite x, y)."""
-    return (kp[..., 2] > 0) & np.isfinite(kp[..., :2]).all(-1)
-
-
 def _empty_kp(shape) -> np.ndarray:
     out = np.full(tuple(shape) + (N_JOINTS, 3), np.nan)
     out[..., 2] = 0.0
@@ -69,7 +57,7 @@ def _as_frame(d, t) -> np.ndarray:
 
 def _pose_x(kp: np.ndarray) -> np.ndarray:
     """(N, 17, 3) -> (N,) horizontal position: pelvis x, else the mean x of detected joints."""
-    ok = _ok(kp)
+    ok = usable_joints(kp)
     with warnings.catch_warnings(), np.errstate(invalid="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
         mean_x = np.nanmean(np.where(ok, kp[..., 0], np.nan), axis=-1)
@@ -83,7 +71,7 @@ def pose_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     sharing no joint falls back to the distance between the centroids of their detected
     joints (inf if either has none).
     """
-    oa, ob = _ok(a), _ok(b)
+    oa, ob = usable_joints(a), usable_joints(b)
     both = oa[:, None] & ob[None]  # (n, m, 17)
     with np.errstate(invalid="ignore"):
         d = np.linalg.norm(a[:, None, :, :2] - b[None, :, :, :2], axis=-1)
@@ -98,60 +86,6 @@ def pose_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(n > 0, mean, cent)
 
 
-# --- 1. detections without identities ------------------------------------------------------
-def shuffle_people(kp, rng, min_joints: int = MIN_JOINTS, features=None, unmatched=None) -> tuple:
-    """Drop the identities of the detector's output.
-
-    Args:
-        kp: (S, C, T, 17, 3) detections with identities (``simulate_detections``).
-        rng: ``np.random.Generator`` (or a seed).
-        min_joints: a person is dropped from a frame of a view when fewer than this many
-            of its joints have confidence > 0 there (default 4).
-        features: optional (S, C, T, F) per-detection appearance (``eval.appearance``),
-            shuffled with the detections.
-        unmatched: optional (S, C, T) bool, detections that are nobody although the
-            detector labelled them ``s`` (``eval.detection_error.matches_person`` False):
-            they stay in ``dets`` (the tracker sees them) with true id -1, which
-            :func:`identity_metrics` scores as false positives, not as subject ``s``.
-
-    Returns:
-        ``(dets, true_id)``: lists of lists indexed ``[c][t]``; ``dets[c][t]`` is a
-        (N, 17, 3) float array of the detected people in random order, ``true_id[c][t]``
-        the (N,) int array of their hidden subject indices (``dets[c][t][i]`` is
-        ``kp[true_id[c][t][i], c, t]``, true id -1 where ``unmatched``); with ``features``,
-        ``(dets, true_id, feats)``, ``feats[c][t]`` (N, F) in the rows' order.
-    """
-    kp = np.asarray(kp, dtype=float)
-    if kp.ndim != 5 or kp.shape[-2:] != (N_JOINTS, 3):
-        raise ValueError(f"kp: expected (S, C, T, {N_JOINTS}, 3), got {kp.shape}")
-    if not isinstance(rng, np.random.Generator):
-        rng = np.random.default_rng(rng)
-    S, C, T = kp.shape[:3]
-    keep = _ok(kp).sum(-1) >= min_joints  # (S, C, T)
-    if features is not None:
-        features = np.asarray(features, dtype=float)
-        if features.shape[:3] != (S, C, T) or features.ndim != 4:
-            raise ValueError(f"features: expected ({S}, {C}, {T}, F) like kp, got {features.shape}")
-    if unmatched is not None:
-        unmatched = np.asarray(unmatched, dtype=bool)
-        if unmatched.shape != (S, C, T):
-            raise ValueError(f"unmatched: expected ({S}, {C}, {T}) like kp, got {unmatched.shape}")
-    dets, ids, feats = [], [], []
-    for c in range(C):
-        dc, ic, fc = [], [], []
-        for t in range(T):
-            s = np.flatnonzero(keep[:, c, t])
-            s = s[rng.permutation(len(s))]
-            dc.append(kp[s, c, t].copy())
-            ic.append(s.astype(np.int64) if unmatched is None else np.where(unmatched[s, c, t], -1, s).astype(np.int64))
-            if features is not None:
-                fc.append(features[s, c, t].copy())
-        dets.append(dc)
-        ids.append(ic)
-        feats.append(fc)
-    return (dets, ids) if features is None else (dets, ids, feats)
-
-
 def track_features(assigned: np.ndarray, feats_c: Sequence) -> np.ndarray:
     """(n_tracks, T) rows taken (:func:`track_view`) and a view's per-frame (N_t, F)
     descriptors -> (n_tracks, T, F) each track's descriptor per frame (NaN where none)."""
@@ -164,7 +98,7 @@ def track_features(assigned: np.ndarray, feats_c: Sequence) -> np.ndarray:
     return out
 
 
-# --- 2. the naive nearest-pose tracker -----------------------------------------------------
+# --- 1. the per-view trackers: the naive nearest-pose rule and the robust one ----------
 def track_view(dets_c: Sequence, n_tracks: int = 2, max_gap: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """The paper's naive nearest-pose tracker for one view.
 
@@ -179,7 +113,7 @@ def track_view(dets_c: Sequence, n_tracks: int = 2, max_gap: int = 10) -> tuple[
     Detections with no confident joint are ignored.
 
     Args:
-        dets_c: length-T sequence of (N_t, 17, 3) arrays (``dets[c]`` of :func:`shuffle_people`).
+        dets_c: length-T sequence of (N_t, 17, 3) arrays (one view's ``dets[c]``).
         n_tracks: number of tracks (people expected).
         max_gap: frames a track may miss and still be matched against its last pose.
 
@@ -199,7 +133,7 @@ def track_view(dets_c: Sequence, n_tracks: int = 2, max_gap: int = 10) -> tuple[
     last_t = np.full(n_tracks, -1, dtype=np.int64)  # -1: never started
     for t in range(T):
         d = _as_frame(dets_c[t], t)
-        usable = np.flatnonzero(_ok(d).any(-1)) if len(d) else np.zeros(0, np.int64)
+        usable = np.flatnonzero(usable_joints(d).any(-1)) if len(d) else np.zeros(0, np.int64)
         live = np.flatnonzero((last_t >= 0) & (t - last_t - 1 <= max_gap))
         taken: dict[int, int] = {}
         if len(live) and len(usable):
@@ -228,9 +162,10 @@ class RobustTracking:
     sequences x 4 views: naive rule 14, worst view 10; these defaults 8, worst view 4; scored
     as since 2026-12-18, false detections as false positives: naive 8 / 4, robust 4 / 4).
 
-    Costs are relative: pose distance (px) over the track's 2D body size (its median
-    joint-to-centroid distance x 4, ~ the body's height), appearance as the Hellinger
-    distance of :mod:`eval.appearance` descriptors in [0, 1]."""
+    Costs are relative: pose distance (px) over the track's 2D body size
+    (:func:`geometry.detections.joint_spread_px`: its median joint-to-centroid distance x 4,
+    ~ the body's height), appearance as the Hellinger
+    distance of :mod:`flex.people.appearance` descriptors in [0, 1]."""
 
     #: a detection farther than this (body sizes, from the track's predicted pose) cannot
     #: continue the track ...
@@ -250,18 +185,8 @@ class RobustTracking:
     motion: bool = True
 
 
-def _body_scale(kp: np.ndarray) -> float:
-    """2D size of one pose (17, 3) in px: 4 x the median distance of its detected joints to
-    their centroid (~ the height of a standing body); NaN with fewer than 3 joints."""
-    ok = _ok(kp)
-    if ok.sum() < 3:
-        return float("nan")
-    xy = kp[ok, :2]
-    return 4.0 * float(np.median(np.linalg.norm(xy - xy.mean(0), axis=-1)))
-
-
 def _centroid(kp: np.ndarray) -> np.ndarray:
-    ok = _ok(kp)
+    ok = usable_joints(kp)
     return kp[ok, :2].mean(0) if ok.any() else np.full(2, np.nan)
 
 
@@ -315,7 +240,7 @@ def track_view_robust(dets_c: Sequence, feats_c: Sequence | None = None, n_track
             f = np.asarray(feats_c[t], dtype=float).reshape(len(d), -1)
             if app is None:
                 app = np.full((n_tracks, f.shape[1]), np.nan)
-        usable = np.flatnonzero(_ok(d).any(-1)) if len(d) else np.zeros(0, np.int64)
+        usable = np.flatnonzero(usable_joints(d).any(-1)) if len(d) else np.zeros(0, np.int64)
         started = np.flatnonzero(last_t >= 0)
         taken: dict[int, int] = {}
         if len(started) and len(usable):
@@ -367,7 +292,7 @@ def track_view_robust(dets_c: Sequence, feats_c: Sequence | None = None, n_track
                     vel[k] = 0.5 * vel[k] + 0.5 * v
             else:
                 vel[k] = 0.0
-            sc = _body_scale(d[j])
+            sc = joint_spread_px(d[j])
             if np.isfinite(sc):
                 scale[k] = sc if not np.isfinite(scale[k]) else 0.7 * scale[k] + 0.3 * sc
             if f is not None:
@@ -390,113 +315,18 @@ def appearance_disagreement(subject_feats: np.ndarray) -> float:
     return float(np.mean(vals)) if vals else float("nan")
 
 
-# --- 3. identity metrics -------------------------------------------------------------------
-#: motmetrics metric name -> key of :func:`identity_metrics`'s dict
-_MM_METRICS = {
-    "num_switches": "id_switches",
-    "idf1": "idf1",
-    "idp": "idp",
-    "idr": "idr",
-    "idtp": "idtp",
-    "idfp": "idfp",
-    "idfn": "idfn",
-    "mota": "mota",
-    "num_objects": "num_objects",
-    "num_predictions": "num_predictions",
-    "num_matches": "num_matches",
-    "num_misses": "num_misses",
-    "num_false_positives": "num_false_positives",
-    "num_fragmentations": "num_fragmentations",
-}
-
-
 def track_views(dets, feats=None, n_tracks: int = 2, robust: "RobustTracking | None" = None) -> list[tuple]:
     """Every view tracked alone: ``[(tracks, assigned)]`` per view (``dets[c]``, ``feats[c]``
-    of :func:`shuffle_people`) by :func:`track_view_robust` with ``robust``'s settings, or by
-    the naive :func:`track_view` where ``robust`` is None."""
+    per view, as the detector gives them) by :func:`track_view_robust` with ``robust``'s
+    settings, or by the naive :func:`track_view` where ``robust`` is None."""
     if robust is None:
         return [track_view(d, n_tracks=n_tracks) for d in dets]
     return [track_view_robust(d, None if feats is None else feats[c], n_tracks=n_tracks, cfg=robust)
             for c, d in enumerate(dets)]
 
 
-def _accumulate(assigned, true_id):
-    """motmetrics accumulator of one view's tracking (:func:`identity_metrics`)."""
-    # lazy: motmetrics pulls in pandas, ~1 s on top of eval.run's imports (-X importtime), which
-    # `eval.run --help`, its input errors and flex.video (it never scores identities) do not need
-    import motmetrics as mm
-
-    assigned = np.asarray(assigned)
-    if assigned.ndim != 2:
-        raise ValueError(f"assigned: expected (n_tracks, T), got {assigned.shape}")
-    n_tracks, T = assigned.shape
-    if len(true_id) != T:
-        raise ValueError(f"true_id: expected {T} frames (assigned's T), got {len(true_id)}")
-    acc = mm.MOTAccumulator(auto_id=True)
-    for t in range(T):
-        ids = np.asarray(true_id[t], dtype=np.int64).reshape(-1)
-        hyps = np.flatnonzero(assigned[:, t] >= 0)
-        if np.any(assigned[hyps, t] >= len(ids)):
-            raise ValueError(f"assigned[:, {t}] refers to a detection beyond the {len(ids)} of true_id[{t}]")
-        gts = np.unique(ids[ids >= 0])
-        dist = np.full((len(gts), len(hyps)), np.nan)
-        for h, k in enumerate(hyps):
-            if ids[assigned[k, t]] >= 0:
-                dist[np.searchsorted(gts, ids[assigned[k, t]]), h] = 0.0
-        acc.update(gts.tolist(), hyps.tolist(), dist)
-    return acc
-
-
-def switch_frames(assigned, true_id) -> list[int]:
-    """The frames of the ID switches :func:`identity_metrics` counts (one entry per switch,
-    motmetrics' SWITCH events), to look them up in the overlay videos."""
-    ev = _accumulate(assigned, true_id).mot_events
-    return [int(f) for f in ev[ev["Type"] == "SWITCH"].index.get_level_values("FrameId")]
-
-
-def identity_metrics(assigned, true_id) -> dict:
-    """Identity metrics of one view's tracking against the hidden true ids (``motmetrics``).
-
-    The ground-truth objects of frame t are the detected people ``true_id[t]`` (a person
-    :func:`shuffle_people` dropped is not an object: this measures the association of the
-    detections, not detection recall); the hypotheses are the tracks with a detection at
-    t, and a track matches exactly the true identity of the detection it took. A detection
-    of true id -1 (a false detection, :func:`shuffle_people`'s ``unmatched``) is no object:
-    the track that took it scores a false positive, no identity's switch.
-
-    Args:
-        assigned: (n_tracks, T) int from :func:`track_view` (-1: none).
-        true_id: length-T sequence of (N_t,) int arrays (``true_id[c]`` of :func:`shuffle_people`).
-
-    Returns:
-        dict of floats/ints: ``id_switches`` (CLEAR-MOT: a true identity's matched track
-        differs from the one it was last matched to), ``idf1`` (Ristani et al. 2016:
-        optimal one-to-one track <-> identity matching over the whole sequence,
-        2 IDTP / (2 IDTP + IDFP + IDFN)), ``idp``, ``idr``, ``idtp``, ``idfp``, ``idfn``,
-        ``mota`` (1 - (misses + false positives + switches) / objects),
-        ``num_objects`` (true detections), ``num_predictions`` (track detections),
-        ``num_matches`` (all matched identity-track pairs, switches included:
-        ``num_objects - num_misses``), ``num_misses``, ``num_false_positives``,
-        ``num_fragmentations``.
-    """
-    import motmetrics as mm  # lazy, as in _accumulate
-
-    acc = _accumulate(assigned, true_id)
-    mh = mm.metrics.create()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # pandas deprecation chatter
-        summary = mh.compute(acc, metrics=list(_MM_METRICS), name="view")
-    out = {}
-    for name, key in _MM_METRICS.items():
-        v = summary[name].iloc[0]
-        out[key] = float(v) if name in ("idf1", "idp", "idr", "mota") else int(round(float(v)))
-    # motmetrics counts a matched pair whose track changed as a SWITCH, not a MATCH
-    out["num_matches"] += out["id_switches"]
-    return out
-
-
-# --- 4. cross-view association -------------------------------------------------------------
-def _check_views(tracks_per_view) -> tuple[list[np.ndarray], int]:
+# --- 2. cross-view association -------------------------------------------------------------
+def check_views(tracks_per_view) -> tuple[list[np.ndarray], int]:
     views = [np.asarray(v, dtype=float) for v in tracks_per_view]
     if not views:
         raise ValueError("tracks_per_view: expected at least one view")
@@ -507,7 +337,7 @@ def _check_views(tracks_per_view) -> tuple[list[np.ndarray], int]:
     return views, n
 
 
-def _stack(views: list[np.ndarray], assignment: np.ndarray) -> list[np.ndarray]:
+def stack_views(views: list[np.ndarray], assignment: np.ndarray) -> list[np.ndarray]:
     """Per subject k: the (C, T, ...) stack of track ``assignment[c, k]`` of each view
     (keypoints (n, T, 17, 3) -> (C, T, 17, 3); features (n, T, F) -> (C, T, F))."""
     C, n = assignment.shape
@@ -551,7 +381,7 @@ def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[..., f
         list of n arrays (C, T, 17, 3), one per subject (subject k is view 0's track k);
         with ``return_assignment``, ``(subjects, assignment)``.
     """
-    views, n = _check_views(tracks_per_view)
+    views, n = check_views(tracks_per_view)
     C = len(views)
     n_hyp = math.factorial(n) ** (C - 1)
     if n_hyp > 100_000:
@@ -560,9 +390,9 @@ def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[..., f
     for perms in itertools.product(itertools.permutations(range(n)), repeat=C - 1):
         assignment = np.array([tuple(range(n))] + list(perms), dtype=np.int64).reshape(C, n)
         hyps.append(assignment)
-        args = (_stack(views, assignment),)
+        args = (stack_views(views, assignment),)
         if features_per_view is not None:
-            args += (_stack(features_per_view, assignment),)
+            args += (stack_views(features_per_view, assignment),)
         scores.append(np.atleast_1d(np.asarray(score_fn(*args), dtype=float)))
     S = np.stack(scores)  # (n_hyp, n_cues)
     ok = np.isfinite(S).all(1)
@@ -576,14 +406,15 @@ def associate_views(tracks_per_view: list[np.ndarray], score_fn: Callable[..., f
         total = S[:, 0]
     total = np.where(ok, total, np.inf)
     best = hyps[int(np.argmin(total))]
-    subjects = _stack(views, best)
+    subjects = stack_views(views, best)
     return (subjects, best) if return_assignment else subjects
 
 
 def motion_disagreement(subject_kp: np.ndarray, min_frames: int = 5) -> float:
     """Camera-free cue that two views' tracks are the same person: their 2D motion happens
     at the same moments. Per view, each joint's root-relative 2D speed per frame divided by
-    the track's median 2D body size (so zoom and distance drop out); for every view pair
+    the track's median 2D body size (:func:`geometry.detections.pelvis_distance_median_px`,
+    so zoom and distance drop out); for every view pair
     and joint, the Pearson correlation of those speed series over the frames both views
     detect. Returns minus the frame-weighted mean correlation (lower = more alike; NaN if
     no pair has ``min_frames`` common frames). Two people rarely move at the same moments
@@ -601,7 +432,7 @@ def motion_disagreement(subject_kp: np.ndarray, min_frames: int = 5) -> float:
         rel = xy - xy[:, PELVIS:PELVIS + 1]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN tracks give NaN, handled below
-            size = np.nanmedian(np.linalg.norm(rel[:, 1:], axis=-1))
+            size = pelvis_distance_median_px(xy)
         prof.append(np.linalg.norm(np.diff(rel, axis=0), axis=-1) / (size if size > 0 else np.nan))  # (T-1, 17)
     tot, n = 0.0, 0
     for a in range(C):
@@ -617,66 +448,3 @@ def motion_disagreement(subject_kp: np.ndarray, min_frames: int = 5) -> float:
                     tot += float((x * y).sum() / den) * int(m.sum())
                     n += int(m.sum())
     return -tot / n if n else float("nan")
-
-
-def oracle_association(tracks_per_view: list[np.ndarray], assigned_per_view: Sequence,
-                       true_id_per_view: Sequence, n_subjects: int | None = None,
-                       return_assignment: bool = False):
-    """Ground-truth association, for ablation: each view's tracks are matched one-to-one
-    to the true subjects maximising the number of frames in which the track's detection
-    has that subject's true id (Hungarian on the track x subject count matrix: the
-    per-track majority of assigned true ids whenever that is one-to-one).
-
-    Args:
-        tracks_per_view: C arrays (n, T, 17, 3).
-        assigned_per_view: C arrays (n, T) int (:func:`track_view`).
-        true_id_per_view: C sequences of T (N_t,) int arrays (``true_id`` of
-            :func:`shuffle_people`).
-        n_subjects: number of subjects (default n, the tracks per view); true ids are
-            0..n_subjects-1.
-        return_assignment: also return the (C, n_subjects) assignment (-1: no track).
-
-    Returns:
-        list of n_subjects arrays (C, T, 17, 3), subject k = true subject k (missing
-        where a view has no track for it); with ``return_assignment``,
-        ``(subjects, assignment)``.
-    """
-    views, n = _check_views(tracks_per_view)
-    C = len(views)
-    S = n if n_subjects is None else int(n_subjects)
-    if len(assigned_per_view) != C or len(true_id_per_view) != C:
-        raise ValueError(f"oracle_association: expected {C} views of assigned and true ids")
-    assignment = np.full((C, S), -1, dtype=np.int64)
-    for c in range(C):
-        a = np.asarray(assigned_per_view[c])
-        counts = np.zeros((n, S), dtype=np.int64)
-        for k, t in zip(*np.nonzero(a >= 0)):
-            s = int(np.asarray(true_id_per_view[c][t]).reshape(-1)[a[k, t]])
-            if 0 <= s < S:
-                counts[k, s] += 1
-        r, s = linear_sum_assignment(-counts)
-        assignment[c, s] = r
-    subjects = _stack(views, assignment)
-    return (subjects, assignment) if return_assignment else subjects
-
-
-def association_accuracy(chosen, oracle) -> float:
-    """Share of views whose track-to-subject assignment equals the oracle's.
-
-    ``chosen`` and ``oracle`` are (C, n) assignments (``return_assignment=True`` of
-    :func:`associate_views` / :func:`oracle_association`). The subject labels of
-    ``chosen`` are arbitrary (view 0's track k is subject k), so the global relabelling
-    of its subjects that agrees best with the oracle is used; a view counts when all its
-    n entries agree. (View 0 then agrees by construction whenever the oracle's view 0 is
-    a permutation, so with 2 views the result is 1 or 0.5.)
-    """
-    a, b = np.asarray(chosen), np.asarray(oracle)
-    if a.shape != b.shape or a.ndim != 2:
-        raise ValueError(f"association_accuracy: expected two (C, n) assignments, got {a.shape} and {b.shape}")
-    C, n = a.shape
-    if C == 0:
-        return float("nan")
-    best = 0
-    for p in itertools.permutations(range(n)):
-        best = max(best, int(np.all(a[:, list(p)] == b, axis=1).sum()))
-    return best / C
