@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from geometry.camera import camera_to_subject, subject_frame_rotation
+from geometry.camera import camera_to_subject, subject_frame_rotation, world_to_cam
 from geometry.progress import progress_bar
 from geometry.rotations import matrix_to_quat, quat_to_matrix
 
@@ -195,7 +195,7 @@ def sample_window(ps: PoolSequence, rng: np.random.Generator, window: int, n_vie
     kp = kp_all[s]
     X = ps.joints3d[s, sl]  # (W, 17, 3)
     R, tt, K = ps.R[v, sl], ps.t[v, sl], ps.K[v, sl]  # (V, W, ...)
-    Xc = np.einsum("vwij,wnj->vwni", R, X) + tt[:, :, None, :]
+    Xc = world_to_cam(X[None], R, tt)
     root_cam = Xc[:, :, 0].copy()
     joints_cam = Xc - root_cam[:, :, None]
     G0 = quat_to_matrix(ps.rotations[s, sl, 0])  # (W, 3, 3) root orientation in the world

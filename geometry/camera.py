@@ -142,7 +142,7 @@ def subject_to_camera(points_subj, R_subj):
 
 def world_to_camera_root_relative(X_world, R, t):
     """World joints (T, 17, 3) -> root-relative joints (C, T, 17, 3) in each camera frame."""
-    Xc = np.einsum("ctij,tnj->ctni", R, X_world) + t[:, :, None, :]
+    Xc = world_to_cam(np.asarray(X_world, float)[None], R, t)
     return Xc - Xc[:, :, :1]
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d, minimum_filter1d
 from scipy.spatial.transform import Rotation
 
-from geometry.camera import camera_centre, intrinsics, look_at, project_points
+from geometry.camera import camera_centre, intrinsics, look_at, project_points, world_to_cam
 from geometry.skeleton import N_JOINTS, PELVIS
 
 from .limits import MAX_CAMS, MIN_CAMS
@@ -290,7 +290,7 @@ def _enforce_clearance(c, pair_centre, joints, az0, fixed, sigma):
 def _fit_focal(image_wh, R, t, joints, fill, sigma, f_lo, f_hi):
     """(T,) focal px so all padded joints (T, M, 3) lie within ``fill`` of the half-image."""
     W, H = image_wh
-    Xc = np.einsum("tij,tmj->tmi", R, joints) + t[:, None]
+    Xc = world_to_cam(joints, R, t)
     z = np.maximum(Xc[..., 2], 0.05)
     ex = ((np.abs(Xc[..., 0]) + BODY_PAD_M) / z).max(-1)
     ey = ((np.abs(Xc[..., 1]) + BODY_PAD_M) / z).max(-1)

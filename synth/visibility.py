@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from geometry.camera import camera_centre, project_points
+from geometry.camera import camera_centre, project_points, world_to_cam
 from geometry.skeleton import N_JOINTS
 from synth.body import SEGMENT_JOINTS
 
@@ -146,7 +146,7 @@ def _in_frame(joints, K, R, t, dist, width, height):
     # OpenCV's radial polynomial folds back beyond its first turning point, so a point far
     # outside the field of view can land inside the image; refuse points past it.
     if np.any(dist[:, [0, 1, 4]]):
-        Xc = np.einsum("ctij,tnj->ctni", R, joints) + t[:, :, None, :]
+        Xc = world_to_cam(np.asarray(joints, float)[None], R, t)
         with np.errstate(divide="ignore", invalid="ignore"):
             r2 = (Xc[..., 0] ** 2 + Xc[..., 1] ** 2) / (Xc[..., 2] ** 2)
         k1, k2, k3 = (dist[:, i, None, None] for i in (0, 1, 4))
