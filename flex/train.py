@@ -7,8 +7,9 @@ BVH clips from --bvh-dir retarget onto random bodies), refreshed as training goe
 batch takes windows of one subject seen by a random subset of 1-6 moving cameras in random
 order, with simulated-detector 2D (synth.detector_sim) or exact 2D. Validation: a fixed
 held-out set (seeds >= 10,000, never used for training; held-out BVH files), MPJPE logged
-at every checkpoint. Checkpoints are resumable (--resume). This entry point is the one
-place in flex/ that imports synth/ (it needs the generator); the model itself does not.
+at every checkpoint. Checkpoints are resumable (--resume). This entry point and
+flex.prepare_gpu (the same data drawn ahead for flex.train_gpu) are the places in flex/ that
+import synth/ (they need the generator); the model and flex.step's training step do not.
 """
 from __future__ import annotations
 
@@ -23,42 +24,17 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from geometry.files import atomic_file
 from geometry.progress import progress_bar
-from geometry.skeleton import bone_rescale_factor
 from synth.motion.library import SCENES
 
-from .losses import LossWeights, discriminator_loss, generator_losses
-from .model import Flex, FlexConfig, JointDiscriminators, is_grown_layer
-from .normalize import normalize_views
+from .losses import LossWeights
+from .model import Flex, FlexConfig, JointDiscriminators
 from .data import Pool, generate, sample_window, split_real_clips
-from .weights import EXPORT_FORMAT, WeightsError, first_line, float_state, plain, read
+from .step import (check_device, export_weights, forward_batch, init_from, lr_factor,  # noqa: F401 (re-exported)
+                   mpjpe_scaled_mm, save_checkpoint, set_lr, to_torch, train_step)
+from .weights import WeightsError, first_line, read
 
 VAL_SEED0 = 10_000
-
-
-def to_torch(batch: dict, device="cpu") -> dict:
-    return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
-
-
-def forward_batch(model, batch):
-    """Normalise the batch's 2D and run the generator. Returns (raw output, normalisation)."""
-    nv = normalize_views(batch["kp"])
-    out = model(nv["x"], nv["log_size"], nv["view_mask"])
-    return out, nv
-
-
-def mpjpe_scaled_mm(pred, gt, mask):
-    """Paper-style MPJPE (mm) with the evaluator's rescale (``geometry.skeleton.
-    bone_rescale_factor``): one factor per batch item over its valid (view, frame) pairs.
-    pred/gt (B, K, T, 17, 3), mask (B, K, T). Returns (rescaled, metric) means over the mask."""
-    p, g = pred.detach().cpu().double().numpy(), gt.detach().cpu().double().numpy()
-    m = mask.detach().cpu().numpy().astype(bool)
-    B = p.shape[0]
-    k = bone_rescale_factor(p.reshape(B, -1, 17, 3), g.reshape(B, -1, 17, 3), m.reshape(B, -1))
-    e = np.linalg.norm(p * k[:, None, None, None, None] - g, axis=-1).mean(-1)
-    e_raw = np.linalg.norm(p - g, axis=-1).mean(-1)
-    return float(1000 * e[m].mean()), float(1000 * e_raw[m].mean())
 
 
 def build_val_set(window: int, bvh_held=(), n_views=(1, 4)):
@@ -100,57 +76,10 @@ def validate(model, val_items, device="cpu") -> dict:
     return {k: float(np.mean(v)) for k, v in res.items()}
 
 
-def save_checkpoint(path, model, disc, opt_g, opt_d, step, cfg, weights, history, args, sched_start=0):
-
-    with atomic_file(path) as f:
-        torch.save({"model": model.state_dict(), "disc": disc.state_dict(), "opt_g": opt_g.state_dict(),
-                    "opt_d": opt_d.state_dict(), "step": step, "config": plain(cfg.to_dict()),
-                    "weights": plain(weights.to_dict()), "history": plain(history), "args": plain(vars(args)),
-                    "sched_start": sched_start}, f)
-
-
-def init_from(model, disc, path) -> dict:
-    """Start a run from another run's weights (an exported file or a checkpoint), where
-    ``model`` may add layers that start as the identity (view mixing, extra fusion blocks):
-    those are the only weights allowed to be missing. The discriminator comes along when the
-    file holds one. Returns the file's dict. Raises WeightsError (one line) otherwise."""
-    st = read(path, "weights")
-    try:
-        missing, unexpected = model.load_state_dict(float_state(st), strict=False)
-        other = sorted(k for k in missing if not is_grown_layer(k)) + sorted(unexpected)
-        detail = f"{len(other)} weights do not match, e.g. {other[0]}" if other else None
-    except RuntimeError as e:  # shapes differ (another --width): torch raises even when not strict
-        detail = next((ln.strip() for ln in str(e).splitlines() if "size mismatch" in ln), first_line(e))
-    if detail:
-        raise WeightsError(f"{path} does not fit this network (--width / layers differ): {detail}")
-    if "disc" in st:
-        disc.load_state_dict(st["disc"])
-    return st
-
-
-def export_weights(path, model, cfg, facts):
-    """The shipped file: generator weights (fp16 to stay small), config and training facts."""
-    state = {k: (v.half() if v.is_floating_point() else v).cpu() for k, v in model.state_dict().items()}
-
-    with atomic_file(path) as f:
-        torch.save({"format": EXPORT_FORMAT, "config": plain(cfg.to_dict()), "state_dict": state, "facts": plain(facts)}, f)
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m flex.train", description=__doc__.split("\n")[0])
-    p.add_argument("--steps", type=int, default=6000, help="generator updates (default 6000)")
+def add_data_args(p: argparse.ArgumentParser):
+    """The flags that say what training data is drawn (shared with flex.prepare_gpu)."""
     p.add_argument("--batch", type=int, default=16, help="windows per batch (default 16)")
     p.add_argument("--window", type=int, default=48, help="frames per window (default 48)")
-    p.add_argument("--width", type=int, default=FlexConfig.width, help="network width W (default 128)")
-    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3, cosine decay)")
-    p.add_argument("--dropout", type=float, default=FlexConfig.dropout, help="dropout after temporal convolutions (default 0.25, the paper's)")
-    p.add_argument("--view-mixing", action="store_true",
-                   help="early fusion: F_Q / F_S convolutions also see the mean of all views (see flex.model.FlexConfig)")
-    p.add_argument("--fusion-blocks", type=int, default=FlexConfig.fusion_blocks,
-                   help="temporal blocks in F_Q / F_S before the attention over views (default 1)")
-    p.add_argument("--init-from", default=None,
-                   help="start from these weights (exported file or checkpoint; layers this network adds start as "
-                        "the identity), with fresh optimisers and step 0")
     p.add_argument("--pool", type=int, default=120, help="sequences in the data pool (default 120)")
     p.add_argument("--refresh-every", type=int, default=10, help="replace one pool sequence every N steps")
     p.add_argument("--bvh-dir", default=None,
@@ -161,16 +90,9 @@ def main(argv=None) -> int:
     p.add_argument("--second-clip", type=float, default=0.0,
                    help="of those, the share whose subject 1 performs another real clip too (captured pairs "
                         "always come as pairs; default 0)")
-    p.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
-    p.add_argument("--val-every", type=int, default=500, help="validate + checkpoint every N steps")
-    p.add_argument("--out", default="runs/flex", help="checkpoint folder (default runs/flex)")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--rig-knobs", action="store_true",
                    help="half the pool sequences get random occlusion knobs of the camera rig (high/loose to "
                         "eye-level/tight framing, on or off the pair axis), as the occlusion bands use")
-    p.add_argument("--restart-lr", action="store_true",
-                   help="with --resume: run a fresh cosine schedule from the resumed step to --steps (fine-tuning)")
-    p.add_argument("--export", default=None, help="write the final generator weights here (e.g. assets/flex_default.pt)")
     p.add_argument("--studio-share", type=float, default=0.0,
                    help="share of the pool filmed by a lab's static rig (high cameras looking down, landscape or "
                         "portrait frames; synth.cameras.studio_rig), default 0")
@@ -179,23 +101,56 @@ def main(argv=None) -> int:
     p.add_argument("--noise-profile", default="ideal",
                    help="simulated detector profile of the training 2D: ideal (the shipped weights') or calibrated (fitted to BlazePose)")
     p.add_argument("--seed", type=int, default=0)
+
+
+def check_data_args(args) -> str | None:
+    """The first problem with the data flags (one line), or None."""
+    for name in ("studio_share", "human_share", "real_share", "second_clip"):
+        if not 0.0 <= getattr(args, name) <= 1.0:
+            return f"--{name.replace('_', '-')} must be in [0, 1], got {getattr(args, name)}"
+    return None
+
+
+def make_pool(args, bvh_files, step: int = 0, progress: bool = True, **kw) -> Pool:
+    """The data pool of a run with these data flags, as it is at ``step`` (its seed)."""
+    return Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_files,
+                p_bvh=args.real_share, p_second=args.second_clip, min_frames=args.window + 8,
+                rig_knobs=args.rig_knobs, human_share=args.human_share, noise_profile=args.noise_profile,
+                studio_share=args.studio_share, progress=progress, **kw)
+
+
+def draw_batch(pool: Pool, rng: np.random.Generator, batch: int, window: int) -> dict:
+    """One training batch (numpy): ``batch`` windows seen by one random number of views, 1-6."""
+    n_views = int(rng.integers(1, 7))
+    return pool.batch(batch, window, n_views)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m flex.train", description=__doc__.split("\n")[0])
+    p.add_argument("--steps", type=int, default=6000, help="generator updates (default 6000)")
+    add_data_args(p)
+    p.add_argument("--width", type=int, default=FlexConfig.width, help="network width W (default 128)")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3, cosine decay)")
+    p.add_argument("--dropout", type=float, default=FlexConfig.dropout, help="dropout after temporal convolutions (default 0.25, the paper's)")
+    p.add_argument("--view-mixing", action="store_true",
+                   help="early fusion: F_Q / F_S convolutions also see the mean of all views (see flex.model.FlexConfig)")
+    p.add_argument("--fusion-blocks", type=int, default=FlexConfig.fusion_blocks,
+                   help="temporal blocks in F_Q / F_S before the attention over views (default 1)")
+    p.add_argument("--init-from", default=None,
+                   help="start from these weights (exported file or checkpoint; layers this network adds start as "
+                        "the identity), with fresh optimisers and step 0")
+    p.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
+    p.add_argument("--val-every", type=int, default=500, help="validate + checkpoint every N steps")
+    p.add_argument("--out", default="runs/flex", help="checkpoint folder (default runs/flex)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--restart-lr", action="store_true",
+                   help="with --resume: run a fresh cosine schedule from the resumed step to --steps (fine-tuning)")
+    p.add_argument("--export", default=None, help="write the final generator weights here (e.g. assets/flex_default.pt)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
     args = p.parse_args(argv)
-    if not 0.0 <= args.studio_share <= 1.0:
-        print(f"error: --studio-share must be in [0, 1], got {args.studio_share}", file=sys.stderr)
-        return 2
-    if not 0.0 <= args.human_share <= 1.0:
-        print(f"error: --human-share must be in [0, 1], got {args.human_share}", file=sys.stderr)
-        return 2
-    for name in ("real_share", "second_clip"):
-        if not 0.0 <= getattr(args, name) <= 1.0:
-            print(f"error: --{name.replace('_', '-')} must be in [0, 1], got {getattr(args, name)}", file=sys.stderr)
-            return 2
-    if args.device not in ("cpu", "cuda") and not args.device.startswith("cuda:"):
-        print(f"error: --device must be cpu, cuda or cuda:N, got {args.device!r}", file=sys.stderr)
-        return 2
-    if args.device != "cpu" and not torch.cuda.is_available():
-        print(f"error: --device {args.device}: torch sees no CUDA device here (torch {torch.__version__})", file=sys.stderr)
+    problem = check_data_args(args) or check_device(args.device)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     if args.steps < 1 or args.batch < 1 or args.window < 16:
         print("error: --steps and --batch must be >= 1 and --window >= 16", file=sys.stderr)
@@ -257,13 +212,9 @@ def main(argv=None) -> int:
     s0 = step if args.restart_lr else sched_start  # where the cosine schedule starts
 
     def sched(s: int) -> float:
-        frac = min(max(s - s0, 0), args.steps - s0) / max(args.steps - s0, 1)
-        return 0.5 * (1 + np.cos(np.pi * frac)) * 0.95 + 0.05
+        return lr_factor(min(max(s - s0, 0), args.steps - s0) / max(args.steps - s0, 1))
 
-    pool = Pool(args.pool, n_frames=max(150, args.window * 3), seed=args.seed + step, bvh_files=bvh_train,
-                p_bvh=args.real_share, p_second=args.second_clip, min_frames=args.window + 8,
-                rig_knobs=args.rig_knobs, human_share=args.human_share, noise_profile=args.noise_profile,
-                studio_share=args.studio_share)
+    pool = make_pool(args, bvh_train, step)
     val = build_val_set(args.window * 2, bvh_held=validation_clips(bvh_val))
     timing = {"data": 0.0, "model": 0.0, "refresh": 0.0, "steps": 0}
     t0 = time.time()
@@ -272,24 +223,11 @@ def main(argv=None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)  # only once the run can start
     log = open(out_dir / "log.jsonl", "a")
     while step < args.steps:
-        for g in (opt_g, opt_d):
-            for pg in g.param_groups:
-                pg["lr"] = float(args.lr * sched(step))  # a Python float: the checkpoint loads with weights_only
-        n_views = int(rng.integers(1, 7))
+        set_lr((opt_g, opt_d), args.lr * sched(step))
         t_a = time.perf_counter()
-        b = to_torch(pool.batch(args.batch, args.window, n_views), dev)
+        b = to_torch(draw_batch(pool, rng, args.batch, args.window), dev)
         t_b = time.perf_counter()
-        out, nv = forward_batch(model, b)
-        # discriminator: real = ground-truth local rotations, fake = generated
-        opt_d.zero_grad()
-        loss_d = discriminator_loss(disc, b["rotations"], out.local_quats)
-        loss_d.backward()
-        opt_d.step()
-        opt_g.zero_grad()
-        terms = generator_losses(out, b, nv["view_mask"], nv["log_scale"], disc, weights)
-        terms["total"].backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
-        opt_g.step()
+        terms, loss_d = train_step(model, disc, opt_g, opt_d, b, weights)
         if dev.type == "cuda":
             torch.cuda.synchronize()
         t_c = time.perf_counter()
