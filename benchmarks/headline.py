@@ -71,6 +71,17 @@ def row_real_motion(results: Path) -> tuple[str, str, str]:
     return what, num, _cmd(r)
 
 
+def row_procedural(results: Path) -> tuple[str, str, str]:
+    r = load("flex_quality_test", results)
+    d = r["data"]
+    one, four = d["gt/FLEX 1 view"]["MPJPE"], d["gt/FLEX 4 views"]["MPJPE"]
+    what = "procedural test scenes (3 scenes x 4 test seeds, both people, 4 moving views, 96 frames): network / FLEX + fit"
+    num = (f"exact 2D {_mm(four)} / {_mm(d['gt/FLEX + fit 4 views']['MPJPE'])} (1 view {_mm(one)}: "
+           f"{100 * (one - four) / one:.0f}% gain from 1 to 4 views); ideal sim 2D {_mm(d['sim/FLEX 4 views']['MPJPE'])} / "
+           f"{_mm(d['sim/FLEX + fit 4 views']['MPJPE'])}")
+    return what, num, _cmd(r)
+
+
 def row_association(results: Path) -> tuple[str, str, str]:
     r = load("association_test", results)
     rows, g = r["data"]["rows"], r["data"]["goals"]
@@ -126,7 +137,7 @@ def row_scale(results: Path) -> tuple[str, str, str]:
     return what, num, _cmd(r)
 
 
-ROWS = (row_real_footage, row_real_motion, row_association, row_occlusion, row_demo, row_scale)
+ROWS = (row_real_footage, row_real_motion, row_procedural, row_association, row_occlusion, row_demo, row_scale)
 
 
 def table(results: Path = RESULTS) -> str:
