@@ -26,7 +26,6 @@ finished: the numbers do not depend on the workers or the engine.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
 import pickle
 import time
@@ -34,7 +33,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from geometry import parallel as PAR
-from geometry.files import atomic_file
+from geometry.files import atomic_file, sha256_file
 from geometry.progress import progress_bar
 
 import flex
@@ -97,14 +96,6 @@ def load_sequence(path: Path, detector: str):
     if detector == "mediapipe" and not MD.has_views(path, d.gt["visibility"].shape[1]):
         raise Unscorable(NO_VIEWS)
     return d
-
-
-def sha256_file(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def weights_file(weights) -> Path:

@@ -32,13 +32,13 @@ be missing).
 """
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from geometry.files import sha256_file
 from geometry.camera import subject_frame_rotation
 from geometry.rotations import quat_normalize, quat_to_matrix
 
@@ -115,15 +115,7 @@ class Writer:
                 arrays[f"v{v}_{f}"] = np.concatenate([e[f] for e in es])
         path = Path(path)
         (np.savez_compressed if compress else np.savez)(path, **arrays)
-        return {"bytes": path.stat().st_size, "sha256": sha256(path), "counts": self.counts()}
-
-
-def sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+        return {"bytes": path.stat().st_size, "sha256": sha256_file(path), "counts": self.counts()}
 
 
 def read_manifest(folder) -> dict:
@@ -149,7 +141,7 @@ def read_manifest(folder) -> dict:
         p = folder / f"{shard}.npz"
         if not p.is_file():
             raise GpuDataError(f"manifest mismatch: {p} is missing")
-        if p.stat().st_size != info.get("bytes") or sha256(p) != info.get("sha256"):
+        if p.stat().st_size != info.get("bytes") or sha256_file(p) != info.get("sha256"):
             raise GpuDataError(f"manifest mismatch: {p} is not the file the manifest describes "
                                f"({p.stat().st_size} bytes, the manifest says {info.get('bytes')}; or its sha256 differs)")
     return man

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from geometry.calibration import from_rig_frame, rig_moves, write_toml
-from geometry.files import replace_folder
+from geometry.files import replace_folder, sha256_file
 from geometry.skeleton import BONE_NAMES, H36M_JOINTS, H36M_PARENTS, RIG_JOINTS, RIG_PARENTS
 
 from .coco import write_coco
@@ -194,15 +194,6 @@ def write_sequence(seq, out_root: Path, command: str = "", extra_files=None, ove
     return final
 
 
-def _sha256(path: Path) -> str:
-    import hashlib
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def file_manifest(folder: Path) -> dict:
     """{relative path: {"bytes": size, "sha256": hex}} of every file under ``folder``
     except meta.json (which records it), sorted by path."""
@@ -211,7 +202,7 @@ def file_manifest(folder: Path) -> dict:
     for p in sorted(q for q in folder.rglob("*") if q.is_file()):
         rel = p.relative_to(folder).as_posix()
         if rel != COMPLETE_MARKER:
-            out[rel] = {"bytes": p.stat().st_size, "sha256": _sha256(p)}
+            out[rel] = {"bytes": p.stat().st_size, "sha256": sha256_file(p)}
     return out
 
 
@@ -242,7 +233,7 @@ def verify_sequence(path) -> str | None:
             return f"{rel} is missing"
         if p.stat().st_size != rec.get("bytes"):
             return f"{rel} has {p.stat().st_size} bytes, meta.json says {rec.get('bytes')}"
-        if _sha256(p) != rec.get("sha256"):
+        if sha256_file(p) != rec.get("sha256"):
             return f"{rel} does not match its checksum in meta.json"
     return None
 
