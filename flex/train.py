@@ -30,7 +30,7 @@ from synth.motion.library import SCENES
 from .losses import LossWeights
 from .model import Flex, FlexConfig, JointDiscriminators
 from .data import Pool, generate, sample_window, split_real_clips
-from .step import (check_device, export_weights, forward_batch, init_from, lr_factor,  # noqa: F401 (re-exported)
+from .step import (check_device, export_weights, forward_batch, init_from, lr_factor,
                    mpjpe_scaled_mm, save_checkpoint, set_lr, to_torch, train_step)
 from .weights import WeightsError, first_line, read
 

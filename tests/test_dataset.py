@@ -151,7 +151,7 @@ def test_eval_reports_by_band(serial, tmp_path):
     method, and with exact 2D and exact cameras triangulation is exact in every band."""
     from eval.run import main as evaluate
     from flex.model import Flex, FlexConfig
-    from flex.train import export_weights
+    from flex.step import export_weights
     root, _ = serial
     w = tmp_path / "tiny.pt"
     torch.manual_seed(0)

@@ -10,7 +10,7 @@ import torch
 
 from eval.run import main
 from flex.model import Flex, FlexConfig
-from flex.train import export_weights
+from flex.step import export_weights
 from synth.render import main as render
 
 REPO = Path(__file__).resolve().parents[1]

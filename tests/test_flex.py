@@ -88,7 +88,7 @@ def test_added_layers_start_as_the_identity_so_trained_weights_carry_over(tmp_pa
     """flex.train --init-from: a late-fusion model's weights loaded into a view-mixing model
     with an extra fusion block give the same output (the new layers start at zero), and a
     file of another width is refused with one line."""
-    from flex.train import export_weights, init_from
+    from flex.step import export_weights, init_from
     from flex.weights import WeightsError
     base = Flex(FlexConfig(width=32, heads=4)).eval()
     with torch.no_grad():  # non-trivial normalisation statistics, as trained weights have
@@ -156,7 +156,7 @@ def test_gradients_reach_every_head_including_through_the_gan_term():
 
 def test_short_training_run_lowers_the_loss():
     """40 Adam steps on one fixed batch of real generator data: L_P (dm) must fall by >= 30%."""
-    from flex.train import forward_batch, to_torch
+    from flex.step import forward_batch, to_torch
     from flex.data import generate, sample_window
     ps = generate("boxing", 3, 64, 3)
     rng = np.random.default_rng(0)

@@ -14,7 +14,7 @@ from eval import mediapipe_detector as MD  # noqa: E402
 from flex.people import detector as PD  # noqa: E402
 from eval.run import main as eval_main  # noqa: E402
 from flex.model import Flex, FlexConfig  # noqa: E402
-from flex.train import export_weights  # noqa: E402
+from flex.step import export_weights  # noqa: E402
 from geometry.skeleton import H36M_FLIP, H36M_JOINTS  # noqa: E402
 from geometry.detections import body_size_px  # noqa: E402
 from synth.io import read_sequence  # noqa: E402

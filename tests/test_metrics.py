@@ -109,7 +109,7 @@ def test_training_validation_metric_matches_the_evaluator():
     its valid (view, frame) pairs): the same number as geometry.metrics on the flattened item."""
     import torch
 
-    from flex.train import mpjpe_scaled_mm
+    from flex.step import mpjpe_scaled_mm
     g = np.stack([_pose(T=12, seed=s) for s in range(3)])[None]  # (1, K=3, T, 17, 3)
     p = 1.3 * g + 0.01 * np.random.default_rng(1).normal(size=g.shape)
     mask = np.ones(g.shape[:3], bool)

@@ -14,7 +14,7 @@ import torch
 from eval import predictions as PR
 from eval.run import main
 from flex.model import Flex, FlexConfig
-from flex.train import export_weights
+from flex.step import export_weights
 from synth.io import read_sequence
 from synth.render import main as render
 

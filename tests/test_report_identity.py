@@ -278,7 +278,7 @@ def test_run_warns_about_low_confidence(tmp_path, monkeypatch):
     import eval.pipeline as P
     from eval.run import main
     from flex.model import Flex, FlexConfig
-    from flex.train import export_weights
+    from flex.step import export_weights
     from synth.render import main as render
     root = tmp_path / "root"
     assert render(["--scene", "boxing", "--cams", "2", "--frames", "20", "--labels-only", "--out", str(root)]) == 0

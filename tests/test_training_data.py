@@ -128,7 +128,8 @@ def test_train_init_from_another_width_is_one_line(tmp_path, capsys):
     """--init-from weights of another width: one line naming the file, exit 2; --init-from
     with --resume over an existing last.pt: refused (which one starts the run?)."""
     from flex.model import Flex, FlexConfig
-    from flex.train import export_weights, main
+    from flex.step import export_weights
+    from flex.train import main
     w = tmp_path / "w32.pt"
     export_weights(w, Flex(FlexConfig(width=32, heads=4)), FlexConfig(width=32, heads=4), {})
     out = tmp_path / "run"
