@@ -88,6 +88,37 @@ def test_viterbi_follows_a_tracker_swap_and_pays_for_it():
     assert (bits == 0).all() and total == pytest.approx(30.0)
 
 
+def test_a_swap_is_cheap_only_where_a_track_came_back():
+    """As the camera-free setting: a view's tracks may change hands cheaply (25 here) in the 4
+    frames from one where a track reappears after a gap, at 1000 elsewhere. Evidence for
+    'view 2 exchanged' from frame 30 on, 1 per frame (30 frames: gain 30): followed when
+    view 2's track 0 was missing at frames 27-29 (cost 25 at frame 30), not without the gap
+    (it would cost 1000); a gap in view 1 makes no switch in view 2 cheap."""
+    H = AS.hypotheses(C)
+    ev = np.ones((len(H), T))
+    keep = int(np.flatnonzero((H[:, :, 0] == 0).all(1))[0])
+    swap2 = int(np.flatnonzero((H[:, :, 0] == (0, 0, 1, 0)).all(1))[0])
+    ev[keep, :30] = 0.0
+    ev[swap2, 30:] = 0.0
+    cfg = AS.OverTime(switch_cost=1000.0, reacquire_switch_cost=25.0, warn_margin=1.0)
+    _, _, kp = _scene()
+    for gap_view, switched in ((2, True), (1, False), (None, False)):
+        tracks = _tracks(kp)
+        if gap_view is not None:
+            tracks[gap_view][0, 27:30] = np.nan
+        sc = AS.switch_costs(tracks, T, C, cfg)
+        if gap_view is not None:
+            assert (sc[30:34, gap_view] == 25.0).all() and sc[34, gap_view] == 1000.0 and sc[29, gap_view] == 1000.0
+        dec = AS.associate_over_time(tracks, ev, cfg)
+        if switched:
+            assert (dec["bits"][:30] == 0).all() and (dec["bits"][30:] == (0, 0, 1, 0)).all()
+        else:
+            assert (dec["bits"] == 0).all()
+    # one cost everywhere without tracks or without a reacquisition cost
+    assert (AS.switch_costs(None, T, C, cfg) == 1000.0).all()
+    assert (AS.switch_costs(_tracks(kp), T, C, AS.CALIBRATED) == AS.CALIBRATED.switch_cost).all()
+
+
 def test_calibrated_evidence_picks_the_true_pairing_every_frame():
     """Exact 2D and exact cameras: the true pairing costs 0 (Sampson distance ~1e-9 px),
     every other pairing costs more in every frame; a tracker swap in view 1 at frame 25 is

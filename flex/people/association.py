@@ -64,20 +64,47 @@ class OverTime:
 
     #: cost of one view's tracks changing hands between two frames, in standardised
     #: evidence units (:func:`standardise`: ~1 per frame). Validation (30 sequences, 250
-    #: frames): 30 / 100 / 300 left 13 / 9 / 12 sequences with a view under 95% right
+    #: frames), one cost everywhere: 30 / 100 / 300 left 13 / 9 / 12 sequences with a view
+    #: under 95% right. With ``reacquire_switch_cost`` this is the cost where both tracks
+    #: of the view went on without a gap
     switch_cost: float = 100.0
+    #: the cost of a change within ``reacquire_frames`` frames after one of the view's tracks
+    #: came back from a gap (None: ``switch_cost`` everywhere). The trackers hand a track to
+    #: the other person when it comes back: on validation 53 of 65 swaps were at the frame a
+    #: track reappeared, 62 within 3 frames of it, and such frames are 1.7% of all
+    reacquire_switch_cost: float | None = None
+    reacquire_frames: int = 3
     #: a view-stretch whose flip margin (:func:`path_margins`) is below this is a
-    #: low-confidence decision. Validation: the 9 wrong sequences had margins -6 to 198, the
-    #: right ones 53 to 1868 (5 of 21 under 250): 250 flags every wrong one there
+    #: low-confidence decision
     warn_margin: float = 250.0
 
 
-#: the camera-free association (FLEX and its fit)
-CAMERA_FREE = OverTime()
+#: the camera-free association (FLEX and its fit). Validation (30 sequences): one switch
+#: cost of 100 everywhere left 13 wrong, 2 of them without the warning; 30 at a track's
+#: return and 1000 elsewhere 10 wrong, with SELFCAL_TRUNCATE 0.03 8, all of them warned
+#: (margins -11 to 156; a warning margin of 250 flags 13 of 30)
+CAMERA_FREE = OverTime(switch_cost=1000.0, reacquire_switch_cost=30.0)
 #: the calibrated association (triangulation baselines): its evidence is sharper, a swap
 #: cheaper (validation: switch cost 30 / 100 / 300 left 0 / 2 / 10 sequences with a view
 #: under 95% right; the margin is informational, no sequence was wrong to calibrate it on)
 CALIBRATED = OverTime(switch_cost=30.0, warn_margin=30.0)
+
+
+def switch_costs(tracks_per_view, T: int, C: int, cfg: OverTime) -> np.ndarray:
+    """(T, C) cost of view c's tracks changing hands between frames t - 1 and t
+    (:class:`OverTime`): ``cfg.reacquire_switch_cost`` in the ``cfg.reacquire_frames``
+    frames from one where a track of the view reappears after a gap (a frame without any of
+    its joints), ``cfg.switch_cost`` elsewhere. Without tracks (None) or a reacquisition
+    cost: ``switch_cost`` everywhere."""
+    sc = np.full((T, C), float(cfg.switch_cost))
+    if tracks_per_view is None or cfg.reacquire_switch_cost is None:
+        return sc
+    for c, tr in enumerate(tracks_per_view):
+        seen = np.isfinite(np.asarray(tr, float)[..., :2]).all(-1).any(-1)  # (n, T) the track has a joint
+        back = np.flatnonzero((~seen[:, :-1] & seen[:, 1:]).any(0)) + 1     # frames a track reappears
+        for t in back:
+            sc[t:t + cfg.reacquire_frames + 1, c] = cfg.reacquire_switch_cost
+    return sc
 
 
 def _states(C: int) -> np.ndarray:
@@ -110,23 +137,25 @@ def _hyp_of_state(C: int) -> np.ndarray:
     return np.array([int(np.flatnonzero((hb == r).all(1))[0]) for r in rel])
 
 
-def viterbi(evidence: np.ndarray, switch_cost: float) -> tuple[np.ndarray, float]:
+def viterbi(evidence: np.ndarray, switch_cost) -> tuple[np.ndarray, float]:
     """Cheapest path through the states of C views' keep/exchange bits.
 
     evidence: (H, T) cost of each relative hypothesis (:func:`hypotheses`) at each frame
-    (NaN: no evidence, cost 0 for every state). Returns ``(bits (T, C), total cost)``; the
-    path starts with view 0 kept."""
+    (NaN: no evidence, cost 0 for every state); switch_cost: a float, or (T, C) the cost of
+    view c's bit changing between frames t - 1 and t (:func:`switch_costs`). Returns
+    ``(bits (T, C), total cost)``; the path starts with view 0 kept."""
     H, T = evidence.shape
     C = int(round(np.log2(H))) + 1
     if 2 ** (C - 1) != H:
         raise ValueError(f"viterbi: expected 2**(C-1) hypotheses, got {H}")
+    sc = np.broadcast_to(np.asarray(switch_cost, float), (T, C))
     st = _states(C)
     e = np.nan_to_num(evidence, nan=0.0)[_hyp_of_state(C)]  # (2**C, T)
-    trans = switch_cost * (st[:, None, :] != st[None, :, :]).sum(-1)  # (from, to)
+    changes = (st[:, None, :] != st[None, :, :]).astype(float)  # (from, to, C) the views whose bit changes
     cost = np.where(st[:, 0] == 0, e[:, 0], np.inf)
     back = np.zeros((T, len(st)), np.int64)
     for t in range(1, T):
-        tot = cost[:, None] + trans
+        tot = cost[:, None] + changes @ sc[t]
         back[t] = np.argmin(tot, axis=0)
         cost = tot[back[t], np.arange(len(st))] + e[:, t]
     s = int(np.argmin(cost))
@@ -174,7 +203,8 @@ def associate_over_time(tracks_per_view, evidence: np.ndarray, cfg: OverTime = O
     ``margins`` (C,) (:func:`path_margins`), ``confidence`` the smallest margin (0 for a view
     without evidence), and
     ``low_confidence`` (bool: below ``cfg.warn_margin``)."""
-    bits, _ = viterbi(evidence, cfg.switch_cost)
+    H, T = evidence.shape
+    bits, _ = viterbi(evidence, switch_costs(tracks_per_view, T, int(round(np.log2(H))) + 1, cfg))
     margins = path_margins(evidence, bits)
     # a view no evidence decides (its margin NaN) is decided by nothing: confidence 0
     conf = float(np.min(np.nan_to_num(margins, nan=0.0)))
@@ -312,6 +342,11 @@ def _pair_cost(kp, ok, size, a: int, b: int, x: int, F_of_frame, truncate: float
 #: epipolar evidence: a joint's Sampson distance counts up to this many body sizes (0.1,
 #: chosen on validation over 0.25: a detector's errors on hidden joints reach 0.15 body sizes)
 EPIPOLAR_TRUNCATE = 0.1
+#: the self-calibrated cue's truncation (:func:`selfcal_evidence`): visible joints are
+#: detected to ~0.005 body sizes, so a joint further than 0.03 from its line is an outlier
+#: either way. Validation (30 sequences, camera-free association with the switch costs of
+#: CAMERA_FREE): truncation 0.1 / 0.05 / 0.03 left 10 / 10 / 8 wrong
+SELFCAL_TRUNCATE = 0.03
 #: self-calibration fits its fundamental matrices to joints at least this confident (the
 #: hidden ones, less confident and far less accurate, bias the fit; all usable joints are scored)
 SELFCAL_FIT_CONF = 0.9
@@ -350,7 +385,7 @@ SELFCAL_HALF_WINDOW = 12
 SELFCAL_STRIDE = 4
 
 
-def selfcal_evidence(tracks_per_view, truncate: float = EPIPOLAR_TRUNCATE, half_window: int = SELFCAL_HALF_WINDOW,
+def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_window: int = SELFCAL_HALF_WINDOW,
                      stride: int = SELFCAL_STRIDE, min_conf: float = MIN_CONF, fit_conf: float = SELFCAL_FIT_CONF,
                      method: int = cv2.FM_LMEDS) -> np.ndarray:
     """Camera-free epipolar evidence (H, T): the cameras are not known, but two views of
