@@ -163,8 +163,13 @@ def add(name: str, src: Path, command: str, keys: list[str] | None, results: Pat
         if missing:
             raise SystemExit(f"error: {src} has no key(s) {missing}; it has {sorted(data)}")
         data = {k: data[k] for k in keys}
-    if commit is None:
-        commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    # the full SHA of HEAD or of the given commit (an abbreviation is expanded; the stored
+    # results name their commit in full)
+    rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{commit or 'HEAD'}^{{commit}}"],
+                         capture_output=True, text=True).stdout.strip()
+    if commit is not None and not rev:
+        raise SystemExit(f"error: --commit {commit!r} is not a commit of this repository; give a SHA (full or abbreviated)")
+    commit = rev
     rec = {"produced_by": {"command": command, "commit": commit or "unknown",
                            "date": date or datetime.date.today().isoformat()},
            "data": data}

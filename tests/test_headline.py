@@ -52,3 +52,15 @@ def test_every_result_records_its_command_commit_and_date():
         assert p["command"].strip(), f
         assert len(p["commit"]) == 40 and all(c in "0123456789abcdef" for c in p["commit"]), f
         assert p["date"][:4] == "2026" and len(p["date"]) == 10, f
+
+
+def test_add_stores_the_full_commit_of_an_abbreviation(tmp_path):
+    """``--add --commit abc1234`` stores the 40-hex SHA (the check above needs it); a commit
+    the repository does not have is one error naming it."""
+    src = tmp_path / "r.json"
+    src.write_text(json.dumps({"x": 1}))
+    head = H.subprocess.run(["git", "-C", str(H.ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    out = H.add("probe", src, "python probe.py", None, results=tmp_path / "res", commit=head[:7])
+    assert json.loads(out.read_text())["produced_by"]["commit"] == head
+    with pytest.raises(SystemExit, match="not a commit"):
+        H.add("probe", src, "python probe.py", None, results=tmp_path / "res", commit="0000000deadbeef")
