@@ -6,9 +6,10 @@ overlap, so one view-to-view assignment for the whole sequence cannot be right o
 sides of such a swap. This module decides the assignment **per frame**: for two people
 each view's tracks are either kept or exchanged, a state of C bits (``2**C`` states); a
 frame's cost of a state is how badly the 2D of every view disagrees under it (the
-*evidence*, below), a change of a view's bit between frames costs ``switch_cost`` (the
-tracker swapped there), and the cheapest path over the sequence (Viterbi) is the
-association. Flipping every bit relabels the people and costs nothing in evidence, so the
+*evidence*, below), a change of a view's bit between frames costs a switch cost (the
+tracker swapped there: cheap just after one of the view's tracks came back from a gap,
+where trackers swap, dear elsewhere; :func:`switch_costs`), and the cheapest path over the
+sequence (Viterbi) is the association. Flipping every bit relabels the people and costs nothing in evidence, so the
 path starts with view 0's bit 0 and a swap of view 0's tracker is a change of its own bit.
 
 Two kinds of evidence, one per kind of method:
