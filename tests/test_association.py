@@ -72,16 +72,23 @@ def test_hypotheses_and_states_are_consistent():
         assert (A == H[hos[i]]).all()
 
 
-def test_viterbi_follows_a_tracker_swap_and_pays_for_it():
-    """Evidence that favours 'view 2 exchanged' from frame 30 on by 1 per frame: with a
-    switch cost of 5 the path switches once, at frame 30; with a cost above the 30 frames'
-    total gain it never switches."""
+def _view2_swapped_from_30() -> np.ndarray:
+    """Evidence (H, T) favouring 'all kept' before frame 30 and 'view 2 exchanged' from
+    frame 30 on, by 1 per frame (the other hypotheses cost 1 everywhere)."""
     H = AS.hypotheses(C)
     ev = np.ones((len(H), T))
     keep = int(np.flatnonzero((H[:, :, 0] == 0).all(1))[0])
     swap2 = int(np.flatnonzero((H[:, :, 0] == (0, 0, 1, 0)).all(1))[0])
     ev[keep, :30] = 0.0
     ev[swap2, 30:] = 0.0
+    return ev
+
+
+def test_viterbi_follows_a_tracker_swap_and_pays_for_it():
+    """Evidence that favours 'view 2 exchanged' from frame 30 on by 1 per frame: with a
+    switch cost of 5 the path switches once, at frame 30; with a cost above the 30 frames'
+    total gain it never switches."""
+    ev = _view2_swapped_from_30()
     bits, total = AS.viterbi(ev, switch_cost=5.0)
     assert (bits[:30] == 0).all() and (bits[30:] == (0, 0, 1, 0)).all() and total == pytest.approx(5.0)
     bits, total = AS.viterbi(ev, switch_cost=100.0)
@@ -94,12 +101,7 @@ def test_a_swap_is_cheap_only_where_a_track_came_back():
     'view 2 exchanged' from frame 30 on, 1 per frame (30 frames: gain 30): followed when
     view 2's track 0 was missing at frames 27-29 (cost 25 at frame 30), not without the gap
     (it would cost 1000); a gap in view 1 makes no switch in view 2 cheap."""
-    H = AS.hypotheses(C)
-    ev = np.ones((len(H), T))
-    keep = int(np.flatnonzero((H[:, :, 0] == 0).all(1))[0])
-    swap2 = int(np.flatnonzero((H[:, :, 0] == (0, 0, 1, 0)).all(1))[0])
-    ev[keep, :30] = 0.0
-    ev[swap2, 30:] = 0.0
+    ev = _view2_swapped_from_30()
     cfg = AS.OverTime(switch_cost=1000.0, reacquire_switch_cost=25.0, warn_margin=1.0)
     _, _, kp = _scene()
     for gap_view, switched in ((2, True), (1, False), (None, False)):
