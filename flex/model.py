@@ -203,19 +203,26 @@ class Flex(nn.Module):
         feats = feats * view_mask[..., None]
         feats = feats.permute(0, 1, 3, 2)  # (B, K, C, T)
         fq, views = self.F_Q(feats, view_mask)
-        eq = self.E_Q(fq)  # (B, 4*14 + 2, T)
+        eq = self.E_Q(fq).float()  # (B, 4*14 + 2, T); fp32 after a bf16 autocast (flex.train --bf16)
+        root_in = torch.cat([views, fq[:, None].expand(B, K, -1, T)], dim=2).reshape(B * K, -1, T)
+        r = self.E_root(root_in).float().reshape(B, K, 7, T).permute(0, 1, 3, 2)
+        fs, _ = self.F_S(feats, view_mask)
+        fs = self.E_S(fs).float()
+        with torch.autocast(device_type=x.device.type, enabled=False):  # rotations and FK stay fp32
+            return self._to_skeleton(x, view_mask, eq, r, fs)
+
+    def _to_skeleton(self, x, view_mask, eq, r, fs) -> FlexRaw:
+        """The heads' outputs (eq (B, 4*14 + 2, T), r (B, K, T, 7), fs (B, W, T)) to rotations,
+        bones and joints (fp32)."""
+        B, K, T = view_mask.shape
         q_shared = eq[:, : N_PRED * 4].reshape(B, N_PRED, 4, T).permute(0, 3, 1, 2)
         contact_logits = eq[:, N_PRED * 4:].permute(0, 2, 1)
-        root_in = torch.cat([views, fq[:, None].expand(B, K, -1, T)], dim=2).reshape(B * K, -1, T)
-        r = self.E_root(root_in).reshape(B, K, 7, T).permute(0, 1, 3, 2)
         # root rotation in the continuous 6D representation (Zhou et al. 2019): typical
         # body-to-camera rotations are ~180 deg from identity, where a quaternion offset
         # from identity is badly conditioned; biased toward "upright, facing the camera"
         root_rot = rot6d_to_matrix(r[..., :6] + self.root6d_bias)  # (B, K, T, 3, 3)
         log_depth = r[..., 6]
         ident = torch.tensor([1.0, 0, 0, 0], device=x.device, dtype=x.dtype)
-        fs, _ = self.F_S(feats, view_mask)
-        fs = self.E_S(fs)
         frame_ok = view_mask.any(dim=1)[:, None, :]  # (B, 1, T)
         pooled = torch.where(frame_ok, fs, torch.full_like(fs, -1e4)).amax(dim=-1)
         bones = self.mean_bones * torch.exp(0.3 * torch.tanh(self.E_S_out(pooled)))  # +-35% of the mean adult

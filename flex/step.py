@@ -34,20 +34,25 @@ def to_torch(batch: dict, device="cpu") -> dict:
     return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
 
 
-def forward_batch(model, batch):
-    """Normalise the batch's 2D and run the generator. Returns (raw output, normalisation)."""
+def forward_batch(model, batch, bf16: bool = False):
+    """Normalise the batch's 2D and run the generator. Returns (raw output, normalisation).
+    ``bf16``: the generator's convolutions, attention and linear layers run under a bfloat16
+    autocast (its rotations, FK and every loss stay fp32; see ``Flex.forward``)."""
     nv = normalize_views(batch["kp"])
-    out = model(nv["x"], nv["log_size"], nv["view_mask"])
+    dev = nv["x"].device.type
+    with torch.autocast(device_type=dev, dtype=torch.bfloat16, enabled=bf16):
+        out = model(nv["x"], nv["log_size"], nv["view_mask"])
     return out, nv
 
 
-def train_step(model, disc, opt_g, opt_d, b: dict, weights) -> tuple[dict, torch.Tensor]:
+def train_step(model, disc, opt_g, opt_d, b: dict, weights, bf16: bool = False) -> tuple[dict, torch.Tensor]:
     """One update of the discriminator then of the generator on batch ``b`` (tensors with
     the keys of :func:`flex.data.sample_window`, a leading batch dimension, on the model's
     device). The discriminator learns real = ground-truth local rotations, fake = the
     generated ones (detached); the generator's terms then use the updated discriminator.
+    ``bf16``: the generator's forward pass under a bfloat16 autocast (:func:`forward_batch`).
     Returns (the generator's loss terms, the discriminator's loss), tensors (no sync)."""
-    out, nv = forward_batch(model, b)
+    out, nv = forward_batch(model, b, bf16)
     opt_d.zero_grad()
     loss_d = discriminator_loss(disc, b["rotations"], out.local_quats)
     loss_d.backward()

@@ -147,6 +147,10 @@ def main(argv=None) -> int:
                    help="with --resume: run a fresh cosine schedule from the resumed step to --steps (fine-tuning)")
     p.add_argument("--export", default=None, help="write the final generator weights here (e.g. assets/flex_default.pt)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default)")
+    p.add_argument("--bf16", action="store_true",
+                   help="the generator's layers under a bfloat16 autocast (rotations, FK, losses and weights stay "
+                        "fp32): 1.3x faster for the early-fusion network on a CPU with AMX/AVX-512 BF16 "
+                        "(benchmarks/train_step_speed.py); validation stays fp32")
     args = p.parse_args(argv)
     problem = check_data_args(args) or check_device(args.device)
     if problem:
@@ -227,7 +231,7 @@ def main(argv=None) -> int:
         t_a = time.perf_counter()
         b = to_torch(draw_batch(pool, rng, args.batch, args.window), dev)
         t_b = time.perf_counter()
-        terms, loss_d = train_step(model, disc, opt_g, opt_d, b, weights)
+        terms, loss_d = train_step(model, disc, opt_g, opt_d, b, weights, args.bf16)
         if dev.type == "cuda":
             torch.cuda.synchronize()
         t_c = time.perf_counter()
@@ -247,7 +251,7 @@ def main(argv=None) -> int:
             rec = {"step": step, "wall_s": round(time.time() - t0, 1), "loss": {k: round(float(x.detach()), 4) for k, x in terms.items()},
                    "loss_D": round(float(loss_d.detach()), 4), "val_mpjpe_mm": {k: round(x, 1) for k, x in v.items()},
                    "step_time_s": {k: round(timing[k] / n_t, 4) for k in ("data", "model", "refresh")},
-                   "device": str(dev)}
+                   "device": str(dev), "bf16": bool(args.bf16)}
             timing = {"data": 0.0, "model": 0.0, "refresh": 0.0, "steps": 0}
             history.append(rec)
             log.write(json.dumps(rec) + "\n")

@@ -175,6 +175,61 @@ def test_short_training_run_lowers_the_loss():
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
 
 
+def test_bf16_autocast_keeps_rotations_fk_and_outputs_fp32_and_moves_the_joints_by_about_a_millimetre():
+    """flex.train --bf16: the shipped weights on a real 4-view window, fp32 against the
+    bfloat16 autocast of forward_batch. Every output stays float32 (the rotations and FK run
+    outside the autocast: bf16 there would return bfloat16 joints and lose ~1% over the
+    kinematic chain), the fp32 path is bit-identical to a plain call, and the joints move by
+    a mean of 1-2 mm (measured 1.4 mm in benchmarks/train_step_speed.py; bound 5 mm, while
+    bf16's 8-bit mantissa through a wrong cast or the FK would move them by centimetres)."""
+    from flex.data import generate, sample_window
+    from flex.step import forward_batch, to_torch
+    model = load().model
+    ps = generate("boxing", 20003, 64, 4)
+    rng = np.random.default_rng(0)
+    b = to_torch({k: v[None] for k, v in sample_window(ps, rng, 48, 4, detector="sim").items()})
+    with torch.no_grad():
+        ref, nv = forward_batch(model, b)
+        again, _ = forward_batch(model, b, bf16=False)
+        low, _ = forward_batch(model, b, bf16=True)
+    for name in ("local_quats", "root_rot", "log_depth", "contact_logits", "bones", "joints3d"):
+        assert getattr(low, name).dtype == torch.float32, name
+        assert torch.equal(getattr(again, name), getattr(ref, name)), name
+    gap_mm = ((low.joints3d - ref.joints3d).norm(dim=-1)[nv["view_mask"]] * 1000).mean()
+    assert 0.0 < gap_mm < 5.0
+    assert (low.bones - ref.bones).abs().max() < 0.01  # metres: one skeleton either way
+
+
+def test_bf16_training_step_updates_the_same_layers_as_fp32_with_finite_gradients():
+    """A flex.step.train_step under bf16 on generator data (early-fusion network, its mixing
+    layers and an extra fusion block included): the loss is finite, the weights stay fp32,
+    and exactly the parameters an fp32 step moves are moved -- all but the convolutions of
+    the extra block, whose zeroed normalisation (it starts as the identity) gives them no
+    gradient in a first step, in either precision."""
+    from flex.data import generate, sample_window
+    from flex.step import to_torch, train_step
+    ps = generate("dance", 3, 64, 3)
+    rng = np.random.default_rng(0)
+    items = [sample_window(ps, rng, 32, 3, detector="sim") for _ in range(4)]
+    b = to_torch({k: np.stack([it[k] for it in items]) for k in items[0]})
+    cfg = FlexConfig(width=32, heads=4, view_mixing=True, fusion_blocks=2)
+    moved = {}
+    for bf16 in (False, True):
+        torch.manual_seed(0)
+        m, d = Flex(cfg), JointDiscriminators(cfg)
+        before = {k: v.detach().clone() for k, v in m.named_parameters()}
+        opt_g, opt_d = torch.optim.Adam(m.parameters(), lr=1e-3), torch.optim.Adam(d.parameters(), lr=1e-3)
+        terms, loss_d = train_step(m, d, opt_g, opt_d, b, LossWeights(), bf16=bf16)
+        assert torch.isfinite(terms["total"]) and torch.isfinite(loss_d)
+        assert all(v.dtype == torch.float32 for v in m.parameters())
+        moved[bf16] = {k for k, v in m.named_parameters() if not torch.equal(v.detach(), before[k])}
+    assert moved[True] == moved[False]
+    still = {k for k, _ in Flex(cfg).named_parameters()} - moved[True]
+    import re
+    conv_of_extra = re.compile(r"\.extra\.\d+\.(branches\.\d+\.0|mix\.\d+)\.(weight|bias)$")
+    assert still and all(conv_of_extra.search(k) for k in still), sorted(still)
+
+
 def test_reconstruct_validates_input():
     r = FlexReconstructor(Flex(FlexConfig(width=32, heads=4)))
     good = np.random.default_rng(0).uniform(100, 300, size=(2, 20, 17, 3)).astype(np.float32)
