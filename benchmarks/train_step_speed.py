@@ -1,7 +1,7 @@
 """FLEX training-step throughput on this CPU (windows per second per thread): fp32 against
 bf16 autocast, for the shipped network and the early-fusion / long-context one.
 
-    python benchmarks/train_step_speed.py [--threads 1] [--steps 20] [--json out.json]
+    python benchmarks/train_step_speed.py [--threads 1] [--steps 24] [--json out.json]
 
 One batch per number of views 1..6 (batch 16, 48 frames: flex.train's defaults) is drawn once
 from a small pool (4 sequences, one thread; the data cost is not part of the figure: see
@@ -28,9 +28,10 @@ from flex.losses import LossWeights
 from flex.model import Flex, FlexConfig, JointDiscriminators
 from flex.step import forward_batch, to_torch, train_step
 
+#: name -> (network, whether the shipped weights fit it: the bf16 gap is measured on them)
 CONFIGS = {
-    "shipped (late fusion, 1 block)": FlexConfig(dropout=0.1),
-    "early fusion, 4 blocks": FlexConfig(dropout=0.1, view_mixing=True, fusion_blocks=4),
+    "shipped (late fusion, 1 block)": (FlexConfig(dropout=0.1), True),
+    "early fusion, 4 blocks": (FlexConfig(dropout=0.1, view_mixing=True, fusion_blocks=4), False),
 }
 
 
@@ -80,11 +81,11 @@ def main(argv=None) -> int:
     rows = []
     print(f"{'network':32s} {'params':>8s} {'fp32 s/step':>11s} {'bf16 s/step':>11s} {'fp32 win/s':>10s} "
           f"{'bf16 win/s':>10s} {'speed-up':>8s} {'bf16 gap mm':>11s}")
-    for name, cfg in CONFIGS.items():
+    for name, (cfg, shipped) in CONFIGS.items():
         n = sum(p.numel() for p in Flex(cfg).parameters())
         t32 = _time(cfg, batches, a.steps, False)
         t16 = _time(cfg, batches, a.steps, True)
-        trained = flex.load().model.state_dict() if cfg == CONFIGS["shipped (late fusion, 1 block)"] else None
+        trained = flex.load().model.state_dict() if shipped else None
         gaps = [_forward_gap_mm(cfg, b, trained) for b in batches]
         gap = max(g[0] for g in gaps)
         r = dict(network=name, config=cfg.to_dict(), params=n, fp32_s_per_step=t32, bf16_s_per_step=t16,

@@ -209,9 +209,9 @@ class Flex(nn.Module):
         fs, _ = self.F_S(feats, view_mask)
         fs = self.E_S(fs).float()
         with torch.autocast(device_type=x.device.type, enabled=False):  # rotations and FK stay fp32
-            return self._to_skeleton(x, view_mask, eq, r, fs)
+            return self._to_skeleton(view_mask, eq, r, fs)
 
-    def _to_skeleton(self, x, view_mask, eq, r, fs) -> FlexRaw:
+    def _to_skeleton(self, view_mask, eq, r, fs) -> FlexRaw:
         """The heads' outputs (eq (B, 4*14 + 2, T), r (B, K, T, 7), fs (B, W, T)) to rotations,
         bones and joints (fp32)."""
         B, K, T = view_mask.shape
@@ -222,11 +222,11 @@ class Flex(nn.Module):
         # from identity is badly conditioned; biased toward "upright, facing the camera"
         root_rot = rot6d_to_matrix(r[..., :6] + self.root6d_bias)  # (B, K, T, 3, 3)
         log_depth = r[..., 6]
-        ident = torch.tensor([1.0, 0, 0, 0], device=x.device, dtype=x.dtype)
+        ident = torch.tensor([1.0, 0, 0, 0], device=eq.device, dtype=eq.dtype)
         frame_ok = view_mask.any(dim=1)[:, None, :]  # (B, 1, T)
         pooled = torch.where(frame_ok, fs, torch.full_like(fs, -1e4)).amax(dim=-1)
         bones = self.mean_bones * torch.exp(0.3 * torch.tanh(self.E_S_out(pooled)))  # +-35% of the mean adult
-        local = torch.zeros(B, T, N_RIG, 4, device=x.device, dtype=x.dtype)
+        local = torch.zeros(B, T, N_RIG, 4, device=eq.device, dtype=eq.dtype)
         local[..., 0] = 1.0
         local[:, :, list(PRED_JOINTS)] = quat_normalize(q_shared + ident)
         joints3d = self.fk(local, root_rot, bones)
