@@ -183,3 +183,26 @@ def test_path_margins_are_small_where_the_evidence_cannot_tell():
     dec = AS.associate_over_time(None, ev, AS.OverTime(switch_cost=5.0, warn_margin=10.0))
     m = dec["margins"]
     assert not (m[3] > 0) and m[1] > 10 and m[2] > 10 and dec["low_confidence"]
+
+
+def test_selfcal_carries_the_geometry_through_a_lone_track():
+    """Where a view sees one person only and the other person is a half-turn image of that
+    one (two boxers in guard, to the extreme), a fundamental matrix fitted to the lone
+    person explains the exchanged pairing exactly as well as the true one (the half-turned
+    camera): within 10% in the gap's middle frames. Carried from the nearest window that sees
+    both people, the geometry tells them apart: the exchanged pairing costs > 2.5x the true
+    one there, and the true pairing's cost is unchanged (it is the same geometry)."""
+    X, cams, _ = _scene(3)
+    gap = slice(20, 50)
+    X = X.copy()
+    X[1, gap] = X[0, gap] * np.array([-1.0, -1.0, 1.0])  # person 1 = person 0 turned by 180 deg about z
+    uv, _ = project_points(X[:, None], cams["K"][None], cams["R"][None], cams["t"][None])
+    tracks = _tracks(np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1))
+    tracks[1][1, gap] = np.nan  # view 1 loses person 1 for the gap
+    h_x = 4  # view 1 exchanged, the others kept
+    assert (AS.hypotheses(C)[h_x, :, 0] == [0, 1, 0, 0]).all()
+    mid = slice(28, 45)  # windows (+-12 frames) with fewer than 8 frames seeing both people
+    plain, carried = AS.selfcal_evidence(tracks, carry=False), AS.selfcal_evidence(tracks)
+    assert np.abs(plain[h_x, mid] / plain[0, mid] - 1).max() < 0.1
+    assert (carried[h_x, mid] > 2.5 * carried[0, mid]).all()
+    assert np.abs(carried[0] - plain[0]).max() < 1e-6

@@ -82,8 +82,9 @@ class OverTime:
 
 #: the camera-free association (FLEX and its fit). Validation (30 sequences): one switch
 #: cost of 100 everywhere left 13 wrong, 2 of them without the warning; 30 at a track's
-#: return and 1000 elsewhere 10 wrong, with SELFCAL_TRUNCATE 0.03 8, all of them warned
-#: (margins -11 to 156; a warning margin of 250 flags 13 of 30)
+#: return and 1000 elsewhere 10 wrong, with SELFCAL_TRUNCATE 0.03 8, with the carried
+#: self-calibration and FLEX's weight 0.25 (CAMERA_FREE_WEIGHTS) 4, all of them warned (margins
+#: -18 to 37; a warning margin of 250 flags 13 of 30)
 CAMERA_FREE = OverTime(switch_cost=1000.0, reacquire_switch_cost=30.0)
 #: the calibrated association (triangulation baselines): its evidence is sharper, a swap
 #: cheaper (validation: switch cost 30 / 100 / 300 left 0 / 2 / 10 sequences with a view
@@ -384,18 +385,31 @@ def epipolar_evidence(tracks_per_view, cams: dict, truncate: float = EPIPOLAR_TR
 #: fit centre (the cameras move: a short window), every SELFCAL_STRIDE frames
 SELFCAL_HALF_WINDOW = 12
 SELFCAL_STRIDE = 4
+#: a self-calibration window pins the geometry down only where both people are seen in both
+#: views of the pair: at least this many of its frames with SELFCAL_CARRY_JOINTS fit joints
+#: of each person in each view (two boxers in guard are near half-turn images of each other,
+#: so one person's joints are explained about as well by the half-turned geometry)
+SELFCAL_CARRY_FRAMES = 8
+SELFCAL_CARRY_JOINTS = 5
 
 
 def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_window: int = SELFCAL_HALF_WINDOW,
                      stride: int = SELFCAL_STRIDE, min_conf: float = MIN_CONF, fit_conf: float = SELFCAL_FIT_CONF,
-                     method: int = cv2.FM_LMEDS) -> np.ndarray:
+                     method: int = cv2.FM_LMEDS, carry: bool = True) -> np.ndarray:
     """Camera-free epipolar evidence (H, T): the cameras are not known, but two views of
     the same people obey one epipolar geometry. For each view pair and each way of pairing
     its tracks (kept / exchanged), a fundamental matrix is fitted robustly (least median of
     squares, ``cv2.findFundamentalMat``) to both people's joints over a short window of
     frames, and each frame is scored by the Sampson distance of its joints as in
     :func:`epipolar_evidence`. The wrong pairing has no single geometry that explains both
-    people unless their poses are mirror images of each other."""
+    people unless their poses are mirror images of each other.
+
+    With ``carry``, windows where one of the views does not see both people
+    (:data:`SELFCAL_CARRY_FRAMES`) are scored under the geometry of the nearest window that
+    does: there, of its two fitted matrices, the one whose own pairing it explains better.
+    The cameras move smoothly, so that geometry still tells which person a view's lone track
+    is, where a matrix fitted to the lone person explains either pairing (validation, 30
+    sequences, camera-free association: 8 wrong without it, 6 with it at the same weights)."""
     kp, ok = _points(tracks_per_view, min_conf)
     fit_ok = ok & (np.nan_to_num(kp[..., 2]) > fit_conf)
     C, T = kp.shape[1], kp.shape[2]
@@ -405,10 +419,15 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
     D = np.zeros((C, C, 2, T))
     for a in range(C):
         for b in range(a + 1, C):
-            for x in (0, 1):
-                Fc = np.full((len(centres), 3, 3), np.nan)
-                for i, tc in enumerate(centres):
-                    lo, hi = max(0, tc - half_window), min(T, tc + half_window + 1)
+            both = np.ones(T, bool)  # frames where both views see both people well enough to fit
+            for k in range(2):
+                both &= (fit_ok[k, a].sum(-1) >= SELFCAL_CARRY_JOINTS) & (fit_ok[k, b].sum(-1) >= SELFCAL_CARRY_JOINTS)
+            Fc = np.full((2, len(centres), 3, 3), np.nan)
+            pinned = np.zeros(len(centres), bool)
+            for i, tc in enumerate(centres):
+                lo, hi = max(0, tc - half_window), min(T, tc + half_window + 1)
+                pinned[i] = both[lo:hi].sum() >= SELFCAL_CARRY_FRAMES
+                for x in (0, 1):
                     m = [fit_ok[k, a, lo:hi] & fit_ok[k ^ x, b, lo:hi] for k in range(2)]
                     p1 = np.concatenate([kp[k, a, lo:hi][m[k]][:, :2] for k in range(2)])
                     p2 = np.concatenate([kp[k ^ x, b, lo:hi][m[k]][:, :2] for k in range(2)])
@@ -416,8 +435,20 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
                         continue
                     F, _ = cv2.findFundamentalMat(p1, p2, method)
                     if F is not None and F.shape[0] >= 3:
-                        Fc[i] = F[:3]
-                D[a, b, x] = _pair_cost(kp, ok, size, a, b, x, Fc[nearest], truncate)
+                        Fc[x, i] = F[:3]
+            own = np.stack([_pair_cost(kp, ok, size, a, b, x, Fc[x][nearest], truncate) for x in (0, 1)])  # (2, T)
+            pinned &= np.isfinite(Fc).all((2, 3)).all(0)
+            if not carry or not pinned.any():
+                D[a, b] = own
+                continue
+            # the geometry of each pinned window: the matrix of the pairing it explains better
+            win = np.stack([[own[x, max(0, tc - half_window):tc + half_window + 1].mean() for tc in centres]
+                            for x in (0, 1)])
+            geometry = np.where((win[0] <= win[1])[:, None, None], Fc[0], Fc[1])
+            idx = np.flatnonzero(pinned)
+            src = idx[np.abs(np.arange(len(centres))[:, None] - idx[None]).argmin(1)]  # nearest pinned window
+            carried = np.stack([_pair_cost(kp, ok, size, a, b, x, geometry[src][nearest], truncate) for x in (0, 1)])
+            D[a, b] = np.where(pinned[nearest][None], own, carried)
     return _pairs_to_hypotheses(D)
 
 
@@ -448,9 +479,14 @@ def appearance_evidence(feats_per_view) -> np.ndarray:
     return _pairs_to_hypotheses(D)
 
 
-#: weights of the standardised camera-free cues (chosen on specs/association_validation.yaml;
-#: appearance only where the detector read the rendered views)
-CAMERA_FREE_WEIGHTS = {"flex": 1.0, "selfcal": 1.0, "appearance": 1.0}
+#: weights of the standardised camera-free cues (appearance only where the detector read the
+#: rendered views). Chosen on validation, labels only, default sim detector, with the carried
+#: self-calibration: FLEX's weight 0 / 0.25 / 0.5 / 1 left 6 / 4 / 4 / 6 of the 30 sequences of
+#: specs/association_validation.yaml and 4 / 5 / 5 / 5 of the 18 of
+#: specs/occlusion_stress_validation.yaml wrong, wrong without the warning 2 / 0 / 0 / 1 (FLEX
+#: is sure of itself where two boxers are half-turn images of each other); 0.25 has the wrong
+#: ones' margins furthest below the warning (at most 57 against 229 for 0.5)
+CAMERA_FREE_WEIGHTS = {"flex": 0.25, "selfcal": 1.0, "appearance": 1.0}
 
 
 def camera_free_evidence(model, tracks_per_view, feats_per_view=None, weights: dict = CAMERA_FREE_WEIGHTS) -> np.ndarray:
