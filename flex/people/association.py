@@ -485,7 +485,10 @@ def appearance_evidence(feats_per_view) -> np.ndarray:
 #: specs/association_validation.yaml and 4 / 5 / 5 / 5 of the 18 of
 #: specs/occlusion_stress_validation.yaml wrong, wrong without the warning 2 / 0 / 0 / 1 (FLEX
 #: is sure of itself where two boxers are half-turn images of each other); 0.25 has the wrong
-#: ones' margins furthest below the warning (at most 57 against 229 for 0.5)
+#: ones' margins furthest below the warning (at most 57 against 229 for 0.5). Confirmed on a
+#: second validation set chosen on nothing (specs/association_validation_b.yaml, 30
+#: sequences): 6 wrong (weight 0.25, carried) against 9 for weight 1 without the carry, the
+#: settings before; all three sets, 78 sequences: 15 against 22 wrong, 1 against 2 unwarned
 CAMERA_FREE_WEIGHTS = {"flex": 0.25, "selfcal": 1.0, "appearance": 1.0}
 
 
