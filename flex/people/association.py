@@ -419,9 +419,8 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
     D = np.zeros((C, C, 2, T))
     for a in range(C):
         for b in range(a + 1, C):
-            both = np.ones(T, bool)  # frames where both views see both people well enough to fit
-            for k in range(2):
-                both &= (fit_ok[k, a].sum(-1) >= SELFCAL_CARRY_JOINTS) & (fit_ok[k, b].sum(-1) >= SELFCAL_CARRY_JOINTS)
+            # (T,) frames where both views see both people well enough to fit
+            both = (fit_ok[:, [a, b]].sum(-1) >= SELFCAL_CARRY_JOINTS).all((0, 1))
             Fc = np.full((2, len(centres), 3, 3), np.nan)
             pinned = np.zeros(len(centres), bool)
             for i, tc in enumerate(centres):
