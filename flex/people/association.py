@@ -382,25 +382,32 @@ def epipolar_evidence(tracks_per_view, cams: dict, truncate: float = EPIPOLAR_TR
 
 
 #: self-calibration: a fundamental matrix is fitted to the frames within this many of each
-#: fit centre (the cameras move: a short window), every SELFCAL_STRIDE frames
-SELFCAL_HALF_WINDOW = 12
-SELFCAL_STRIDE = 4
+#: fit centre, every SELFCAL_STRIDE frames. The cameras move and zoom, so the geometry is
+#: short-lived: on 8 validation sequences the share of pair-frames where the fitted
+#: geometry costs the true pairing less than the exchanged one was 0.59-0.89 with +-12
+#: frames, 0.68-0.94 with +-3 (0.99-1.0 with the true cameras); the association over the 78
+#: validation sequences (three sets) went from 15 to 11 wrong (with MAGSAC, below)
+SELFCAL_HALF_WINDOW = 3
+SELFCAL_STRIDE = 2
+#: a fit's inlier threshold (MAGSAC++, ``cv2.USAC_MAGSAC``) in body sizes: visible joints
+#: are detected to ~0.005 body sizes
+SELFCAL_INLIER = 0.01
 #: a self-calibration window pins the geometry down only where both people are seen in both
 #: views of the pair: at least this many of its frames with SELFCAL_CARRY_JOINTS fit joints
 #: of each person in each view (two boxers in guard are near half-turn images of each other,
 #: so one person's joints are explained about as well by the half-turned geometry)
-SELFCAL_CARRY_FRAMES = 8
+SELFCAL_CARRY_FRAMES = 3
 SELFCAL_CARRY_JOINTS = 5
 
 
 def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_window: int = SELFCAL_HALF_WINDOW,
                      stride: int = SELFCAL_STRIDE, min_conf: float = MIN_CONF, fit_conf: float = SELFCAL_FIT_CONF,
-                     method: int = cv2.FM_LMEDS, carry: bool = True) -> np.ndarray:
+                     inlier: float = SELFCAL_INLIER, carry: bool = True) -> np.ndarray:
     """Camera-free epipolar evidence (H, T): the cameras are not known, but two views of
     the same people obey one epipolar geometry. For each view pair and each way of pairing
-    its tracks (kept / exchanged), a fundamental matrix is fitted robustly (least median of
-    squares, ``cv2.findFundamentalMat``) to both people's joints over a short window of
-    frames, and each frame is scored by the Sampson distance of its joints as in
+    its tracks (kept / exchanged), a fundamental matrix is fitted robustly (MAGSAC++,
+    ``cv2.findFundamentalMat``, inlier threshold ``inlier`` body sizes) to both people's
+    joints over a short window of frames, and each frame is scored by the Sampson distance of its joints as in
     :func:`epipolar_evidence`. The wrong pairing has no single geometry that explains both
     people unless their poses are mirror images of each other.
 
@@ -409,7 +416,8 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
     does: there, of its two fitted matrices, the one whose own pairing it explains better.
     The cameras move smoothly, so that geometry still tells which person a view's lone track
     is, where a matrix fitted to the lone person explains either pairing (validation, 30
-    sequences, camera-free association: 8 wrong without it, 6 with it at the same weights)."""
+    sequences, camera-free association: 8 wrong without it, 6 with it at the same weights;
+    78 validation sequences with the short windows: 18 wrong without it, 11 with it)."""
     kp, ok = _points(tracks_per_view, min_conf)
     fit_ok = ok & (np.nan_to_num(kp[..., 2]) > fit_conf)
     C, T = kp.shape[1], kp.shape[2]
@@ -426,13 +434,16 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
             for i, tc in enumerate(centres):
                 lo, hi = max(0, tc - half_window), min(T, tc + half_window + 1)
                 pinned[i] = both[lo:hi].sum() >= SELFCAL_CARRY_FRAMES
+                sz = size[:, [a, b], lo:hi]
+                thr_px = inlier * (float(np.nanmedian(sz)) if np.isfinite(sz).any() else 0.0)
                 for x in (0, 1):
                     m = [fit_ok[k, a, lo:hi] & fit_ok[k ^ x, b, lo:hi] for k in range(2)]
                     p1 = np.concatenate([kp[k, a, lo:hi][m[k]][:, :2] for k in range(2)])
                     p2 = np.concatenate([kp[k ^ x, b, lo:hi][m[k]][:, :2] for k in range(2)])
-                    if len(p1) < 15:
+                    if len(p1) < 15 or not thr_px > 0:
                         continue
-                    F, _ = cv2.findFundamentalMat(p1, p2, method)
+                    F, _ = cv2.findFundamentalMat(p1.astype(np.float64), p2.astype(np.float64), cv2.USAC_MAGSAC,
+                                                  thr_px, 0.999, 2000)
                     if F is not None and F.shape[0] >= 3:
                         Fc[x, i] = F[:3]
             own = np.stack([_pair_cost(kp, ok, size, a, b, x, Fc[x][nearest], truncate) for x in (0, 1)])  # (2, T)
