@@ -499,6 +499,8 @@ def appearance_evidence(feats_per_view) -> np.ndarray:
 #: second validation set chosen on nothing (specs/association_validation_b.yaml, 30
 #: sequences): 6 wrong (weight 0.25, carried) against 9 for weight 1 without the carry, the
 #: settings before; all three sets, 78 sequences: 15 against 22 wrong, 1 against 2 unwarned
+#: With the short self-calibration windows (SELFCAL_HALF_WINDOW 3), all 78: weight 0 / 0.25 /
+#: 0.5 left 12 / 11 / 13 wrong, 0 / 0 / 1 of them unwarned
 CAMERA_FREE_WEIGHTS = {"flex": 0.25, "selfcal": 1.0, "appearance": 1.0}
 
 
