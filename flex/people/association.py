@@ -407,8 +407,8 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
     the same people obey one epipolar geometry. For each view pair and each way of pairing
     its tracks (kept / exchanged), a fundamental matrix is fitted robustly (MAGSAC++,
     ``cv2.findFundamentalMat``, inlier threshold ``inlier`` body sizes) to both people's
-    joints over a short window of frames, and each frame is scored by the Sampson distance of its joints as in
-    :func:`epipolar_evidence`. The wrong pairing has no single geometry that explains both
+    joints over a short window of frames, and each frame is scored by the Sampson distance
+    of its joints as in :func:`epipolar_evidence`. The wrong pairing has no single geometry that explains both
     people unless their poses are mirror images of each other.
 
     With ``carry``, windows where one of the views does not see both people
@@ -442,8 +442,7 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
                     p2 = np.concatenate([kp[k ^ x, b, lo:hi][m[k]][:, :2] for k in range(2)])
                     if len(p1) < 15 or not thr_px > 0:
                         continue
-                    F, _ = cv2.findFundamentalMat(p1.astype(np.float64), p2.astype(np.float64), cv2.USAC_MAGSAC,
-                                                  thr_px, 0.999, 2000)
+                    F, _ = cv2.findFundamentalMat(p1, p2, cv2.USAC_MAGSAC, thr_px, 0.999, 2000)
                     if F is not None and F.shape[0] >= 3:
                         Fc[x, i] = F[:3]
             own = np.stack([_pair_cost(kp, ok, size, a, b, x, Fc[x][nearest], truncate) for x in (0, 1)])  # (2, T)
@@ -498,7 +497,7 @@ def appearance_evidence(feats_per_view) -> np.ndarray:
 #: ones' margins furthest below the warning (at most 57 against 229 for 0.5). Confirmed on a
 #: second validation set chosen on nothing (specs/association_validation_b.yaml, 30
 #: sequences): 6 wrong (weight 0.25, carried) against 9 for weight 1 without the carry, the
-#: settings before; all three sets, 78 sequences: 15 against 22 wrong, 1 against 2 unwarned
+#: settings before; all three sets, 78 sequences: 15 against 22 wrong, 1 against 2 unwarned.
 #: With the short self-calibration windows (SELFCAL_HALF_WINDOW 3), all 78: weight 0 / 0.25 /
 #: 0.5 left 12 / 11 / 13 wrong, 0 / 0 / 1 of them unwarned
 CAMERA_FREE_WEIGHTS = {"flex": 0.25, "selfcal": 1.0, "appearance": 1.0}
