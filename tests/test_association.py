@@ -201,8 +201,61 @@ def test_selfcal_carries_the_geometry_through_a_lone_track():
     tracks[1][1, gap] = np.nan  # view 1 loses person 1 for the gap
     h_x = 4  # view 1 exchanged, the others kept
     assert (AS.hypotheses(C)[h_x, :, 0] == [0, 1, 0, 0]).all()
-    mid = slice(28, 45)  # windows (+-12 frames) with fewer than 8 frames seeing both people
+    mid = slice(28, 45)  # inside the gap, away from its ends
     plain, carried = AS.selfcal_evidence(tracks, carry=False), AS.selfcal_evidence(tracks)
     assert np.abs(plain[h_x, mid] / plain[0, mid] - 1).max() < 0.1
     assert (carried[h_x, mid] > 2.5 * carried[0, mid]).all()
     assert np.abs(carried[0] - plain[0]).max() < 1e-6
+
+
+def test_a_track_jumping_to_the_other_person_makes_a_switch_cheap():
+    """A tracker that hands view 2's tracks over at frame 30 without a gap (the two people
+    are 1.2 m apart, so each track jumps by about a body size): with ``jump_margin`` the
+    switch there costs the reacquisition cost (25) and nowhere else, and the association
+    follows evidence favouring the exchange by 1 per frame (gain 30); without it the switch
+    costs 1000 and the path stays."""
+    ev = _view2_swapped_from_30()
+    _, _, kp = _scene()
+    tracks = _tracks(kp, swap_views=(2,), swap_from=30)
+    back, close = AS.handover_frames(tracks, jump_margin=0.2)
+    assert not back.any() and np.argwhere(close).tolist() == [[30, 2]]
+    for margin, switched in ((0.2, True), (None, False)):
+        cfg = AS.OverTime(switch_cost=1000.0, reacquire_switch_cost=25.0, jump_margin=margin, warn_margin=1.0)
+        sc = AS.switch_costs(tracks, T, C, cfg)
+        assert (sc == 25.0).sum() == int(switched) and sc[30, 2] == (25.0 if switched else 1000.0)
+        bits = AS.associate_over_time(tracks, ev, cfg)["bits"]
+        assert (bits[:30] == 0).all() and (bits[30:] == ((0, 0, 1, 0) if switched else 0)).all()
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5, 6, 7, 8])
+def test_selfcal_carries_the_geometry_its_stretch_prefers(seed):
+    """Person 1 turns into the half-turn image of person 0 over frames 5-15 (boxers in
+    guard, to the extreme), so the windows next to view 1's lone stretch (frames 35-59,
+    person 1 unseen) cannot tell the true geometry from the half-turned one: both pairings'
+    fitted matrices explain their frames to < 1e-4 body sizes. Frames 0-14 of the same
+    stretch (no track of the views comes back or jumps in between) can, so the geometry
+    carried into the lone stretch is the true one: the exchanged pairing costs > 2x the true
+    one there (about 3x when every pair carries the true geometry: view 1's 3 pairs cost the
+    truncation, 0.03, for the exchanged person against ~0, and truncation / 2 each for the
+    unseen one). With a stretch break at frame 15 the choice rests on the symmetric frames
+    alone, and on seed 6 a pair carries the half-turned geometry (ratio 1.4)."""
+    X, cams, _ = _scene(seed)
+    X = X.copy()
+    blend = np.clip((np.arange(T) - 5) / 10.0, 0.0, 1.0)[:, None, None]
+    X[1] = (1 - blend) * X[1] + blend * X[0] * np.array([-1.0, -1.0, 1.0])
+    uv, _ = project_points(X[:, None], cams["K"][None], cams["R"][None], cams["t"][None])
+    tracks = _tracks(np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1))
+    tracks[1][1, 35:] = np.nan
+    h_x = 4  # view 1 exchanged, the others kept
+    assert (AS.hypotheses(C)[h_x, :, 0] == [0, 1, 0, 0]).all()
+    plain = AS.selfcal_evidence(tracks, carry=False)
+    assert plain[[0, h_x], 20:33].max() < 1e-4
+    back, close = AS.handover_frames(tracks, AS.CAMERA_FREE.jump_margin)
+    assert not back.any() and not close.any()
+    carried = AS.selfcal_evidence(tracks)
+    assert (carried[h_x, 40:] > 2.0 * carried[0, 40:]).all()
+    if seed == 6:
+        breaks = np.zeros((T, C), bool)
+        breaks[15] = True
+        local = AS.selfcal_evidence(tracks, breaks=breaks)
+        assert (local[h_x, 40:] < 2.0 * local[0, 40:]).any()

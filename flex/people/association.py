@@ -8,7 +8,8 @@ each view's tracks are either kept or exchanged, a state of C bits (``2**C`` sta
 frame's cost of a state is how badly the 2D of every view disagrees under it (the
 *evidence*, below), a change of a view's bit between frames costs a switch cost (the
 tracker swapped there: cheap just after one of the view's tracks came back from a gap,
-where trackers swap, dear elsewhere; :func:`switch_costs`), and the cheapest path over the
+where trackers swap, or where its tracks came close to exchanging, dear elsewhere;
+:func:`switch_costs`), and the cheapest path over the
 sequence (Viterbi) is the association. Flipping every bit relabels the people and costs nothing in evidence, so the
 path starts with view 0's bit 0 and a swap of view 0's tracker is a change of its own bit.
 
@@ -75,6 +76,14 @@ class OverTime:
     #: track reappeared, 62 within 3 frames of it, and such frames are 1.7% of all
     reacquire_switch_cost: float | None = None
     reacquire_frames: int = 3
+    #: with ``reacquire_switch_cost``, that cost also where a view's two tracks moved, from
+    #: one frame to the next, to within this many body sizes of what exchanging them would
+    #: have (:func:`handover_frames`: the tracker's nearest-pose choice was close, or it
+    #: jumped a track to the other person; 0.4% of validation frames). None: only at a return.
+    #: Validation (78 sequences, with the self-calibrated cue's stretch choice): None / 0 /
+    #: 0.1 / 0.2 / 0.3 left 9 / 8 / 8 / 8 / 9 wrong (12 / 11 / 11 / 10 / 11 views), 0.2's
+    #: sequences all warned (None's: one not)
+    jump_margin: float | None = None
     #: a view-stretch whose flip margin (:func:`path_margins`) is below this is a
     #: low-confidence decision
     warn_margin: float = 250.0
@@ -85,27 +94,58 @@ class OverTime:
 #: return and 1000 elsewhere 10 wrong, with SELFCAL_TRUNCATE 0.03 8, with the carried
 #: self-calibration and FLEX's weight 0.25 (CAMERA_FREE_WEIGHTS) 4, all of them warned (margins
 #: -18 to 37; a warning margin of 250 flags 13 of 30)
-CAMERA_FREE = OverTime(switch_cost=1000.0, reacquire_switch_cost=30.0)
+CAMERA_FREE = OverTime(switch_cost=1000.0, reacquire_switch_cost=30.0, jump_margin=0.2)
 #: the calibrated association (triangulation baselines): its evidence is sharper, a swap
 #: cheaper (validation: switch cost 30 / 100 / 300 left 0 / 2 / 10 sequences with a view
 #: under 95% right; the margin is informational, no sequence was wrong to calibrate it on)
 CALIBRATED = OverTime(switch_cost=30.0, warn_margin=30.0)
 
 
+def handover_frames(tracks_per_view, jump_margin: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where a view's tracker may have handed a track to the other person: ``back`` (T, C),
+    the frames where one of the view's tracks reappears after a gap (a frame without any of
+    its joints), and ``close`` (T, C), the frames where the view's two tracks moved from the
+    previous frame to within ``jump_margin`` body sizes of what exchanging them would have
+    (mean displacement of the joints both frames hold, summed over the two tracks; all False
+    without ``jump_margin`` or with other than two tracks)."""
+    back, close = [], []
+    for tr in tracks_per_view:
+        tr = np.asarray(tr, float)
+        seen = np.isfinite(tr[..., :2]).all(-1).any(-1)                        # (n, T) the track has a joint
+        b = np.zeros(tr.shape[1], bool)
+        b[1:] = (~seen[:, :-1] & seen[:, 1:]).any(0)
+        back.append(b)
+        c = np.zeros(tr.shape[1], bool)
+        if jump_margin is not None and tr.shape[0] == 2:
+            ok = np.isfinite(tr[..., :2]).all(-1) & (np.nan_to_num(tr[..., 2]) > MIN_CONF)
+            xy = np.where(ok[..., None], tr[..., :2], np.nan)                   # (2, T, J, 2)
+
+            def step(k: int, m: int) -> np.ndarray:                            # (T - 1,) track m at t-1 -> k at t
+                d = np.linalg.norm(xy[k, 1:] - xy[m, :-1], axis=-1)
+                n = np.isfinite(d).sum(-1)
+                return np.where(n >= 3, np.nansum(d, -1) / np.maximum(n, 1), np.nan)
+
+            keep, swap = step(0, 0) + step(1, 1), step(0, 1) + step(1, 0)
+            size = body_size_px(xy).mean(0)[1:]                                 # (T - 1,) px
+            c[1:] = np.nan_to_num((swap - keep) / size, nan=np.inf) < jump_margin
+        close.append(c)
+    return np.stack(back, 1), np.stack(close, 1)
+
+
 def switch_costs(tracks_per_view, T: int, C: int, cfg: OverTime) -> np.ndarray:
     """(T, C) cost of view c's tracks changing hands between frames t - 1 and t
     (:class:`OverTime`): ``cfg.reacquire_switch_cost`` in the ``cfg.reacquire_frames``
-    frames from one where a track of the view reappears after a gap (a frame without any of
-    its joints), ``cfg.switch_cost`` elsewhere. Without tracks (None) or a reacquisition
-    cost: ``switch_cost`` everywhere."""
+    frames from one where a track of the view reappears after a gap and, with
+    ``cfg.jump_margin``, at the frames where its tracks came close to exchanging
+    (:func:`handover_frames`); ``cfg.switch_cost`` elsewhere. Without tracks (None) or a
+    reacquisition cost: ``switch_cost`` everywhere."""
     sc = np.full((T, C), float(cfg.switch_cost))
     if tracks_per_view is None or cfg.reacquire_switch_cost is None:
         return sc
-    for c, tr in enumerate(tracks_per_view):
-        seen = np.isfinite(np.asarray(tr, float)[..., :2]).all(-1).any(-1)  # (n, T) the track has a joint
-        back = np.flatnonzero((~seen[:, :-1] & seen[:, 1:]).any(0)) + 1     # frames a track reappears
-        for t in back:
-            sc[t:t + cfg.reacquire_frames + 1, c] = cfg.reacquire_switch_cost
+    back, close = handover_frames(tracks_per_view, cfg.jump_margin)
+    for t, c in zip(*np.nonzero(back)):
+        sc[t:t + cfg.reacquire_frames + 1, c] = cfg.reacquire_switch_cost
+    sc[close] = np.minimum(sc[close], cfg.reacquire_switch_cost)
     return sc
 
 
@@ -402,7 +442,7 @@ SELFCAL_CARRY_JOINTS = 5
 
 def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_window: int = SELFCAL_HALF_WINDOW,
                      stride: int = SELFCAL_STRIDE, min_conf: float = MIN_CONF, fit_conf: float = SELFCAL_FIT_CONF,
-                     inlier: float = SELFCAL_INLIER, carry: bool = True) -> np.ndarray:
+                     inlier: float = SELFCAL_INLIER, carry: bool = True, breaks: np.ndarray | None = None) -> np.ndarray:
     """Camera-free epipolar evidence (H, T): the cameras are not known, but two views of
     the same people obey one epipolar geometry. For each view pair and each way of pairing
     its tracks (kept / exchanged), a fundamental matrix is fitted robustly (MAGSAC++,
@@ -413,14 +453,23 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
 
     With ``carry``, windows where one of the views does not see both people
     (:data:`SELFCAL_CARRY_FRAMES`) are scored under the geometry of the nearest window that
-    does: there, of its two fitted matrices, the one whose own pairing it explains better.
-    The cameras move smoothly, so that geometry still tells which person a view's lone track
+    does: there, of its two fitted matrices, the one whose pairing explains better the
+    frames seeing both people in the window's stretch (between ``breaks``, (T, C) frames
+    where a view's tracks may have changed hands, by default :func:`handover_frames` with
+    the camera-free jump margin). Two boxers in guard are near half-turn images of each
+    other, so one window's 7 frames often cannot tell the true geometry from the half-turned
+    one (on 3 validation sequences dug into, the window's own choice was the wrong one at
+    most of the windows the lone stretches were scored from), while the stretch's frames
+    together can (78 validation sequences: 11 wrong with the window's own choice, 8 with
+    the stretch's, with the jump margin of CAMERA_FREE). The cameras move smoothly, so that geometry still tells which person a view's lone track
     is, where a matrix fitted to the lone person explains either pairing (validation, 30
     sequences, camera-free association: 8 wrong without it, 6 with it at the same weights;
     78 validation sequences with the short windows: 18 wrong without it, 11 with it)."""
     kp, ok = _points(tracks_per_view, min_conf)
     fit_ok = ok & (np.nan_to_num(kp[..., 2]) > fit_conf)
     C, T = kp.shape[1], kp.shape[2]
+    if breaks is None:
+        breaks = np.logical_or(*handover_frames(tracks_per_view, CAMERA_FREE.jump_margin))
     size = body_size_px(np.where(ok[..., None], kp[..., :2], np.nan))
     centres = np.arange(0, T, stride)
     nearest = np.minimum(np.rint(np.arange(T) / stride).astype(int), len(centres) - 1)
@@ -450,10 +499,12 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
             if not carry or not pinned.any():
                 D[a, b] = own
                 continue
-            # the geometry of each pinned window: the matrix of the pairing it explains better
-            win = np.stack([[own[x, max(0, tc - half_window):tc + half_window + 1].mean() for tc in centres]
-                            for x in (0, 1)])
-            geometry = np.where((win[0] <= win[1])[:, None, None], Fc[0], Fc[1])
+            # the geometry of each pinned window: the matrix of the pairing that explains better
+            # the frames seeing both people in its stretch (where neither view's tracks may
+            # have changed hands, so the pairing is one)
+            stretch = np.cumsum(breaks[:, a] | breaks[:, b])                     # (T,) stretch id
+            gap = np.bincount(stretch, np.where(both, own[0] - own[1], 0.0), stretch[-1] + 1)
+            geometry = np.where((gap[stretch[centres]] <= 0)[:, None, None], Fc[0], Fc[1])
             idx = np.flatnonzero(pinned)
             src = idx[np.abs(np.arange(len(centres))[:, None] - idx[None]).argmin(1)]  # nearest pinned window
             carried = np.stack([_pair_cost(kp, ok, size, a, b, x, geometry[src][nearest], truncate) for x in (0, 1)])
