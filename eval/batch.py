@@ -17,15 +17,18 @@ finished: the numbers do not depend on the workers or the engine.
   choice: that sequence took 29.6 s on 1 thread and 29.5 s on 2.
 * **Fresh or stale.** A score is reused when its key is unchanged: the sequence's
   ``meta.json`` (which carries the checksum of every file of the sequence), the
-  evaluation settings, the FLEX weights (SHA-256) and each predictions file (SHA-256), and
-  :data:`RESULT_FORMAT`; and when the files it lists still exist. After changing the
-  evaluator's code, rerun with ``--fresh``.
+  evaluation settings, the FLEX weights (SHA-256), each predictions file (SHA-256), the
+  evaluator's code (:func:`code_sha256`: a changed or upgraded evaluator scores again) and
+  :data:`RESULT_FORMAT`; and when the files it lists still exist. ``--fresh`` scores
+  every sequence again regardless.
 * **Failures.** A sequence that cannot be read or scored is a result with its reason
   (no score file is written, so the next run tries it again); the others go on.
 """
 from __future__ import annotations
 
 import contextlib
+import functools
+import hashlib
 import os
 import pickle
 import time
@@ -48,6 +51,8 @@ from .report import write_sequence_files
 
 #: bump when a SequenceScore computed by older code must not be reused
 RESULT_FORMAT = 1
+#: the packages whose code a score depends on (:func:`code_sha256`)
+SCORE_CODE = ("eval", "flex", "geometry", "synth")
 #: the folder of the per-sequence scores, inside the report folder
 SCORES_DIR = "sequences"
 #: the methods whose running mean the progress bar shows
@@ -103,9 +108,25 @@ def weights_file(weights) -> Path:
     return Path(weights) if weights is not None else DEFAULT_WEIGHTS
 
 
+@functools.cache
+def code_sha256(root: Path | None = None) -> str:
+    """SHA-256 over the Python source of the packages a score depends on (:data:`SCORE_CODE`
+    under ``root``, default the folder holding them; ``synth/blender`` aside: it renders,
+    nothing here runs it), file paths and contents in path order."""
+    root = Path(__file__).resolve().parent.parent if root is None else Path(root)
+    h = hashlib.sha256()
+    for pkg in SCORE_CODE:
+        for f in sorted((root / pkg).rglob("*.py")):
+            rel = f.relative_to(root)
+            if rel.parts[:2] == ("synth", "blender"):
+                continue
+            h.update(rel.as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 def score_key(seq_path: Path, cfg: dict, weights_sha: str, predictions: list) -> dict:
     """What a sequence's score depends on (see the module docstring); equal keys, equal scores."""
-    return {"format": RESULT_FORMAT, "sequence": Path(seq_path).name,
+    return {"format": RESULT_FORMAT, "code_sha256": code_sha256(), "sequence": Path(seq_path).name,
             "meta_sha256": sha256_file(Path(seq_path) / "meta.json"),
             "config": {k: v for k, v in cfg.items() if k != "cache_dir"}, "weights_sha256": weights_sha,
             "predictions": {ps.key: (sha256_file(ps.files[Path(seq_path).name].path)

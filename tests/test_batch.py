@@ -106,6 +106,26 @@ def test_score_key_names_what_a_score_depends_on(root):
     assert len(k["meta_sha256"]) == 64 and "cache_dir" not in k["config"] and k["config"]["seed"] == 0
     assert batch.score_key(root.root / SEQS[0], cfg | {"seed": 1}, "w" * 64, []) != k
     assert batch.score_key(root.root / SEQS[1], cfg, "w" * 64, [])["meta_sha256"] != k["meta_sha256"]
+    assert k["code_sha256"] == batch.code_sha256() and len(k["code_sha256"]) == 64
+
+
+def test_the_code_fingerprint_follows_the_scoring_code(tmp_path):
+    """A score computed by other code is not reused: the fingerprint changes with any source
+    file of the scoring packages (a changed line, a new module) and not with the renderer's
+    (synth/blender) or a non-Python file."""
+    for rel in ("eval/a.py", "flex/b.py", "geometry/c.py", "synth/d.py", "synth/blender/e.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("x = 1\n")
+    fp = batch.code_sha256.__wrapped__
+    before = fp(tmp_path)
+    (tmp_path / "synth/blender/e.py").write_text("x = 2\n")
+    (tmp_path / "eval/notes.txt").write_text("anything")
+    assert fp(tmp_path) == before
+    (tmp_path / "synth/d.py").write_text("x = 2\n")
+    changed = fp(tmp_path)
+    assert changed != before
+    (tmp_path / "flex/new.py").write_text("")
+    assert fp(tmp_path) != changed
 
 
 @pytest.mark.parametrize("args, message", [
