@@ -461,10 +461,11 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
     one (on 3 validation sequences dug into, the window's own choice was the wrong one at
     most of the windows the lone stretches were scored from), while the stretch's frames
     together can (78 validation sequences: 11 wrong with the window's own choice, 8 with
-    the stretch's, with the jump margin of CAMERA_FREE). The cameras move smoothly, so that geometry still tells which person a view's lone track
-    is, where a matrix fitted to the lone person explains either pairing (validation, 30
-    sequences, camera-free association: 8 wrong without it, 6 with it at the same weights;
-    78 validation sequences with the short windows: 18 wrong without it, 11 with it)."""
+    the stretch's, with the jump margin of CAMERA_FREE). The cameras move smoothly, so that
+    geometry still tells which person a view's lone track is, where a matrix fitted to the
+    lone person explains either pairing (validation, 30 sequences, camera-free association:
+    8 wrong without it, 6 with it at the same weights; 78 validation sequences with the
+    short windows: 18 wrong without it, 11 with it)."""
     kp, ok = _points(tracks_per_view, min_conf)
     fit_ok = ok & (np.nan_to_num(kp[..., 2]) > fit_conf)
     C, T = kp.shape[1], kp.shape[2]
