@@ -117,8 +117,7 @@ def handover_frames(tracks_per_view, jump_margin: float | None = None) -> tuple[
         back.append(b)
         c = np.zeros(tr.shape[1], bool)
         if jump_margin is not None and tr.shape[0] == 2:
-            ok = np.isfinite(tr[..., :2]).all(-1) & (np.nan_to_num(tr[..., 2]) > MIN_CONF)
-            xy = np.where(ok[..., None], tr[..., :2], np.nan)                   # (2, T, J, 2)
+            xy = np.where(_usable(tr)[..., None], tr[..., :2], np.nan)          # (2, T, J, 2)
 
             def step(k: int, m: int) -> np.ndarray:                            # (T - 1,) track m at t-1 -> k at t
                 d = np.linalg.norm(xy[k, 1:] - xy[m, :-1], axis=-1)
@@ -346,8 +345,12 @@ def flex_evidence(model, tracks_per_view) -> np.ndarray:
 def _points(tracks_per_view, min_conf: float = MIN_CONF):
     """Keypoints (n, C, T, J, 3) of every view's tracks and which are usable (n, C, T, J)."""
     kp = np.stack([np.asarray(v, float) for v in tracks_per_view], axis=1)
-    ok = np.isfinite(kp[..., :2]).all(-1) & (np.nan_to_num(kp[..., 2]) > min_conf)
-    return kp, ok
+    return kp, _usable(kp, min_conf)
+
+
+def _usable(kp: np.ndarray, min_conf: float = MIN_CONF) -> np.ndarray:
+    """(...,) which keypoints (..., 3) px + confidence are evidence: finite and confident."""
+    return np.isfinite(kp[..., :2]).all(-1) & (np.nan_to_num(kp[..., 2]) > min_conf)
 
 
 def _sampson(F: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
@@ -448,8 +451,8 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
     its tracks (kept / exchanged), a fundamental matrix is fitted robustly (MAGSAC++,
     ``cv2.findFundamentalMat``, inlier threshold ``inlier`` body sizes) to both people's
     joints over a short window of frames, and each frame is scored by the Sampson distance
-    of its joints as in :func:`epipolar_evidence`. The wrong pairing has no single geometry that explains both
-    people unless their poses are mirror images of each other.
+    of its joints as in :func:`epipolar_evidence`. The wrong pairing has no single geometry
+    that explains both people unless their poses are mirror images of each other.
 
     With ``carry``, windows where one of the views does not see both people
     (:data:`SELFCAL_CARRY_FRAMES`) are scored under the geometry of the nearest window that
