@@ -112,7 +112,7 @@ def weights_file(weights) -> Path:
 def code_sha256(root: Path | None = None) -> str:
     """SHA-256 over the Python source of the packages a score depends on (:data:`SCORE_CODE`
     under ``root``, default the folder holding them; ``synth/blender`` aside: it renders,
-    nothing here runs it), file paths and contents in path order."""
+    nothing here runs it): each file's path and SHA-256, in path order."""
     root = Path(__file__).resolve().parent.parent if root is None else Path(root)
     h = hashlib.sha256()
     for pkg in SCORE_CODE:
@@ -120,7 +120,7 @@ def code_sha256(root: Path | None = None) -> str:
             rel = f.relative_to(root)
             if rel.parts[:2] == ("synth", "blender"):
                 continue
-            h.update(rel.as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+            h.update(f"{rel.as_posix()}\0{sha256_file(f)}\n".encode())
     return h.hexdigest()
 
 
