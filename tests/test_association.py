@@ -237,8 +237,7 @@ def test_selfcal_carries_the_geometry_its_stretch_prefers(seed):
     carried into the lone stretch is the true one: the exchanged pairing costs > 2x the true
     one there (about 3x when every pair carries the true geometry: view 1's 3 pairs cost the
     truncation, 0.03, for the exchanged person against ~0, and truncation / 2 each for the
-    unseen one). With a stretch break at frame 15 the choice rests on the symmetric frames
-    alone, and on seed 6 a pair carries the half-turned geometry (ratio 1.4)."""
+    unseen one). A stretch break at frame 15: the next test."""
     X, cams, _ = _scene(seed)
     X = X.copy()
     blend = np.clip((np.arange(T) - 5) / 10.0, 0.0, 1.0)[:, None, None]
@@ -254,8 +253,41 @@ def test_selfcal_carries_the_geometry_its_stretch_prefers(seed):
     assert not back.any() and not close.any()
     carried = AS.selfcal_evidence(tracks)
     assert (carried[h_x, 40:] > 2.0 * carried[0, 40:]).all()
-    if seed == 6:
-        breaks = np.zeros((T, C), bool)
-        breaks[15] = True
-        local = AS.selfcal_evidence(tracks, breaks=breaks)
-        assert (local[h_x, 40:] < 2.0 * local[0, 40:]).any()
+
+
+def test_stretch_choice_adds_the_gaps_of_linked_stretches():
+    """Stretch 0 prefers the kept pairing's matrix (gap -1), stretches 1 and 2 cannot tell
+    (gap 0). Linked, stretch 1's labels exchanged from stretch 0's and stretch 2's going on
+    from stretch 1's, they take stretch 0's geometry in their own labels: 0, 1, 1. Unlinked,
+    each stretch decides alone (0.5 > 0: the exchanged matrix; 0: the kept one)."""
+    assert AS._stretch_choice(np.array([-1.0, 0.0, 0.0]), np.array([-1, 1, 0])).tolist() == [0, 1, 1]
+    assert AS._stretch_choice(np.array([-1.0, 0.5, 0.0]), np.array([-1, -1, -1])).tolist() == [0, 1, 0]
+    # a second group starts where a link is missing: its own gap decides it
+    assert AS._stretch_choice(np.array([-1.0, 0.0, 2.0, 0.0]), np.array([-1, 1, -1, 1])).tolist() == [0, 1, 1, 0]
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5, 6, 7, 8])
+@pytest.mark.parametrize("swapped", [False, True])
+def test_selfcal_links_stretches_across_a_break(seed, swapped):
+    """The scene of the test above with a stretch break at frame 15 in view 1, where person 1
+    has just become person 0's half-turn image, so view 1's second stretch (its lone frames
+    35-59 included) cannot tell the true geometry from the half-turned one. With or without
+    view 1's tracker exchanging its tracks at the break, the geometry goes on across it, so
+    the second stretch takes the first one's choice in its own labels: the wrong pairing
+    costs > 2x the true one after frame 40 (2.3-2.8 on these seeds). Without the links
+    (stretches deciding alone) seeds 3, 5, 6 and 7 carry the half-turned geometry in one of
+    the two cases (ratios 0.7-1.4)."""
+    X, cams, _ = _scene(seed)
+    X = X.copy()
+    blend = np.clip((np.arange(T) - 5) / 10.0, 0.0, 1.0)[:, None, None]
+    X[1] = (1 - blend) * X[1] + blend * X[0] * np.array([-1.0, -1.0, 1.0])
+    uv, _ = project_points(X[:, None], cams["K"][None], cams["R"][None], cams["t"][None])
+    tracks = _tracks(np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1), swap_views=(1,) if swapped else (),
+                     swap_from=15)
+    tracks[1][1 - int(swapped), 35:] = np.nan  # the true person 1 unseen in view 1
+    breaks = np.zeros((T, C), bool)
+    breaks[15, 1] = True
+    true_h, wrong_h = (4, 0) if swapped else (0, 4)  # 4: view 1 exchanged, the others kept
+    assert (AS.hypotheses(C)[4, :, 0] == [0, 1, 0, 0]).all()
+    ev = AS.selfcal_evidence(tracks, breaks=breaks)
+    assert (ev[wrong_h, 40:] > 2.0 * ev[true_h, 40:]).all()

@@ -441,6 +441,16 @@ SELFCAL_INLIER = 0.01
 #: so one person's joints are explained about as well by the half-turned geometry)
 SELFCAL_CARRY_FRAMES = 3
 SELFCAL_CARRY_JOINTS = 5
+#: a pair's stretches (between frames where a view's tracks may have changed hands) are
+#: linked across the break between them where the geometry goes on: the two matrices of the
+#: window centred this many frames before the break, scored on the window centred as many
+#: frames after it, tell whether the pairing's labels went on there or were exchanged, when
+#: one way costs SELFCAL_LINK_MARGIN (relative) more than the other. The camera does not jump
+#: where a tracker does, so a stretch whose frames cannot tell the two geometries apart (boxers
+#: in guard) takes the choice of the stretches it is linked to. Validation (78 sequences):
+#: 8 wrong without the links, 5 with them
+SELFCAL_LINK_FRAMES = 2
+SELFCAL_LINK_MARGIN = 0.2
 
 
 def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_window: int = SELFCAL_HALF_WINDOW,
@@ -459,12 +469,14 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
     does: there, of its two fitted matrices, the one whose pairing explains better the
     frames seeing both people in the window's stretch (between ``breaks``, (T, C) frames
     where a view's tracks may have changed hands, by default :func:`handover_frames` with
-    the camera-free jump margin). Two boxers in guard are near half-turn images of each
-    other, so one window's 7 frames often cannot tell the true geometry from the half-turned
-    one (on 3 validation sequences dug into, the window's own choice was the wrong one at
-    most of the windows the lone stretches were scored from), while the stretch's frames
-    together can (78 validation sequences: 11 wrong with the window's own choice, 8 with
-    the stretch's, with the jump margin of CAMERA_FREE). The cameras move smoothly, so that
+    the camera-free jump margin), and in the stretches linked to it across their breaks
+    (:func:`_stretch_choice`). Two boxers in guard are near half-turn images of each other,
+    so one window's 7 frames often cannot tell the true geometry from the half-turned one (on
+    3 validation sequences dug into, the window's own choice was the wrong one at most of the
+    windows the lone stretches were scored from), while the stretch's frames together can,
+    or those of the stretches it is linked to (78 validation sequences: 11 wrong with the
+    window's own choice, 8 with the stretch's, with the jump margin of CAMERA_FREE, 5 with
+    the links). The cameras move smoothly, so that
     geometry still tells which person a view's lone track is, where a matrix fitted to the
     lone person explains either pairing (validation, 30 sequences, camera-free association:
     8 wrong without it, 6 with it at the same weights; 78 validation sequences with the
@@ -505,15 +517,53 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
                 continue
             # the geometry of each pinned window: the matrix of the pairing that explains better
             # the frames seeing both people in its stretch (where neither view's tracks may
-            # have changed hands, so the pairing is one)
+            # have changed hands, so the pairing is one) and in the stretches linked to it
             stretch = np.cumsum(breaks[:, a] | breaks[:, b])                     # (T,) stretch id
             gap = np.bincount(stretch, np.where(both, own[0] - own[1], 0.0), stretch[-1] + 1)
-            geometry = np.where((gap[stretch[centres]] <= 0)[:, None, None], Fc[0], Fc[1])
+            links = np.full(len(gap), -1)
+            for tb in np.flatnonzero(np.diff(stretch)) + 1:                     # first frame of a stretch
+                links[stretch[tb]] = _break_parity(kp, ok, size, a, b, Fc[:, nearest[max(0, tb - SELFCAL_LINK_FRAMES)]],
+                                                   min(T - 1, tb + SELFCAL_LINK_FRAMES), half_window, truncate)
+            choice = _stretch_choice(gap, links)                                 # (stretches,) 0 / 1
+            geometry = np.where((choice[stretch[centres]] == 0)[:, None, None], Fc[0], Fc[1])
             idx = np.flatnonzero(pinned)
             src = idx[np.abs(np.arange(len(centres))[:, None] - idx[None]).argmin(1)]  # nearest pinned window
             carried = np.stack([_pair_cost(kp, ok, size, a, b, x, geometry[src][nearest], truncate) for x in (0, 1)])
             D[a, b] = np.where(pinned[nearest][None], own, carried)
     return _pairs_to_hypotheses(D)
+
+
+def _break_parity(kp, ok, size, a: int, b: int, F_before: np.ndarray, after: int, half_window: int,
+                  truncate: float) -> int:
+    """Whether the pairing of views a < b went on (0) or was exchanged (1) across a break, from
+    the geometry's continuity: the two matrices ``F_before`` (2, 3, 3) fitted before the break
+    (kept, exchanged) scored on the window of frames centred at ``after`` under each
+    pairing; -1 where a matrix is missing or the two ways cost within
+    :data:`SELFCAL_LINK_MARGIN` of each other."""
+    if not np.isfinite(F_before).all():
+        return -1
+    lo, hi = max(0, after - half_window), min(kp.shape[2], after + half_window + 1)
+    w = (kp[:, :, lo:hi], ok[:, :, lo:hi], size[:, :, lo:hi])
+    M = np.array([[_pair_cost(*w, a, b, y, np.broadcast_to(F_before[x], (hi - lo, 3, 3)), truncate).mean()
+                   for y in (0, 1)] for x in (0, 1)])  # (matrix, pairing after)
+    went_on, exchanged = M[0, 0] + M[1, 1], M[0, 1] + M[1, 0]
+    if abs(went_on - exchanged) < SELFCAL_LINK_MARGIN * min(went_on, exchanged):
+        return -1
+    return int(exchanged < went_on)
+
+
+def _stretch_choice(gap: np.ndarray, links: np.ndarray) -> np.ndarray:
+    """Which fitted matrix (0 kept, 1 exchanged) is each stretch's geometry, (S,): ``gap``
+    (S,) the kept pairing's cost minus the exchanged one's over a stretch's frames seeing
+    both people, ``links`` (S,) how stretch s's labels follow from stretch s - 1's (0 went on,
+    1 exchanged, -1 not linked). Linked stretches form a group whose gaps add, each in the
+    labels of the group's first stretch; the group's choice is the cheaper pairing."""
+    group = np.cumsum(links < 0) - (links[0] < 0)           # (S,) a new group where a link is missing
+    parity = np.zeros(len(gap), int)
+    for s in range(1, len(gap)):
+        parity[s] = parity[s - 1] ^ links[s] if links[s] >= 0 else 0
+    total = np.bincount(group, np.where(parity == 1, -gap, gap))
+    return (total[group] > 0).astype(int) ^ parity
 
 
 #: appearance evidence: a pair's per-frame descriptor distance is smoothed over this many
