@@ -227,6 +227,17 @@ def test_a_track_jumping_to_the_other_person_makes_a_switch_cheap():
         assert (bits[:30] == 0).all() and (bits[30:] == ((0, 0, 1, 0) if switched else 0)).all()
 
 
+def _turning_into_a_half_turn(seed: int) -> np.ndarray:
+    """Exact 2D (2, C, T, 17, 3) of :func:`_scene` where person 1 turns into the half-turn
+    image of person 0 (about the vertical axis) over frames 5-15 and stays so."""
+    X, cams, _ = _scene(seed)
+    X = X.copy()
+    blend = np.clip((np.arange(T) - 5) / 10.0, 0.0, 1.0)[:, None, None]
+    X[1] = (1 - blend) * X[1] + blend * X[0] * np.array([-1.0, -1.0, 1.0])
+    uv, _ = project_points(X[:, None], cams["K"][None], cams["R"][None], cams["t"][None])
+    return np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1)
+
+
 @pytest.mark.parametrize("seed", [3, 4, 5, 6, 7, 8])
 def test_selfcal_carries_the_geometry_its_stretch_prefers(seed):
     """Person 1 turns into the half-turn image of person 0 over frames 5-15 (boxers in
@@ -238,12 +249,7 @@ def test_selfcal_carries_the_geometry_its_stretch_prefers(seed):
     one there (about 3x when every pair carries the true geometry: view 1's 3 pairs cost the
     truncation, 0.03, for the exchanged person against ~0, and truncation / 2 each for the
     unseen one). A stretch break at frame 15: the next test."""
-    X, cams, _ = _scene(seed)
-    X = X.copy()
-    blend = np.clip((np.arange(T) - 5) / 10.0, 0.0, 1.0)[:, None, None]
-    X[1] = (1 - blend) * X[1] + blend * X[0] * np.array([-1.0, -1.0, 1.0])
-    uv, _ = project_points(X[:, None], cams["K"][None], cams["R"][None], cams["t"][None])
-    tracks = _tracks(np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1))
+    tracks = _tracks(_turning_into_a_half_turn(seed))
     tracks[1][1, 35:] = np.nan
     h_x = 4  # view 1 exchanged, the others kept
     assert (AS.hypotheses(C)[h_x, :, 0] == [0, 1, 0, 0]).all()
@@ -277,13 +283,7 @@ def test_selfcal_links_stretches_across_a_break(seed, swapped):
     costs > 2x the true one after frame 40 (2.3-2.8 on these seeds). Without the links
     (stretches deciding alone) seeds 3, 5, 6 and 7 carry the half-turned geometry in one of
     the two cases (ratios 0.7-1.4)."""
-    X, cams, _ = _scene(seed)
-    X = X.copy()
-    blend = np.clip((np.arange(T) - 5) / 10.0, 0.0, 1.0)[:, None, None]
-    X[1] = (1 - blend) * X[1] + blend * X[0] * np.array([-1.0, -1.0, 1.0])
-    uv, _ = project_points(X[:, None], cams["K"][None], cams["R"][None], cams["t"][None])
-    tracks = _tracks(np.concatenate([uv, np.ones(uv.shape[:-1] + (1,))], -1), swap_views=(1,) if swapped else (),
-                     swap_from=15)
+    tracks = _tracks(_turning_into_a_half_turn(seed), swap_views=(1,) if swapped else (), swap_from=15)
     tracks[1][1 - int(swapped), 35:] = np.nan  # the true person 1 unseen in view 1
     breaks = np.zeros((T, C), bool)
     breaks[15, 1] = True

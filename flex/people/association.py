@@ -558,7 +558,7 @@ def _stretch_choice(gap: np.ndarray, links: np.ndarray) -> np.ndarray:
     both people, ``links`` (S,) how stretch s's labels follow from stretch s - 1's (0 went on,
     1 exchanged, -1 not linked). Linked stretches form a group whose gaps add, each in the
     labels of the group's first stretch; the group's choice is the cheaper pairing."""
-    group = np.cumsum(links < 0) - (links[0] < 0)           # (S,) a new group where a link is missing
+    group = np.concatenate([[0], np.cumsum(links[1:] < 0)])  # (S,) a new group where a link is missing
     parity = np.zeros(len(gap), int)
     for s in range(1, len(gap)):
         parity[s] = parity[s - 1] ^ links[s] if links[s] >= 0 else 0
