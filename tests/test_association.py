@@ -9,6 +9,8 @@ the exchanged one misses it by a sizeable share of the body.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -144,6 +146,28 @@ def test_selfcal_evidence_needs_no_cameras():
     _, _, kp = _scene(1)
     ev = AS.selfcal_evidence(_tracks(kp))
     assert ev[0].max() < 0.01 and (ev[1:].min(0) > 3 * ev[0]).all()
+
+
+def test_a_degenerate_window_has_no_fit_instead_of_an_error():
+    """64 correspondences of one boxer's joints over a few frames of a validation sequence
+    (tests/data/magsac_degenerate.npz) on which OpenCV 4.10's MAGSAC fails an assertion: the
+    window gets no fit (None), so the association goes on. Where cv2 does fit them (another
+    OpenCV), the helper returns that fit."""
+    import cv2
+    z = np.load(Path(__file__).parent / "data" / "magsac_degenerate.npz")
+    p1, p2, thr = z["p1"], z["p2"], float(z["inlier_px"])
+    try:
+        F_cv, _ = cv2.findFundamentalMat(p1, p2, cv2.USAC_MAGSAC, thr, 0.999, 2000)
+    except cv2.error:
+        assert AS.fit_fundamental(p1, p2, thr) is None
+    else:
+        np.testing.assert_array_equal(AS.fit_fundamental(p1, p2, thr), F_cv[:3])
+    # a well-posed window still fits: two people's joints seen by two cameras
+    _, _, kp = _scene(1)
+    x0, x1 = kp[:, 0, :7, :, :2].reshape(-1, 2), kp[:, 1, :7, :, :2].reshape(-1, 2)
+    F = AS.fit_fundamental(x0, x1, 1.0)
+    assert F is not None and F.shape == (3, 3)
+    assert np.median(AS._sampson(F, x0, x1)) < 0.1  # px: exact 2D, so the fit explains it
 
 
 def test_wrong_detector_positions_cost_at_most_the_truncation():

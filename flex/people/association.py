@@ -453,6 +453,20 @@ SELFCAL_LINK_FRAMES = 2
 SELFCAL_LINK_MARGIN = 0.2
 
 
+def fit_fundamental(p1: np.ndarray, p2: np.ndarray, inlier_px: float) -> np.ndarray | None:
+    """The fundamental matrix (3, 3) with ``p2^T F p1 = 0`` fitted robustly (MAGSAC++,
+    ``cv2.findFundamentalMat``, inlier threshold ``inlier_px``) to correspondences p1 <-> p2
+    (N, 2) px, or None where there is no fit. OpenCV 4.10's MAGSAC fails an internal assertion
+    (``!model.empty()``) on some near-degenerate point sets (one person's joints over a few
+    frames: tests/data/magsac_degenerate.npz); such a window has no fit, as where too few
+    points are left, instead of the whole evaluation stopping."""
+    try:
+        F, _ = cv2.findFundamentalMat(p1, p2, cv2.USAC_MAGSAC, inlier_px, 0.999, 2000)
+    except cv2.error:
+        return None
+    return F[:3] if F is not None and F.shape[0] >= 3 else None
+
+
 def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_window: int = SELFCAL_HALF_WINDOW,
                      stride: int = SELFCAL_STRIDE, min_conf: float = MIN_CONF, fit_conf: float = SELFCAL_FIT_CONF,
                      inlier: float = SELFCAL_INLIER, carry: bool = True, breaks: np.ndarray | None = None) -> np.ndarray:
@@ -507,9 +521,9 @@ def selfcal_evidence(tracks_per_view, truncate: float = SELFCAL_TRUNCATE, half_w
                     p2 = np.concatenate([kp[k ^ x, b, lo:hi][m[k]][:, :2] for k in range(2)])
                     if len(p1) < 15 or not thr_px > 0:
                         continue
-                    F, _ = cv2.findFundamentalMat(p1, p2, cv2.USAC_MAGSAC, thr_px, 0.999, 2000)
-                    if F is not None and F.shape[0] >= 3:
-                        Fc[x, i] = F[:3]
+                    F = fit_fundamental(p1, p2, thr_px)
+                    if F is not None:
+                        Fc[x, i] = F
             own = np.stack([_pair_cost(kp, ok, size, a, b, x, Fc[x][nearest], truncate) for x in (0, 1)])  # (2, T)
             pinned &= np.isfinite(Fc).all((2, 3)).all(0)
             if not carry or not pinned.any():
