@@ -161,7 +161,8 @@ def test_a_degenerate_window_has_no_fit_instead_of_an_error():
     except cv2.error:
         assert AS.fit_fundamental(p1, p2, thr) is None
     else:
-        np.testing.assert_array_equal(AS.fit_fundamental(p1, p2, thr), F_cv[:3])
+        got = AS.fit_fundamental(p1, p2, thr)
+        assert got is None if F_cv is None else np.array_equal(got, F_cv[:3])
     # a well-posed window still fits: two people's joints seen by two cameras
     _, _, kp = _scene(1)
     x0, x1 = kp[:, 0, :7, :, :2].reshape(-1, 2), kp[:, 1, :7, :, :2].reshape(-1, 2)

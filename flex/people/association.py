@@ -459,7 +459,7 @@ def fit_fundamental(p1: np.ndarray, p2: np.ndarray, inlier_px: float) -> np.ndar
     (N, 2) px, or None where there is no fit. OpenCV 4.10's MAGSAC fails an internal assertion
     (``!model.empty()``) on some near-degenerate point sets (one person's joints over a few
     frames: tests/data/magsac_degenerate.npz); such a window has no fit, as where too few
-    points are left, instead of the whole evaluation stopping."""
+    points are left, instead of the exception leaving the sequence unscored."""
     try:
         F, _ = cv2.findFundamentalMat(p1, p2, cv2.USAC_MAGSAC, inlier_px, 0.999, 2000)
     except cv2.error:
